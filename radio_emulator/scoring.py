@@ -1,0 +1,177 @@
+"""Scoring estimates against ground truth (DESIGN 6).
+
+For each estimate of agent ``i`` at slot ``k`` and each robot ``j != i`` in it, ground truth of
+slot ``k`` is brought into the estimate's frame in two ways:
+
+* **least-squares frame** (the primary score): translate so robot ``i`` is at the origin, then
+  the least-squares rotation about ``i``, mirror image allowed;
+* **paper frame**: the paper's own transform, Eq. 6-9 applied to ground truth with the estimate
+  as the reference, as the paper did for its figures.
+
+Then the error ``|p_hat_j - p_j|`` [m] and the squared Mahalanobis distance
+``e' C_j^-1 e`` with the estimate's 2x2 covariance ``C_j``. Coverage at ``k`` sigma is the
+fraction with squared Mahalanobis distance ``<= k^2``; for a calibrated estimator it is
+``1 - exp(-k^2 / 2)``. NEES is the mean squared Mahalanobis distance (ideal 2 for 2-D).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rfloc_agent.alignment import align_least_squares, align_paper
+from rfloc_agent.core import Estimate
+from rfloc_agent.ellipse import coverage_probability
+
+SIGMAS = tuple(range(1, 11))
+"""Scales ``k`` at which coverage is reported."""
+
+_COV_FLOOR_M2 = 1e-12
+
+
+@dataclass
+class Samples:
+    """Per-(estimate, robot) scores, as flat arrays of equal length."""
+
+    agent: NDArray[np.int64]
+    target: NDArray[np.int64]
+    slot: NDArray[np.int64]
+    t_s: NDArray[np.float64]
+    error_m: NDArray[np.float64]
+    mahalanobis2: NDArray[np.float64]
+    paper_error_m: NDArray[np.float64]
+    paper_mahalanobis2: NDArray[np.float64]
+
+    @classmethod
+    def concatenate(cls, parts: list[Samples]) -> Samples:
+        names = list(cls.__dataclass_fields__)
+        if not parts:
+            empty = {n: np.zeros(0, dtype=np.int64 if n in ("agent", "target", "slot") else float)
+                     for n in names}
+            return cls(**empty)
+        return cls(**{n: np.concatenate([getattr(p, n) for p in parts]) for n in names})
+
+    def select(self, mask: NDArray[np.bool_]) -> Samples:
+        return Samples(**{n: getattr(self, n)[mask] for n in self.__dataclass_fields__})
+
+    def __len__(self) -> int:
+        return int(self.error_m.size)
+
+
+def mahalanobis2(error: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Squared Mahalanobis distances ``e' C^-1 e`` of errors (..., 2) under covariances (..., 2, 2).
+
+    Covariances are regularised by a 1e-12 m^2 floor on the diagonal, so a (near-)singular
+    covariance gives a huge distance rather than a division by zero.
+    """
+    a = cov[..., 0, 0] + _COV_FLOOR_M2
+    b = 0.5 * (cov[..., 0, 1] + cov[..., 1, 0])
+    c = cov[..., 1, 1] + _COV_FLOOR_M2
+    det = a * c - b * b
+    ex, ey = error[..., 0], error[..., 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = (c * ex * ex - 2.0 * b * ex * ey + a * ey * ey) / det
+    return np.where(det > 0, d2, np.inf)
+
+
+@dataclass
+class Scorer:
+    """Collects estimates with their ground truth and scores them in batches.
+
+    Use :meth:`add` once per estimate, then :meth:`samples`.
+    """
+
+    _groups: dict[tuple[int, tuple[int, ...]], list[tuple[Estimate, NDArray[np.float64]]]] = field(
+        default_factory=lambda: defaultdict(list)
+    )
+    count: int = 0
+
+    def add(self, estimate: Estimate, truth_m: NDArray[np.float64], truth_ids: tuple[int, ...]) -> None:
+        """Record ``estimate`` with the world-frame truth of its slot, shape (n, 2), ids ``truth_ids``."""
+        index = {rid: k for k, rid in enumerate(truth_ids)}
+        rows = [index[rid] for rid in estimate.ids]
+        self._groups[(estimate.src, estimate.ids)].append((estimate, truth_m[rows]))
+        self.count += 1
+
+    def samples(self) -> Samples:
+        """Scores of everything added so far (ordered by agent, robot set, then slot)."""
+        parts = [self._score_group(src, ids, items) for (src, ids), items in self._groups.items()]
+        return Samples.concatenate(parts)
+
+    @staticmethod
+    def _score_group(src: int, ids: tuple[int, ...], items: list) -> Samples:
+        est_pos = np.stack([e.pos_m for e, _ in items])  # (b, m, 2)
+        est_cov = np.stack([e.cov_m2 for e, _ in items])  # (b, m, 2, 2)
+        truth = np.stack([t for _, t in items])
+        slots = np.array([e.slot for e, _ in items], dtype=np.int64)
+        times = np.array([e.t for e, _ in items])
+        i = ids.index(src)
+        others = [k for k in range(len(ids)) if k != i]
+        ls = align_least_squares(truth, est_pos, i).positions
+        err = (est_pos - ls)[:, others]
+        paper = align_paper(truth, est_pos, i).positions
+        err_p = (est_pos - paper)[:, others]
+        cov = est_cov[:, others]
+        b, m = err.shape[:2]
+        return Samples(
+            agent=np.full(b * m, src, dtype=np.int64),
+            target=np.tile(np.array([ids[k] for k in others], dtype=np.int64), b),
+            slot=np.repeat(slots, m),
+            t_s=np.repeat(times, m),
+            error_m=np.hypot(err[..., 0], err[..., 1]).reshape(-1),
+            mahalanobis2=mahalanobis2(err, cov).reshape(-1),
+            paper_error_m=np.hypot(err_p[..., 0], err_p[..., 1]).reshape(-1),
+            paper_mahalanobis2=mahalanobis2(err_p, cov).reshape(-1),
+        )
+
+
+def error_stats(error_m: NDArray[np.float64]) -> dict[str, float]:
+    """Mean, median, 90th percentile, max and RMS of errors [m]."""
+    if error_m.size == 0:
+        nan = float("nan")
+        return {"mean_error_m": nan, "median_error_m": nan, "p90_error_m": nan,
+                "max_error_m": nan, "rms_error_m": nan}
+    return {
+        "mean_error_m": float(np.mean(error_m)),
+        "median_error_m": float(np.median(error_m)),
+        "p90_error_m": float(np.percentile(error_m, 90)),
+        "max_error_m": float(np.max(error_m)),
+        "rms_error_m": float(np.sqrt(np.mean(error_m**2))),
+    }
+
+
+def coverage(mahalanobis2_values: NDArray[np.float64]) -> dict[str, float]:
+    """Fraction of samples inside the ``k``-sigma ellipse, for ``k`` in :data:`SIGMAS`."""
+    n = max(mahalanobis2_values.size, 1)
+    return {str(k): float(np.count_nonzero(mahalanobis2_values <= k * k) / n) for k in SIGMAS}
+
+
+def ideal_coverage() -> dict[str, float]:
+    """``1 - exp(-k^2 / 2)`` for ``k`` in :data:`SIGMAS`."""
+    return {str(k): float(coverage_probability(k)) for k in SIGMAS}
+
+
+def summarise(samples: Samples, warmup_s: float) -> dict:
+    """The report's metrics over the samples at ``t >= warmup_s``.
+
+    Returns
+    -------
+    dict
+        ``samples``, the error statistics, ``coverage``, ``nees_mean`` (least-squares frame) and
+        ``paper_frame`` with the same fields in the paper's frame.
+    """
+    s = samples.select(samples.t_s >= warmup_s)
+    finite = np.isfinite(s.mahalanobis2)
+    out: dict = {"samples": len(s), **error_stats(s.error_m)}
+    out["coverage"] = coverage(s.mahalanobis2)
+    out["nees_mean"] = float(np.mean(s.mahalanobis2[finite])) if finite.any() else float("nan")
+    pf = np.isfinite(s.paper_mahalanobis2)
+    out["paper_frame"] = {
+        **error_stats(s.paper_error_m),
+        "coverage": coverage(s.paper_mahalanobis2),
+        "nees_mean": float(np.mean(s.paper_mahalanobis2[pf])) if pf.any() else float("nan"),
+    }
+    return out

@@ -1,0 +1,177 @@
+"""In-process simulator: the agent and emulator cores wired together without Zenoh (DESIGN 1).
+
+This is the reference that the distributed system must reproduce exactly (DESIGN 7). Per slot
+``k`` (paper Fig. 2), in this order:
+
+1. every agent starts the slot (predicts its ranging EKFs to ``t = k * slot_s``);
+2. the slot's owner ranges its round-robin target: with probability ``delivery`` it gets ToF and
+   RSSI, otherwise nothing;
+3. the owner builds its row and broadcasts it; each other robot receives it with probability
+   ``delivery``, with the RSSI it measures;
+4. every agent finishes the slot and produces its estimate, scored against the truth of slot ``k``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radio_emulator.channel import Channel, ChannelConfig
+from radio_emulator.scoring import Samples, Scorer
+from radio_emulator.trajectory import Trajectory
+from rfloc_agent.config import AgentConfig
+from rfloc_agent.core import AgentCore, Estimate
+from rfloc_agent.tdma import SLOT_S, Schedule
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulation run: a trajectory, its seed and duration."""
+
+    trajectory: Trajectory
+    seed: int
+    duration_s: float
+    label: str = ""
+
+
+@dataclass
+class RunResult:
+    """What one run produced."""
+
+    spec: RunSpec
+    samples: Samples
+    slots: int
+    estimates: int
+    wall_s: float
+    snapshot: tuple[Estimate, NDArray[np.float64]] | None = None
+    """One estimate of the first agent and the world-frame truth of its robots (for Fig. 4)."""
+    all_links_measured_s: float | None = None
+    """Time of the first slot in which every agent's measurement held every robot [s]."""
+    kept: list[Estimate] = field(default_factory=list)
+
+
+class Simulation:
+    """A team of :class:`AgentCore` objects driven by the emulated channel, slot by slot.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        Ground truth; its ids are the team.
+    agent_config : AgentConfig
+    channel_config : ChannelConfig
+    seed : int
+        Seed of the channel and of every agent's Monte-Carlo draws.
+    slot_s : float
+        TDMA slot [s].
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        agent_config: AgentConfig | None = None,
+        channel_config: ChannelConfig | None = None,
+        seed: int = 0,
+        slot_s: float = SLOT_S,
+    ) -> None:
+        self.trajectory = trajectory
+        self.schedule = Schedule(trajectory.ids, slot_s)
+        self.channel = Channel(channel_config, seed)
+        self.agents = {
+            rid: AgentCore(rid, trajectory.ids, agent_config, seed=seed, slot_s=slot_s)
+            for rid in self.schedule.team
+        }
+        self._index = {rid: k for k, rid in enumerate(trajectory.ids)}
+
+    def step(self, slot: int) -> tuple[list[Estimate], NDArray[np.float64]]:
+        """Run slot ``slot``; returns every agent's estimate and the slot's truth (n, 2) [m]."""
+        t = self.schedule.slot_time(slot)
+        truth = self.trajectory.positions_at(t)
+        for agent in self.agents.values():
+            agent.start_slot(slot, t)
+        owner = self.schedule.owner(slot)
+        target = self.schedule.ranging_target(slot)
+        p_owner = truth[self._index[owner]]
+
+        def distance(rid: int) -> float:
+            dx, dy = truth[self._index[rid]] - p_owner
+            return float(np.hypot(dx, dy))
+
+        exchange = self.channel.ranging(slot, owner, target, distance(target))
+        if exchange is not None:
+            self.agents[owner].on_range(target, *exchange)
+        row = self.agents[owner].own_row()
+        for rid, agent in self.agents.items():
+            if rid == owner:
+                continue
+            rssi = self.channel.broadcast(slot, owner, rid, distance(rid))
+            if rssi is not None:
+                agent.on_row(row, rssi)
+        estimates = [e for e in (a.finish_slot() for a in self.agents.values()) if e is not None]
+        return estimates, truth
+
+
+def run(
+    spec: RunSpec,
+    agent_config: AgentConfig | None = None,
+    channel_config: ChannelConfig | None = None,
+    keep_estimates: bool = False,
+    progress: Callable[[int], None] | None = None,
+    snapshot_s: float | None = None,
+) -> RunResult:
+    """Simulate one run and score every estimate.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    agent_config, channel_config
+        Configurations (defaults: paper profile, paper channel).
+    keep_estimates : bool
+        Keep every estimate in the result (for comparisons with the distributed run).
+    progress : callable, optional
+        Called with the number of slots done since the last call.
+    snapshot_s : float, optional
+        Time of the snapshot estimate kept for plots (default: the middle of the run).
+
+    Returns
+    -------
+    RunResult
+    """
+    sim = Simulation(spec.trajectory, agent_config, channel_config, seed=spec.seed)
+    slots = int(round(spec.duration_s / sim.schedule.slot_s))
+    if slots < 1:
+        raise ValueError(f"duration {spec.duration_s} s is shorter than one slot")
+    snapshot_slot = slots // 2 if snapshot_s is None else int(round(snapshot_s / sim.schedule.slot_s))
+    scorer = Scorer()
+    kept: list[Estimate] = []
+    snapshot = None
+    all_links = None
+    n = sim.schedule.n
+    first_agent = sim.schedule.team[0]
+    start = time.perf_counter()
+    for slot in range(slots):
+        estimates, truth = sim.step(slot)
+        for est in estimates:
+            scorer.add(est, truth, spec.trajectory.ids)
+            if est.src == first_agent and slot >= snapshot_slot and snapshot is None:
+                snapshot = (est, truth[[sim._index[r] for r in est.ids]])
+        if all_links is None and len(estimates) == n and all(len(e.measured) == n for e in estimates):
+            all_links = sim.schedule.slot_time(slot)
+        if keep_estimates:
+            kept.extend(estimates)
+        if progress is not None and (slot % 200 == 199 or slot == slots - 1):
+            progress(200 if slot % 200 == 199 else slot % 200 + 1)
+    wall = time.perf_counter() - start
+    return RunResult(
+        spec=spec,
+        samples=scorer.samples(),
+        slots=slots,
+        estimates=scorer.count,
+        wall_s=wall,
+        snapshot=snapshot,
+        all_links_measured_s=all_links,
+        kept=kept,
+    )

@@ -1,0 +1,303 @@
+"""The agent core: one robot's whole estimator as a sans-I/O state machine.
+
+Inputs are the events of a TDMA slot; outputs are the row to broadcast and the slot's estimate.
+Nothing here reads a clock, touches the network or logs. The in-process simulator and the Zenoh
+runtime drive the same object::
+
+    core = AgentCore(robot_id=1, team=(1, 2, 3, 4, 5), config=AgentConfig(), seed=7)
+    for slot in ...:
+        core.start_slot(slot, t)                       # predict every ranging EKF to t
+        if core.owns(slot):
+            core.on_range(dst, tof_m, rssi_dbm)        # own ranging exchange (if not lost)
+            row = core.own_row()                       # broadcast this
+        else:
+            core.on_row(row_from_owner, rssi_dbm)      # a received broadcast (if not lost)
+        estimate = core.finish_slot()                  # positions + covariances, or None
+
+Per slot (DESIGN 4): rows (Eq. 1-2) -> symmetrise (Eq. 3-4) -> classical MDS (Eq. 5) ->
+flip/rotation removal against the tracker (Eq. 6-9) -> Monte-Carlo covariance (Eq. 16-17) ->
+Kalman tracker (Eq. 10-15).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rfloc_agent import keyed_random
+from rfloc_agent.alignment import align_paper
+from rfloc_agent.config import AgentConfig
+from rfloc_agent.covariance import perturbed_distances, sample_covariance
+from rfloc_agent.mds import classical_mds
+from rfloc_agent.ranging import LinkFilters
+from rfloc_agent.rows import select_connected, symmetrise
+from rfloc_agent.tdma import Schedule
+from rfloc_agent.tracker import PositionTracker, paper_process_variance
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Row:
+    """One robot's row of ``D`` and ``V`` (Eq. 1-2), as broadcast in its slot.
+
+    Attributes
+    ----------
+    src : int
+        Robot that measured the row.
+    slot : int
+        Slot in which it was sent.
+    ids : tuple of int
+        Robot ids of the entries.
+    d_m : ndarray of shape (len(ids),)
+        Distance estimates [m]; 0 for self.
+    var_m2 : ndarray of shape (len(ids),)
+        Their variances [m^2]; 0 for self, ``+inf`` for links never measured.
+    """
+
+    src: int
+    slot: int
+    ids: tuple[int, ...]
+    d_m: NDArray[np.float64]
+    var_m2: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "d_m", _frozen(self.d_m))
+        object.__setattr__(self, "var_m2", _frozen(self.var_m2))
+        object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The team's relative positions as one robot estimates them in one slot.
+
+    Attributes
+    ----------
+    src : int
+        Estimating robot; it is at the origin with zero covariance.
+    slot : int
+        Slot whose measurements the estimate uses.
+    t : float
+        Virtual time of the slot [s].
+    ids : tuple of int
+        Robots in the estimate, ascending; includes ``src``.
+    pos_m : ndarray of shape (len(ids), 2)
+        Positions in ``src``'s frame [m].
+    cov_m2 : ndarray of shape (len(ids), 2, 2)
+        Position covariances [m^2].
+    profile : str
+        Estimator profile that made it.
+    measured : tuple of int
+        Robots that entered this slot's MDS measurement (the rest were only predicted).
+    """
+
+    src: int
+    slot: int
+    t: float
+    ids: tuple[int, ...]
+    pos_m: NDArray[np.float64]
+    cov_m2: NDArray[np.float64]
+    profile: str
+    measured: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pos_m", _frozen(self.pos_m))
+        object.__setattr__(self, "cov_m2", _frozen(self.cov_m2))
+
+
+class AgentCore:
+    """One robot's estimator: ranging EKFs, row table, MDS, alignment and tracker.
+
+    Parameters
+    ----------
+    robot_id : int
+        This robot's id; must be in ``team``.
+    team : sequence of int
+        Ids of every robot of the team (sorted internally).
+    config : AgentConfig
+        Estimator configuration.
+    seed : int
+        Seed of the keyed Monte-Carlo draws, keyed by ``(seed, robot_id, slot)``.
+    slot_s : float
+        TDMA slot length [s].
+    """
+
+    def __init__(
+        self,
+        robot_id: int,
+        team: tuple[int, ...] | list[int],
+        config: AgentConfig | None = None,
+        seed: int = 0,
+        slot_s: float = 0.05,
+    ) -> None:
+        self.schedule = Schedule(tuple(team), slot_s)
+        self.team = self.schedule.team
+        if robot_id not in self.team:
+            raise ValueError(f"robot {robot_id} is not in the team {self.team}")
+        if seed < 0:
+            raise ValueError(f"seed must be >= 0, got {seed}")
+        self.robot_id = int(robot_id)
+        self.config = config or AgentConfig()
+        self.seed = int(seed)
+        self.n = len(self.team)
+        self.index = {rid: k for k, rid in enumerate(self.team)}
+        self.self_index = self.index[self.robot_id]
+        self._mates = [rid for rid in self.team if rid != self.robot_id]
+        self._link_of = {rid: k for k, rid in enumerate(self._mates)}
+        self.links = LinkFilters(self.n - 1, self.config.ranging)
+        # Row table (Eq. 1-2): row i is what robot i last broadcast, with its slot.
+        self.D = np.zeros((self.n, self.n))
+        self.V = np.full((self.n, self.n), np.inf)
+        np.fill_diagonal(self.V, 0.0)
+        self.row_slot = np.full(self.n, -1, dtype=np.int64)
+        self.tracker = PositionTracker(self.n, self.self_index)
+        self.slot: int | None = None
+        self.t = 0.0
+        self._finished = True
+
+    # ----------------------------------------------------------------------------- slot events
+    def owns(self, slot: int) -> bool:
+        """Whether this robot transmits in ``slot``."""
+        return self.schedule.owner(slot) == self.robot_id
+
+    def ranging_target(self, slot: int) -> int | None:
+        """The robot this one ranges in ``slot``, or None if the slot is not its own."""
+        return self.schedule.ranging_target(slot) if self.owns(slot) else None
+
+    def start_slot(self, slot: int, t: float) -> None:
+        """Begin slot ``slot`` at virtual time ``t`` [s]: predict every ranging EKF to ``t``."""
+        if self.slot is not None and slot <= self.slot:
+            raise ValueError(f"slots must increase: got {slot} after {self.slot}")
+        self.slot = int(slot)
+        self.t = float(t)
+        self._finished = False
+        self.links.predict(self.t)
+
+    def on_range(self, dst: int, tof_m: float, rssi_dbm: float) -> None:
+        """Apply this slot's own ranging exchange with ``dst``: ToF [m], then RSSI [dBm]."""
+        link = self._link_of.get(int(dst))
+        if link is None:
+            raise ValueError(f"robot {dst} is not a team mate of robot {self.robot_id}")
+        self.links.update_tof(link, float(tof_m))
+        self.links.update_rssi(link, float(rssi_dbm))
+
+    def on_row(self, row: Row, rssi_dbm: float) -> None:
+        """A received broadcast: store the sender's row and apply the frame's RSSI [dBm].
+
+        Entries for ids outside the team are ignored; team ids missing from the row count as
+        never measured.
+        """
+        i = self.index.get(row.src)
+        if i is None or row.src == self.robot_id:
+            return
+        if row.slot <= self.row_slot[i]:
+            return  # an old or repeated frame never replaces a newer one
+        d = np.zeros(self.n)
+        var = np.full(self.n, np.inf)
+        for rid, dist, v in zip(row.ids, row.d_m, row.var_m2, strict=True):
+            j = self.index.get(rid)
+            if j is not None:
+                d[j], var[j] = dist, v
+        d[i], var[i] = 0.0, 0.0
+        self.D[i], self.V[i] = d, var
+        self.row_slot[i] = row.slot
+        self.links.update_rssi(self._link_of[row.src], float(rssi_dbm))
+
+    def own_row(self) -> Row:
+        """This robot's current row of ``D`` and ``V``, to broadcast in its slot."""
+        self._refresh_own_row()
+        i = self.self_index
+        return Row(self.robot_id, self._current_slot(), self.team, self.D[i], self.V[i])
+
+    def finish_slot(self) -> Estimate | None:
+        """Estimate the team's positions from the slot's data (DESIGN 4, steps 2-8).
+
+        Returns
+        -------
+        Estimate or None
+            None while fewer than ``config.min_robots`` robots are connected by known links and
+            no earlier estimate exists; otherwise the tracker's estimate (only predicted in
+            slots without a measurement).
+        """
+        slot = self._current_slot()
+        if self._finished:
+            raise RuntimeError(f"slot {slot} is already finished")
+        self._finished = True
+        self._refresh_own_row()
+        G, W = symmetrise(self.D, self.V)
+        selected = select_connected(W, self.self_index)
+        tracker = self.tracker
+        tracker.predict(paper_process_variance(tracker.positions, tracker.known, W, self.n))
+        if selected.sum() >= self.config.min_robots:
+            measured, Q = self._measure(G, W, selected, slot)
+            tracker.update(measured, Q, selected)
+            measured_ids = tuple(self.team[k] for k in np.flatnonzero(selected))
+        elif not tracker.initialised:
+            return None
+        else:
+            measured_ids = ()
+        known = np.flatnonzero(tracker.known)
+        return Estimate(
+            src=self.robot_id,
+            slot=slot,
+            t=self.t,
+            ids=tuple(self.team[k] for k in known),
+            pos_m=tracker.positions[known],
+            cov_m2=tracker.covariances()[known],
+            profile=self.config.profile,
+            measured=measured_ids,
+        )
+
+    # ------------------------------------------------------------------------------- internals
+    def _current_slot(self) -> int:
+        if self.slot is None:
+            raise RuntimeError("no slot started yet: call start_slot first")
+        return self.slot
+
+    def _refresh_own_row(self) -> None:
+        d, var = self.links.distances()
+        i = self.self_index
+        mates = [self.index[rid] for rid in self._mates]
+        self.D[i, mates] = d
+        self.V[i, mates] = var
+        self.D[i, i] = 0.0
+        self.V[i, i] = 0.0
+        self.row_slot[i] = self._current_slot()
+
+    def _measure(
+        self,
+        G: NDArray[np.float64],
+        W: NDArray[np.float64],
+        selected: NDArray[np.bool_],
+        slot: int,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Aligned MDS positions of the selected robots and their Monte-Carlo covariance."""
+        idx = np.flatnonzero(selected)
+        m = idx.size
+        self_sub = int(np.searchsorted(idx, self.self_index))
+        Gs, Ws = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
+        q = self.config.mc_draws
+        a = keyed_random.normals(
+            (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
+            q * m * (m - 1) // 2,
+        ).reshape(q, -1)
+        # One batched eigendecomposition for the measurement and its q Monte-Carlo runs.
+        batch = np.concatenate([Gs[None], perturbed_distances(Gs, Ws, a)])
+        M = classical_mds(batch)
+        tracker = self.tracker
+        reference = tracker.positions[idx]
+        use = tracker.known[idx]
+        # Eq. 6-9 against the tracker's previous state.
+        measured = align_paper(M[0], reference, self_sub, use=use).positions
+        # Each run aligned to the slot's measurement, as the paper does, then Q = cov (Eq. 17).
+        runs = align_paper(M[1:], measured, self_sub).positions
+        Q = sample_covariance(runs, self_sub)
+        full = np.zeros((self.n, 2))
+        full[idx] = measured
+        return full, Q

@@ -1,0 +1,219 @@
+"""Per-link ranging EKF fusing time-of-flight and RSSI (DESIGN 4.1; paper section 3.1, ref. [13]).
+
+State of the link ``i -> j``::
+
+    x = [d, d_dot, rho0, alpha]
+
+distance [m], its rate [m/s], and the link's log-distance path-loss parameters, learned online:
+intercept at 1 m ``rho0`` [dBm] and exponent ``alpha`` [-].
+
+* Predict: constant velocity for ``[d, d_dot]`` driven by white acceleration of spectral density
+  ``q_a``; random walks for ``rho0`` and ``alpha``.
+* ToF update: ``z = d + b + v``, ``H = [1, 0, 0, 0]``, ``R = sigma_d^2``; ``b`` is the radio's
+  calibrated bias (configuration, not estimated).
+* RSSI update, in the RSSI domain (inverting RSSI to a distance is biased):
+  ``z = rho0 - 10 alpha log10(d) + v``, ``H = [-10 alpha / (d ln 10), 0, 1, -10 log10(d)]``,
+  ``R = sigma_rho^2 + step^2 / 12``. Saturated readings are skipped.
+
+The filter bank keeps all of an agent's links in arrays so the per-slot prediction is one
+vectorised step; updates touch one link.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rfloc_agent.config import RangingConfig
+
+_LN10 = math.log(10.0)
+
+
+def process_noise(dt: float, config: RangingConfig) -> NDArray[np.float64]:
+    """Discrete process noise of the ranging state over ``dt`` seconds.
+
+    Returns
+    -------
+    ndarray of shape (4, 4)
+        ``q_a [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` for ``[d, d_dot]``, and ``q dt`` on the
+        diagonal for ``rho0`` and ``alpha``.
+    """
+    q = config.accel_noise_m2_s3
+    Q = np.zeros((4, 4))
+    Q[0, 0] = q * dt**3 / 3.0
+    Q[0, 1] = Q[1, 0] = q * dt**2 / 2.0
+    Q[1, 1] = q * dt
+    Q[2, 2] = config.rho0_walk_dbm2_s * dt
+    Q[3, 3] = config.alpha_walk_1_s * dt
+    return Q
+
+
+def rssi_model_dbm(d_m: float | NDArray[np.float64], rho0_dbm: float, alpha: float):
+    """Log-distance path loss (Eq. 19): ``rho0 - 10 alpha log10(d)`` [dBm]."""
+    return rho0_dbm - 10.0 * alpha * np.log10(d_m)
+
+
+def scalar_update(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    y: float,
+    H: NDArray[np.float64],
+    R: float,
+    gate_chi2: float | None = None,
+) -> bool:
+    """EKF update with one scalar measurement, in place, Joseph form.
+
+    Parameters
+    ----------
+    x : ndarray of shape (4,)
+        State, updated in place.
+    P : ndarray of shape (4, 4)
+        Covariance, updated in place.
+    y : float
+        Innovation ``z - h(x)``.
+    H : ndarray of shape (4,)
+        Measurement Jacobian (one row).
+    R : float
+        Measurement variance.
+    gate_chi2 : float or None
+        Reject the measurement when ``y^2 / S`` exceeds this.
+
+    Returns
+    -------
+    bool
+        Whether the measurement was applied.
+    """
+    PHt = P @ H
+    # S = H P H' + R
+    S = float(H @ PHt) + R
+    if gate_chi2 is not None and y * y / S > gate_chi2:
+        return False
+    # K = P H' / S
+    K = PHt / S
+    x += K * y
+    # Joseph form P = (I - K H) P (I - K H)' + K R K', which stays symmetric positive
+    # semi-definite under rounding where the short form (I - K H) P need not.
+    IKH = np.eye(4) - np.outer(K, H)
+    P[:] = IKH @ P @ IKH.T + R * np.outer(K, K)
+    return True
+
+
+class LinkFilters:
+    """The ranging EKFs of one robot: one per team mate.
+
+    Parameters
+    ----------
+    n_links : int
+        Number of links (team mates).
+    config : RangingConfig
+        Filter tuning.
+
+    Attributes
+    ----------
+    x : ndarray of shape (n_links, 4)
+        States ``[d, d_dot, rho0, alpha]``.
+    P : ndarray of shape (n_links, 4, 4)
+        Covariances.
+    initialised : ndarray of shape (n_links,), bool
+        A link is initialised by its first ToF measurement; until then it reports no distance.
+    """
+
+    def __init__(self, n_links: int, config: RangingConfig) -> None:
+        self.config = config
+        self.x = np.zeros((n_links, 4))
+        self.P = np.zeros((n_links, 4, 4))
+        self.initialised = np.zeros(n_links, dtype=bool)
+        self.t: float | None = None
+        self.rejected = 0
+        self._cached_dt: float | None = None
+        self._F = np.eye(4)
+        self._Q = np.zeros((4, 4))
+
+    def predict(self, t: float) -> None:
+        """Predict every initialised link to time ``t`` [s]."""
+        if self.t is None:
+            self.t = t
+            return
+        dt = t - self.t
+        if dt < 0:
+            raise ValueError(f"cannot predict backwards in time: from {self.t} s to {t} s")
+        self.t = t
+        if dt == 0 or not self.initialised.any():
+            return
+        if dt != self._cached_dt:
+            self._F = np.eye(4)
+            self._F[0, 1] = dt
+            self._Q = process_noise(dt, self.config)
+            self._cached_dt = dt
+        F, Q = self._F, self._Q
+        # x = F x
+        self.x[:, 0] += dt * self.x[:, 1]
+        # P = F P F' + Q
+        self.P = F @ self.P @ F.T + Q
+        self._clamp()
+
+    def update_tof(self, link: int, tof_m: float) -> bool:
+        """Apply a ToF measurement ``z = d + b + v`` [m] to ``link``; initialises it the first time.
+
+        Returns
+        -------
+        bool
+            Whether the measurement was used.
+        """
+        c = self.config
+        if not self.initialised[link]:
+            self.x[link] = (max(tof_m - c.tof_bias_m, c.min_distance_m), 0.0,
+                            c.prior_rho0_dbm, c.prior_alpha)
+            self.P[link] = np.diag(
+                [c.tof_var_m2, c.prior_rate_var_m2_s2, c.prior_rho0_var_dbm2, c.prior_alpha_var]
+            )
+            self.initialised[link] = True
+            return True
+        x, P = self.x[link], self.P[link]
+        y = tof_m - (x[0] + c.tof_bias_m)
+        used = scalar_update(x, P, y, np.array([1.0, 0.0, 0.0, 0.0]), c.tof_var_m2, c.gate_chi2)
+        self._after_update(link, used)
+        return used
+
+    def update_rssi(self, link: int, rssi_dbm: float) -> bool:
+        """Apply an RSSI reading [dBm] to ``link`` in the RSSI domain.
+
+        Skipped (returns False) while the link is not initialised and for saturated readings.
+        """
+        c = self.config
+        low, high = c.rssi_saturation_dbm
+        if not self.initialised[link] or rssi_dbm <= low or rssi_dbm >= high:
+            return False
+        x, P = self.x[link], self.P[link]
+        d, _, rho0, alpha = x
+        log_d = math.log10(d)
+        y = rssi_dbm - (rho0 - 10.0 * alpha * log_d)
+        H = np.array([-10.0 * alpha / (d * _LN10), 0.0, 1.0, -10.0 * log_d])
+        used = scalar_update(x, P, y, H, c.rssi_total_var_dbm2, c.gate_chi2)
+        self._after_update(link, used)
+        return used
+
+    def distances(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Distance estimates and their variances.
+
+        Returns
+        -------
+        d_m : ndarray of shape (n_links,)
+            ``x[0]`` of each link [m]; 0 for links not initialised.
+        var_m2 : ndarray of shape (n_links,)
+            ``P[0, 0]`` of each link [m^2]; ``+inf`` for links not initialised.
+        """
+        d = np.where(self.initialised, self.x[:, 0], 0.0)
+        var = np.where(self.initialised, self.P[:, 0, 0], np.inf)
+        return d, var
+
+    def _after_update(self, link: int, used: bool) -> None:
+        if not used:
+            self.rejected += 1
+        if self.x[link, 0] < self.config.min_distance_m:
+            self.x[link, 0] = self.config.min_distance_m
+
+    def _clamp(self) -> None:
+        np.maximum(self.x[:, 0], self.config.min_distance_m, out=self.x[:, 0])
