@@ -77,8 +77,14 @@ class Arena:
         c, d = self.edges
         wall = float(np.min(_segment_distances(a, b, c, d)))
         border = min(
-            a[0], b[0], a[1], b[1],
-            self.width_m - a[0], self.width_m - b[0], self.height_m - a[1], self.height_m - b[1],
+            a[0],
+            b[0],
+            a[1],
+            b[1],
+            self.width_m - a[0],
+            self.width_m - b[0],
+            self.height_m - a[1],
+            self.height_m - b[1],
         )
         return min(wall, float(border))
 
@@ -107,8 +113,12 @@ def _segment_distances(a: NDArray, b: NDArray, c: NDArray, d: NDArray) -> NDArra
     d3, d4 = cross(d - c, A - c), cross(d - c, B - c)
     crossing = (d1 * d2 < 0) & (d3 * d4 < 0)
     dist = np.minimum.reduce(
-        [_point_segment(A, c, d), _point_segment(B, c, d), _point_segment(c, A, B),
-         _point_segment(d, A, B)]
+        [
+            _point_segment(A, c, d),
+            _point_segment(B, c, d),
+            _point_segment(c, A, B),
+            _point_segment(d, A, B),
+        ]
     )
     return np.where(crossing, 0.0, dist)
 
@@ -120,7 +130,9 @@ def _float_attr(elem: ET.Element, name: str, where: str) -> float:
     try:
         return float(value)
     except ValueError:
-        raise ArenaError(f"{where}: <{elem.tag}> attribute {name!r} is not a number: {value!r}")
+        raise ArenaError(
+            f"{where}: <{elem.tag}> attribute {name!r} is not a number: {value!r}"
+        ) from None
 
 
 def load_arena(lab_xml: str | Path, grid_xml: str | Path, name: str = "") -> Arena:
@@ -135,15 +147,20 @@ def load_arena(lab_xml: str | Path, grid_xml: str | Path, name: str = "") -> Are
     walls = []
     for k, wall in enumerate(lab.iter("Wall")):
         corners = [
-            (_float_attr(c, "X", f"{lab_xml}: Wall {k}"), _float_attr(c, "Y", f"{lab_xml}: Wall {k}"))
+            (
+                _float_attr(c, "X", f"{lab_xml}: Wall {k}"),
+                _float_attr(c, "Y", f"{lab_xml}: Wall {k}"),
+            )
             for c in wall.iter("Corner")
         ]
         if len(corners) < 3:
             raise ArenaError(f"{lab_xml}: Wall {k} has {len(corners)} corners, need >= 3")
         walls.append(np.array(corners))
     starts = np.array(
-        [(_float_attr(p, "X", str(grid_xml)), _float_attr(p, "Y", str(grid_xml)))
-         for p in grid.iter("Position")]
+        [
+            (_float_attr(p, "X", str(grid_xml)), _float_attr(p, "Y", str(grid_xml)))
+            for p in grid.iter("Position")
+        ]
     )
     if starts.shape[0] == 0:
         raise ArenaError(f"{grid_xml}: no <Position> elements")
@@ -155,9 +172,10 @@ def cyberrescue_arena(name: str) -> Arena:
     if name not in ARENA_NAMES:
         raise ValueError(f"unknown arena {name!r}; expected one of {ARENA_NAMES}")
     data = resources.files("radio_emulator") / "data"
-    with resources.as_file(data / f"CyberRescue09_{name}_Lab.xml") as lab, resources.as_file(
-        data / f"CyberRescue09_{name}_Grid.xml"
-    ) as grid:
+    with (
+        resources.as_file(data / f"CyberRescue09_{name}_Lab.xml") as lab,
+        resources.as_file(data / f"CyberRescue09_{name}_Grid.xml") as grid,
+    ):
         return load_arena(lab, grid, name=f"CyberRescue09_{name}")
 
 
@@ -179,12 +197,16 @@ class MotionConfig:
     def __post_init__(self) -> None:
         lo, hi = self.speed_range_m_s
         if not 0 < lo <= hi:
-            raise ValueError(f"speed_range_m_s must satisfy 0 < low <= high, got {self.speed_range_m_s}")
+            raise ValueError(
+                f"speed_range_m_s must satisfy 0 < low <= high, got {self.speed_range_m_s}"
+            )
         if not 0 <= self.pause_probability <= 1:
             raise ValueError(f"pause_probability must be in [0, 1], got {self.pause_probability}")
         plo, phi = self.pause_range_s
         if not 0 <= plo <= phi:
-            raise ValueError(f"pause_range_s must satisfy 0 <= low <= high, got {self.pause_range_s}")
+            raise ValueError(
+                f"pause_range_s must satisfy 0 <= low <= high, got {self.pause_range_s}"
+            )
         if not self.clearance_m >= 0 or not self.max_leg_m > 0:
             raise ValueError("clearance_m must be >= 0 and max_leg_m > 0")
 

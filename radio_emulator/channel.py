@@ -107,7 +107,7 @@ class Channel:
         return d_m + a * self._sigma_d
 
     def delivered(self, slot: int, src: int, dst: int, kind: DrawKind) -> bool:
-        """Whether a frame (``BROADCAST_DELIVERY``) or exchange (``RANGING_DELIVERY``) gets through."""
+        """Whether a frame or an exchange gets through (``kind``: which delivery draw)."""
         return keyed_random.uniform(self.seed, slot, src, dst, kind) < self.config.delivery
 
     def broadcast(self, slot: int, src: int, dst: int, d_m: float) -> float | None:

@@ -9,14 +9,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Ellipse as EllipsePatch  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Ellipse as EllipsePatch
 
-from radio_emulator.scoring import SIGMAS, Samples  # noqa: E402
-from radio_emulator.simulation import RunResult  # noqa: E402
-from rfloc_agent.alignment import align_least_squares  # noqa: E402
-from rfloc_agent.ellipse import confidence_ellipse, coverage_probability  # noqa: E402
+from radio_emulator.scoring import SIGMAS, Samples
+from radio_emulator.simulation import RunResult
+from rfloc_agent.alignment import align_least_squares
+from rfloc_agent.ellipse import confidence_ellipse, coverage_probability
 
 
 def write_plots(results: list[RunResult], report: dict, directory: str | Path) -> list[Path]:
@@ -44,8 +44,10 @@ def _error_histogram(samples: Samples, title: str, path: Path) -> Path:
     ax1.set_xlabel("position error [m]")
     ax1.set_ylabel("count")
     ax1.set_title(f"Error histogram ({title})")
-    for frame, e, style in (("least-squares frame", err, "-"),
-                            ("paper frame", samples.paper_error_m, "--")):
+    for frame, e, style in (
+        ("least-squares frame", err, "-"),
+        ("paper frame", samples.paper_error_m, "--"),
+    ):
         x = np.sort(e)
         ax2.plot(x, np.arange(1, x.size + 1) / max(x.size, 1), style, label=frame)
     ax2.axhline(0.9, color="grey", lw=0.8, ls=":")
@@ -70,15 +72,23 @@ def _snapshot(result: RunResult, title: str, path: Path) -> Path:
         ax.plot(*est.pos_m[k], "bx", ms=8)
         ax.plot(*np.stack([truth[k], est.pos_m[k]]).T, ":", color="grey", lw=0.8)
         ax.annotate(str(rid), truth[k], textcoords="offset points", xytext=(6, 6))
-        ax.annotate(str(rid), est.pos_m[k], textcoords="offset points", xytext=(-12, -12),
-                    color="blue")
+        ax.annotate(
+            str(rid), est.pos_m[k], textcoords="offset points", xytext=(-12, -12), color="blue"
+        )
         if rid == est.src:
             continue
         for sigma, colour in ((1, "red"), (2, "gold"), (3, "green")):
             e = confidence_ellipse(est.cov_m2[k], sigma)
             ax.add_patch(
-                EllipsePatch(est.pos_m[k], 2 * e.semi_major_m, 2 * e.semi_minor_m,
-                             angle=np.degrees(e.angle_rad), fill=False, color=colour, lw=1.2)
+                EllipsePatch(
+                    est.pos_m[k],
+                    2 * e.semi_major_m,
+                    2 * e.semi_minor_m,
+                    angle=np.degrees(e.angle_rad),
+                    fill=False,
+                    color=colour,
+                    lw=1.2,
+                )
             )
     ax.plot([], [], "ko", mfc="none", label="ground truth")
     ax.plot([], [], "bx", label="estimate")
@@ -101,8 +111,12 @@ def _coverage(report: dict, title: str, path: Path) -> Path:
     fine = np.linspace(0, ks[-1], 200)
     ax.plot(fine, 100 * coverage_probability(fine), "k-", label="ideal 1 - exp(-k^2/2)")
     ax.plot(ks, [100 * report["coverage"][str(k)] for k in ks], "o-", label="least-squares frame")
-    ax.plot(ks, [100 * report["paper_frame"]["coverage"][str(k)] for k in ks], "s--",
-            label="paper frame")
+    ax.plot(
+        ks,
+        [100 * report["paper_frame"]["coverage"][str(k)] for k in ks],
+        "s--",
+        label="paper frame",
+    )
     ax.plot([3, 5], [80, 95], "r*", ms=10, label="paper (Fig. 5)")
     ax.set_xlabel("k (standard deviations)")
     ax.set_ylabel("ground truth inside k-sigma ellipse [%]")

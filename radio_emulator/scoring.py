@@ -49,8 +49,10 @@ class Samples:
     def concatenate(cls, parts: list[Samples]) -> Samples:
         names = list(cls.__dataclass_fields__)
         if not parts:
-            empty = {n: np.zeros(0, dtype=np.int64 if n in ("agent", "target", "slot") else float)
-                     for n in names}
+            empty = {
+                n: np.zeros(0, dtype=np.int64 if n in ("agent", "target", "slot") else float)
+                for n in names
+            }
             return cls(**empty)
         return cls(**{n: np.concatenate([getattr(p, n) for p in parts]) for n in names})
 
@@ -89,8 +91,10 @@ class Scorer:
     )
     count: int = 0
 
-    def add(self, estimate: Estimate, truth_m: NDArray[np.float64], truth_ids: tuple[int, ...]) -> None:
-        """Record ``estimate`` with the world-frame truth of its slot, shape (n, 2), ids ``truth_ids``."""
+    def add(
+        self, estimate: Estimate, truth_m: NDArray[np.float64], truth_ids: tuple[int, ...]
+    ) -> None:
+        """Record ``estimate`` with the world-frame truth (n, 2) [m] of robots ``truth_ids``."""
         index = {rid: k for k, rid in enumerate(truth_ids)}
         rows = [index[rid] for rid in estimate.ids]
         self._groups[(estimate.src, estimate.ids)].append((estimate, truth_m[rows]))
@@ -132,8 +136,13 @@ def error_stats(error_m: NDArray[np.float64]) -> dict[str, float]:
     """Mean, median, 90th percentile, max and RMS of errors [m]."""
     if error_m.size == 0:
         nan = float("nan")
-        return {"mean_error_m": nan, "median_error_m": nan, "p90_error_m": nan,
-                "max_error_m": nan, "rms_error_m": nan}
+        return {
+            "mean_error_m": nan,
+            "median_error_m": nan,
+            "p90_error_m": nan,
+            "max_error_m": nan,
+            "rms_error_m": nan,
+        }
     return {
         "mean_error_m": float(np.mean(error_m)),
         "median_error_m": float(np.median(error_m)),

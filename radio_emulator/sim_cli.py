@@ -49,20 +49,46 @@ def _non_negative_int(text: str) -> int:
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     """Scenario options shared by ``rfloc-sim`` and the emulator."""
     g = parser.add_argument_group("scenario")
-    g.add_argument("--scenario", choices=SCENARIOS, default=None,
-                   help="named scenario (default: paper; 'trajectory' if --trajectory is given)")
-    g.add_argument("--trajectory", type=Path, metavar="CSV",
-                   help="ground-truth CSV with header t,robot,x,y (seconds, metres)")
-    g.add_argument("--runs", type=int, default=None,
-                   help="number of runs (paper: 9 = 3 arenas x 3 seeds; others: 1)")
-    g.add_argument("--duration", type=_positive_float, default=None, metavar="S",
-                   help="simulated seconds per run (paper: 300; others: the whole trajectory)")
+    g.add_argument(
+        "--scenario",
+        choices=SCENARIOS,
+        default=None,
+        help="named scenario (default: paper; 'trajectory' if --trajectory is given)",
+    )
+    g.add_argument(
+        "--trajectory",
+        type=Path,
+        metavar="CSV",
+        help="ground-truth CSV with header t,robot,x,y (seconds, metres)",
+    )
+    g.add_argument(
+        "--runs",
+        type=int,
+        default=None,
+        help="number of runs (paper: 9 = 3 arenas x 3 seeds; others: 1)",
+    )
+    g.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="simulated seconds per run (paper: 300; others: the whole trajectory)",
+    )
     g.add_argument("--seed", type=_non_negative_int, default=0, help="base seed; run r uses seed+r")
     g.add_argument("--robots", type=int, default=5, help="team size of generated trajectories")
-    g.add_argument("--delivery", type=_probability, default=0.94,
-                   help="probability that a frame or ranging exchange gets through")
-    g.add_argument("--warmup", type=float, default=10.0, metavar="S",
-                   help="seconds at the start of each run excluded from the scores")
+    g.add_argument(
+        "--delivery",
+        type=_probability,
+        default=0.94,
+        help="probability that a frame or ranging exchange gets through",
+    )
+    g.add_argument(
+        "--warmup",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds at the start of each run excluded from the scores",
+    )
     g.add_argument("--report-json", type=Path, metavar="PATH", help="write the report here")
     g.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures here")
 
@@ -81,10 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     add_scenario_arguments(parser)
     e = parser.add_argument_group("estimator")
     e.add_argument("--profile", choices=PROFILES, default="paper", help="estimator profile")
-    e.add_argument("--mc-draws", type=int, default=10, metavar="Q",
-                   help="Monte-Carlo MDS runs per estimate (Eq. 16-17)")
-    parser.add_argument("--jobs", type=int, default=1,
-                        help="runs simulated in parallel processes (default 1)")
+    e.add_argument(
+        "--mc-draws",
+        type=int,
+        default=10,
+        metavar="Q",
+        help="Monte-Carlo MDS runs per estimate (Eq. 16-17)",
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=1, help="runs simulated in parallel processes (default 1)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
@@ -95,12 +127,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         agent = AgentConfig(profile=args.profile, mc_draws=args.mc_draws)
         channel = ChannelConfig(delivery=args.delivery)
-        specs = build_runs(scenario, args.runs, args.duration, args.seed, args.trajectory,
-                           robots=args.robots)
+        specs = build_runs(
+            scenario, args.runs, args.duration, args.seed, args.trajectory, robots=args.robots
+        )
     except (TrajectoryError, ArenaError, ValueError) as exc:
         print(f"rfloc-sim: error: {exc}", file=sys.stderr)
         return 2
-    total_slots = sum(int(round(s.duration_s / 0.05)) for s in specs)
+    total_slots = sum(round(s.duration_s / 0.05) for s in specs)
     show = not args.no_progress and sys.stderr.isatty()
     start = time.perf_counter()
     with tqdm(total=total_slots, unit="slot", disable=not show, desc="simulating") as bar:

@@ -141,10 +141,12 @@ def run(
     RunResult
     """
     sim = Simulation(spec.trajectory, agent_config, channel_config, seed=spec.seed)
-    slots = int(round(spec.duration_s / sim.schedule.slot_s))
+    slots = round(spec.duration_s / sim.schedule.slot_s)
     if slots < 1:
         raise ValueError(f"duration {spec.duration_s} s is shorter than one slot")
-    snapshot_slot = slots // 2 if snapshot_s is None else int(round(snapshot_s / sim.schedule.slot_s))
+    snapshot_slot = (
+        slots // 2 if snapshot_s is None else round(snapshot_s / sim.schedule.slot_s)
+    )
     scorer = Scorer()
     kept: list[Estimate] = []
     snapshot = None
@@ -158,7 +160,11 @@ def run(
             scorer.add(est, truth, spec.trajectory.ids)
             if est.src == first_agent and slot >= snapshot_slot and snapshot is None:
                 snapshot = (est, truth[[sim._index[r] for r in est.ids]])
-        if all_links is None and len(estimates) == n and all(len(e.measured) == n for e in estimates):
+        if (
+            all_links is None
+            and len(estimates) == n
+            and all(len(e.measured) == n for e in estimates)
+        ):
             all_links = sim.schedule.slot_time(slot)
         if keep_estimates:
             kept.extend(estimates)

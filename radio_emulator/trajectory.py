@@ -110,7 +110,9 @@ def load_csv(path: str | Path) -> Trajectory:
         except StopIteration:
             raise TrajectoryError(f"{path}:1: empty file, expected header 't,robot,x,y'") from None
         if [h.strip() for h in header] != ["t", "robot", "x", "y"]:
-            raise TrajectoryError(f"{path}:1: header must be 't,robot,x,y', got {','.join(header)!r}")
+            raise TrajectoryError(
+                f"{path}:1: header must be 't,robot,x,y', got {','.join(header)!r}"
+            )
         for row in reader:
             line = reader.line_num
             if not row or all(not c.strip() for c in row):
@@ -135,7 +137,9 @@ def load_csv(path: str | Path) -> Trajectory:
                     f"{path}:{line}: field 'robot': not an integer id: {row[1].strip()!r}"
                 ) from None
             if robot < 0:
-                raise TrajectoryError(f"{path}:{line}: field 'robot': ids must be >= 0, got {robot}")
+                raise TrajectoryError(
+                    f"{path}:{line}: field 'robot': ids must be >= 0, got {robot}"
+                )
             samples = per_robot.setdefault(robot, [])
             if samples and values[0] <= samples[-1][0]:
                 raise TrajectoryError(

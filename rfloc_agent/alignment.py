@@ -121,9 +121,7 @@ def align_paper(
         Mc = np.broadcast_to(Mc, (*batch, n, 2)).copy()
         return Alignment(Mc, np.zeros(batch, dtype=bool), np.zeros(batch))
     theta_L = np.arctan2(L[..., voters, 1], L[..., voters, 0])
-    phi, std_phi = _wrapped_std(
-        theta_L - np.arctan2(Mc[..., voters, 1], Mc[..., voters, 0]), ddof
-    )
+    phi, std_phi = _wrapped_std(theta_L - np.arctan2(Mc[..., voters, 1], Mc[..., voters, 0]), ddof)
     phi_m, std_phi_m = _wrapped_std(
         theta_L - np.arctan2(Mm[..., voters, 1], Mm[..., voters, 0]), ddof
     )

@@ -43,9 +43,7 @@ def perturbed_distances(
     return out
 
 
-def sample_covariance(
-    aligned: NDArray[np.float64], self_index: int
-) -> NDArray[np.float64]:
+def sample_covariance(aligned: NDArray[np.float64], self_index: int) -> NDArray[np.float64]:
     """``Q = cov(M_z)`` over the runs, of the stacked positions of every robot but self.
 
     Parameters

@@ -164,8 +164,12 @@ class LinkFilters:
         """
         c = self.config
         if not self.initialised[link]:
-            self.x[link] = (max(tof_m - c.tof_bias_m, c.min_distance_m), 0.0,
-                            c.prior_rho0_dbm, c.prior_alpha)
+            self.x[link] = (
+                max(tof_m - c.tof_bias_m, c.min_distance_m),
+                0.0,
+                c.prior_rho0_dbm,
+                c.prior_alpha,
+            )
             self.P[link] = np.diag(
                 [c.tof_var_m2, c.prior_rate_var_m2_s2, c.prior_rho0_var_dbm2, c.prior_alpha_var]
             )

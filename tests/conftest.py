@@ -1,0 +1,32 @@
+"""Shared test helpers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+
+settings.register_profile(
+    "rfloc", deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("rfloc")
+
+
+def random_points(rng: np.random.Generator, n: int, spread: float = 10.0) -> np.ndarray:
+    """``n`` planar points with no two closer than 0.5 m (shape (n, 2))."""
+    while True:
+        p = rng.uniform(-spread, spread, size=(n, 2))
+        d = np.hypot(*(p[:, None] - p[None, :]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        if d.min() > 0.5:
+            return p
+
+
+def distance_matrix(p: np.ndarray) -> np.ndarray:
+    """Pairwise Euclidean distances of points (n, 2), shape (n, n)."""
+    return np.hypot(*(p[:, None] - p[None, :]).transpose(2, 0, 1))
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261213)

@@ -1,0 +1,111 @@
+"""The agent core as a sans-I/O state machine, driven by hand."""
+
+import numpy as np
+import pytest
+
+from radio_emulator.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.simulation import Simulation
+from rfloc_agent.config import AgentConfig
+from rfloc_agent.core import AgentCore, Row
+
+
+def test_no_estimate_before_links_are_known():
+    core = AgentCore(1, (1, 2, 3))
+    core.start_slot(0, 0.0)
+    assert core.finish_slot() is None
+
+
+def test_own_row_reports_unknown_links_as_infinite_variance():
+    core = AgentCore(2, (1, 2, 3))
+    core.start_slot(1, 0.05)
+    core.on_range(3, 4.0, -50.0)
+    row = core.own_row()
+    assert row.src == 2 and row.ids == (1, 2, 3)
+    assert row.var_m2[0] == np.inf and row.var_m2[1] == 0.0 and np.isfinite(row.var_m2[2])
+    with pytest.raises(ValueError):
+        row.d_m[0] = 1.0  # rows are immutable
+
+
+def test_three_robots_by_hand_give_an_estimate_in_own_frame():
+    core = AgentCore(1, (1, 2, 3), seed=1)
+    core.start_slot(0, 0.0)
+    saturated = -35.0  # skipped by the EKF, so the ranges are exactly the ToF ones
+    core.on_range(2, 3.0 + core.config.ranging.tof_bias_m, saturated)
+    core.on_range(3, 4.0 + core.config.ranging.tof_bias_m, saturated)
+    core.on_row(
+        Row(src=2, slot=0, ids=(1, 2, 3), d_m=[3.0, 0, 5.0], var_m2=[0.4, 0, 0.4]), saturated
+    )
+    est = core.finish_slot()
+    assert est is not None and est.ids == (1, 2, 3)
+    np.testing.assert_array_equal(est.pos_m[0], [0.0, 0.0])
+    np.testing.assert_array_equal(est.cov_m2[0], np.zeros((2, 2)))
+    d = np.hypot(*est.pos_m.T)
+    np.testing.assert_allclose(d[1:], [3.0, 4.0], atol=1e-6)
+    assert np.hypot(*(est.pos_m[1] - est.pos_m[2])) == pytest.approx(5.0, abs=1e-6)
+    for c in est.cov_m2[1:]:
+        assert np.all(np.linalg.eigvalsh(c) > 0)
+
+
+def test_old_frames_never_replace_newer_rows():
+    core = AgentCore(1, (1, 2, 3))
+    core.start_slot(10, 0.5)
+    core.on_row(Row(2, 9, (1, 2, 3), [1.0, 0, 2.0], [0.1, 0, 0.1]), -50.0)
+    core.on_row(Row(2, 4, (1, 2, 3), [9.0, 0, 9.0], [0.1, 0, 0.1]), -50.0)
+    assert core.D[1, 0] == 1.0 and core.row_slot[1] == 9
+
+
+def test_rows_with_foreign_ids_are_mapped_by_id():
+    core = AgentCore(1, (1, 2, 3))
+    core.start_slot(0, 0.0)
+    core.on_row(Row(3, 0, (99, 2, 1, 3), [7.0, 2.0, 1.5, 0.0], [0.1, 0.2, 0.3, 0.0]), -50.0)
+    np.testing.assert_array_equal(core.D[2], [1.5, 2.0, 0.0])
+    np.testing.assert_array_equal(core.V[2], [0.3, 0.2, 0.0])
+
+
+def test_slot_protocol_errors():
+    core = AgentCore(1, (1, 2, 3))
+    with pytest.raises(RuntimeError, match="start_slot"):
+        core.own_row()
+    core.start_slot(5, 0.25)
+    with pytest.raises(ValueError, match="increase"):
+        core.start_slot(5, 0.25)
+    core.finish_slot()
+    with pytest.raises(RuntimeError, match="already finished"):
+        core.finish_slot()
+    with pytest.raises(ValueError, match="not a team mate"):
+        core.on_range(7, 1.0, -50.0)
+    with pytest.raises(ValueError, match="not in the team"):
+        AgentCore(9, (1, 2, 3))
+
+
+def test_unknown_profile_is_rejected():
+    with pytest.raises(ValueError, match="unknown profile"):
+        AgentConfig(profile="magic")
+
+
+def _run(seed, slots=300):
+    tr = generate_trajectory(cyberrescue_arena("2"), 5, slots * 0.05, seed=seed)
+    sim = Simulation(tr, seed=seed)
+    return [sim.step(k)[0] for k in range(slots)]
+
+
+def test_simulation_is_deterministic_and_seed_dependent():
+    a, b, c = _run(4), _run(4), _run(5)
+    flat = [(e.src, e.slot) for slot in a for e in slot]
+    assert flat == [(e.src, e.slot) for slot in b for e in slot]
+    for ea, eb in zip((e for s in a for e in s), (e for s in b for e in s), strict=True):
+        np.testing.assert_array_equal(ea.pos_m, eb.pos_m)
+        np.testing.assert_array_equal(ea.cov_m2, eb.cov_m2)
+    last_a, last_c = a[-1][0], c[-1][0]
+    assert not np.array_equal(last_a.pos_m, last_c.pos_m)
+
+
+def test_every_agent_estimates_every_slot_once_links_are_known():
+    slots = _run(6, slots=200)
+    for k, estimates in enumerate(slots[40:], start=40):
+        assert sorted(e.src for e in estimates) == [1, 2, 3, 4, 5], k
+        for e in estimates:
+            assert e.ids == (1, 2, 3, 4, 5)
+            assert np.all(np.isfinite(e.pos_m)) and np.all(np.isfinite(e.cov_m2))
+            i = e.ids.index(e.src)
+            np.testing.assert_array_equal(e.pos_m[i], [0.0, 0.0])

@@ -1,0 +1,167 @@
+import math
+
+import numpy as np
+import pytest
+
+from radio_emulator.channel import Channel, ChannelConfig
+from rfloc_agent.config import RangingConfig
+from rfloc_agent.ranging import LinkFilters, process_noise, scalar_update
+
+TIGHT = 1e-12
+
+
+def test_process_noise_known_answer():
+    cfg = RangingConfig(accel_noise_m2_s3=2.0, rho0_walk_dbm2_s=0.5, alpha_walk_1_s=0.1)
+    Q = process_noise(0.5, cfg)
+    expected = np.zeros((4, 4))
+    expected[0, 0] = 2.0 * 0.125 / 3
+    expected[0, 1] = expected[1, 0] = 2.0 * 0.25 / 2
+    expected[1, 1] = 1.0
+    expected[2, 2] = 0.25
+    expected[3, 3] = 0.05
+    np.testing.assert_allclose(Q, expected, atol=TIGHT)
+
+
+def test_first_tof_initialises_with_bias_removed_and_priors():
+    cfg = RangingConfig()
+    f = LinkFilters(2, cfg)
+    assert f.update_tof(1, 5.0)
+    d, var = f.distances()
+    assert d[1] == pytest.approx(5.0 - cfg.tof_bias_m, abs=TIGHT)
+    assert var[1] == pytest.approx(cfg.tof_var_m2)
+    assert var[0] == math.inf and d[0] == 0.0
+    np.testing.assert_allclose(f.x[1, 2:], [cfg.prior_rho0_dbm, cfg.prior_alpha])
+
+
+def test_rssi_before_initialisation_and_saturated_readings_are_skipped():
+    f = LinkFilters(1, RangingConfig())
+    assert not f.update_rssi(0, -60.0)
+    f.update_tof(0, 3.0)
+    assert not f.update_rssi(0, -35.0)
+    assert not f.update_rssi(0, -97.0)
+    assert f.update_rssi(0, -50.0)
+
+
+def test_tof_update_is_the_scalar_kalman_formula():
+    cfg = RangingConfig()
+    f = LinkFilters(1, cfg)
+    f.update_tof(0, 4.0)
+    x0, P0 = f.x[0].copy(), f.P[0].copy()
+    z = 4.5
+    f.update_tof(0, z)
+    H = np.array([1.0, 0, 0, 0])
+    S = P0[0, 0] + cfg.tof_var_m2
+    K = P0 @ H / S
+    x1 = x0 + K * (z - x0[0] - cfg.tof_bias_m)
+    P1 = P0 - np.outer(K, H @ P0)
+    np.testing.assert_allclose(f.x[0], x1, atol=TIGHT)
+    np.testing.assert_allclose(f.P[0], P1, atol=TIGHT)
+
+
+def test_rssi_jacobian_matches_finite_differences():
+    cfg = RangingConfig()
+    f = LinkFilters(1, cfg)
+    f.update_tof(0, 6.0)
+    f.x[0] = [6.0, 0.1, -42.0, 1.7]
+    x = f.x[0].copy()
+
+    def h(s):
+        return s[2] - 10 * s[3] * math.log10(s[0])
+
+    eps = 1e-6
+    numeric = np.array([(h(x + eps * e) - h(x - eps * e)) / (2 * eps) for e in np.eye(4)])
+    P0 = f.P[0].copy()
+    f.update_rssi(0, -55.0)
+    # recover H from the gain: K S = P H'
+    S_plus = numeric @ P0 @ numeric + cfg.rssi_total_var_dbm2
+    K = P0 @ numeric / S_plus
+    np.testing.assert_allclose(f.x[0], x + K * (-55.0 - h(x)), rtol=1e-7)
+
+
+def test_joseph_update_keeps_covariance_symmetric_positive_definite(rng):
+    x = np.zeros(4)
+    A = rng.normal(size=(4, 4))
+    P = A @ A.T + 0.1 * np.eye(4)
+    for _ in range(200):
+        H = rng.normal(size=4)
+        scalar_update(x, P, float(rng.normal()), H, 1e-6)
+        assert np.allclose(P, P.T, atol=1e-12)
+        assert np.linalg.eigvalsh(P).min() > -1e-12
+
+
+def test_gate_rejects_outliers():
+    cfg = RangingConfig(gate_chi2=9.0)
+    f = LinkFilters(1, cfg)
+    f.update_tof(0, 5.0)
+    before = f.x[0].copy()
+    assert not f.update_tof(0, 50.0)
+    np.testing.assert_array_equal(f.x[0], before)
+    assert f.rejected == 1
+    assert f.update_tof(0, 5.5)
+
+
+def test_distance_is_clamped():
+    cfg = RangingConfig()
+    f = LinkFilters(1, cfg)
+    f.update_tof(0, -3.0)
+    assert f.distances()[0][0] == cfg.min_distance_m
+
+
+def test_predict_backwards_is_an_error():
+    f = LinkFilters(1, RangingConfig())
+    f.predict(1.0)
+    with pytest.raises(ValueError, match="backwards"):
+        f.predict(0.5)
+
+
+def test_constant_velocity_prediction():
+    f = LinkFilters(1, RangingConfig())
+    f.predict(0.0)
+    f.update_tof(0, 5.0)
+    f.x[0, 1] = 0.5
+    f.predict(2.0)
+    assert f.x[0, 0] == pytest.approx(5.0 - RangingConfig().tof_bias_m + 1.0)
+
+
+# --- a single simulated link --------------------------------------------------------------
+LEARN_SLOTS = 60 * 20 * 10  # 10 minutes of 50 ms slots
+CONVERGED_S = 120.0
+COVERAGE_2SIGMA_MIN = 0.90
+
+
+def _simulate_link(seed: int):
+    """One link with the paper's channel: RSSI every 0.25 s, ToF every 1 s, distance oscillating
+    between 2 and 22 m (so that the path-loss parameters are observable)."""
+    channel = Channel(ChannelConfig(), seed=seed)
+    f = LinkFilters(1, RangingConfig())
+    inside, n, est = 0, 0, []
+    for k in range(LEARN_SLOTS):
+        t = 0.05 * k
+        d = 12.0 + 10.0 * math.sin(2 * math.pi * t / 60.0)
+        f.predict(t)
+        if k % 20 == 0:
+            r = channel.ranging(k, 1, 2, d)
+            if r is not None:
+                f.update_tof(0, r[0])
+                f.update_rssi(0, r[1])
+        elif k % 5 == 0:
+            rssi = channel.broadcast(k, 2, 1, d)
+            if rssi is not None:
+                f.update_rssi(0, rssi)
+        if t >= CONVERGED_S and f.initialised[0]:
+            dist, var = f.distances()
+            n += 1
+            inside += abs(dist[0] - d) <= 2 * math.sqrt(var[0])
+        est.append(f.x[0].copy())
+    return f, inside / n
+
+
+def test_single_link_learns_path_loss_and_is_calibrated():
+    f, coverage = _simulate_link(seed=11)
+    rho0, alpha = f.x[0, 2], f.x[0, 3]
+    sd_rho0, sd_alpha = np.sqrt(f.P[0, 2, 2]), np.sqrt(f.P[0, 3, 3])
+    # learned from priors -45 dBm and 2.0 to the channel's -39.70 dBm and 1.156
+    assert abs(rho0 - ChannelConfig().rho0_dbm) < max(3 * sd_rho0, 1.5)
+    assert abs(alpha - ChannelConfig().alpha) < max(3 * sd_alpha, 0.25)
+    assert abs(alpha - ChannelConfig().alpha) < abs(2.0 - ChannelConfig().alpha) / 2
+    assert coverage >= COVERAGE_2SIGMA_MIN

@@ -1,0 +1,73 @@
+import math
+
+import numpy as np
+import pytest
+
+from radio_emulator.scoring import Scorer, coverage, ideal_coverage, mahalanobis2, summarise
+from rfloc_agent.alignment import rotation_matrix
+from rfloc_agent.core import Estimate
+
+IDS = (1, 2, 3, 4)
+
+
+def estimate(pos, cov, slot=0, src=1):
+    return Estimate(
+        src=src, slot=slot, t=slot * 0.05, ids=IDS, pos_m=pos, cov_m2=cov, profile="paper"
+    )
+
+
+def test_mahalanobis_known_answer():
+    cov = np.array([[4.0, 0.0], [0.0, 1.0]])
+    assert mahalanobis2(np.array([2.0, 1.0]), cov) == pytest.approx(2.0)
+    C = np.array([[2.0, 0.5], [0.5, 1.0]])
+    e = np.array([0.3, -0.7])
+    assert mahalanobis2(e, C) == pytest.approx(e @ np.linalg.inv(C) @ e, rel=1e-9)
+
+
+def test_perfect_estimate_in_any_frame_scores_zero_error():
+    truth = np.array([[10.0, 10.0], [13.0, 10.0], [10.0, 14.0], [15.0, 16.0]])
+    est = (truth - truth[0]) @ rotation_matrix(1.1) * [-1.0, 1.0]  # rotated and mirrored
+    s = Scorer()
+    s.add(estimate(est, np.tile(np.eye(2), (4, 1, 1))), truth, IDS)
+    out = s.samples()
+    assert len(out) == 3
+    np.testing.assert_allclose(out.error_m, 0.0, atol=1e-9)
+    np.testing.assert_allclose(out.paper_error_m, 0.0, atol=1e-9)
+    np.testing.assert_array_equal(out.target, [2, 3, 4])
+
+
+def test_calibrated_gaussian_estimates_reach_ideal_coverage():
+    rng = np.random.default_rng(5)
+    truth = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 6.0], [7.0, 8.0]])
+    C = np.array([[0.04, 0.01], [0.01, 0.02]])
+    s = Scorer()
+    for k in range(3000):
+        pos = truth + np.r_[[[0, 0]], rng.multivariate_normal([0, 0], C, size=3)]
+        s.add(estimate(pos, np.tile(C, (4, 1, 1)), slot=k), truth, IDS)
+    out = summarise(s.samples(), warmup_s=0.0)
+    for k in ("1", "2", "3"):
+        # the least-squares frame absorbs a little of the noise (it fits a rotation), so the
+        # coverage is at or slightly above the ideal
+        assert out["coverage"][k] == pytest.approx(ideal_coverage()[k], abs=0.06)
+    assert 1.0 < out["nees_mean"] < 2.2
+
+
+def test_warmup_is_excluded():
+    truth = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 6.0], [7.0, 8.0]])
+    s = Scorer()
+    for k in range(400):
+        err = 3.0 if k < 200 else 0.0
+        pos = truth + np.r_[[[0, 0]], [[err, 0]] * 3]
+        s.add(estimate(pos, np.tile(np.eye(2), (4, 1, 1)), slot=k), truth, IDS)
+    out = summarise(s.samples(), warmup_s=10.0)
+    assert out["samples"] == 3 * 200
+    assert out["mean_error_m"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_coverage_counts():
+    d2 = np.array([0.5, 1.0, 3.9, 8.9, 99.0, math.inf])
+    c = coverage(d2)
+    assert c["1"] == pytest.approx(2 / 6)
+    assert c["2"] == pytest.approx(3 / 6)
+    assert c["3"] == pytest.approx(4 / 6)
+    assert c["10"] == pytest.approx(5 / 6)

@@ -1,0 +1,130 @@
+"""rfloc-sim end to end: report JSON fields, plots, reproducibility and bad input."""
+
+import json
+
+import pytest
+
+from radio_emulator.sim_cli import main
+
+REQUIRED = (
+    "scenario",
+    "profile",
+    "runs",
+    "robots",
+    "simulated_s",
+    "wall_s",
+    "speed_x",
+    "mean_error_m",
+    "median_error_m",
+    "p90_error_m",
+    "max_error_m",
+    "coverage",
+    "nees_mean",
+    "paper_frame",
+)
+
+
+def test_report_and_plots(tmp_path, capsys):
+    report_path = tmp_path / "r.json"
+    plots = tmp_path / "plots"
+    code = main(
+        [
+            "--scenario",
+            "paper",
+            "--runs",
+            "2",
+            "--duration",
+            "20",
+            "--warmup",
+            "5",
+            "--report-json",
+            str(report_path),
+            "--plots",
+            str(plots),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "coverage 3 sigma" in out and "mean error [m]" in out
+    report = json.loads(report_path.read_text())
+    for key in REQUIRED:
+        assert key in report, key
+    assert report["runs"] == 2 and report["robots"] == 5
+    assert report["simulated_s"] == pytest.approx(40.0)
+    assert sorted(report["coverage"], key=int) == [str(k) for k in range(1, 11)]
+    assert all(0.0 <= v <= 1.0 for v in report["coverage"].values())
+    for key in ("mean_error_m", "p90_error_m", "coverage", "nees_mean"):
+        assert key in report["paper_frame"]
+    assert report["samples"] == 2 * (20 - 5) * 20 * 5 * 4
+    assert len(report["per_run"]) == 2
+    assert 0.0 < report["mean_error_m"] < 5.0
+    for name in ("fig3_error_histogram", "fig4_snapshot", "fig5_coverage", "error_over_time"):
+        png = plots / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_seed_same_report(tmp_path):
+    reports = []
+    for k in range(2):
+        p = tmp_path / f"{k}.json"
+        assert (
+            main(
+                [
+                    "--runs",
+                    "1",
+                    "--duration",
+                    "15",
+                    "--seed",
+                    "3",
+                    "--report-json",
+                    str(p),
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
+        reports.append(json.loads(p.read_text()))
+    for key in ("mean_error_m", "p90_error_m", "coverage", "nees_mean", "paper_frame"):
+        assert reports[0][key] == reports[1][key]
+
+
+def test_parallel_jobs_give_the_same_scores(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    args = ["--runs", "2", "--duration", "10", "--warmup", "2", "--no-progress"]
+    assert main([*args, "--report-json", str(a)]) == 0
+    assert main([*args, "--jobs", "2", "--report-json", str(b)]) == 0
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["mean_error_m"] == rb["mean_error_m"] and ra["coverage"] == rb["coverage"]
+
+
+def test_trajectory_file(tmp_path):
+    csv = tmp_path / "team.csv"
+    lines = ["t,robot,x,y"]
+    for k in range(201):
+        t = k * 0.05
+        for rid, (x, y) in enumerate([(0, 0), (4, 0), (0, 3), (5, 5)], start=1):
+            lines.append(f"{t:.2f},{rid},{x + 0.05 * t},{y}")
+    csv.write_text("\n".join(lines) + "\n")
+    p = tmp_path / "r.json"
+    assert (
+        main(["--trajectory", str(csv), "--warmup", "2", "--report-json", str(p), "--no-progress"])
+        == 0
+    )
+    report = json.loads(p.read_text())
+    assert report["scenario"] == "trajectory" and report["robots"] == 4
+    assert report["simulated_s"] == pytest.approx(10.0)
+
+
+def test_bad_trajectory_is_a_clear_error(tmp_path, capsys):
+    csv = tmp_path / "bad.csv"
+    csv.write_text("t,robot,x,y\n0,1,0,0\n0,2,oops,0\n")
+    assert main(["--trajectory", str(csv), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.csv:3: field 'x': not a number: 'oops'" in err
+
+
+def test_bad_arguments_exit_with_usage_error():
+    with pytest.raises(SystemExit) as exc:
+        main(["--delivery", "1.5"])
+    assert exc.value.code == 2
