@@ -144,9 +144,7 @@ def run(
     slots = round(spec.duration_s / sim.schedule.slot_s)
     if slots < 1:
         raise ValueError(f"duration {spec.duration_s} s is shorter than one slot")
-    snapshot_slot = (
-        slots // 2 if snapshot_s is None else round(snapshot_s / sim.schedule.slot_s)
-    )
+    snapshot_slot = slots // 2 if snapshot_s is None else round(snapshot_s / sim.schedule.slot_s)
     scorer = Scorer()
     kept: list[Estimate] = []
     snapshot = None

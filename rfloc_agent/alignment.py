@@ -7,10 +7,13 @@ configurations ``(..., n, 2)`` and work on every member independently.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from rfloc_agent._jit import njit
 
 TWO_PI = 2.0 * np.pi
 
@@ -49,21 +52,109 @@ class Alignment:
     angle_rad: NDArray[np.float64]
 
 
-def _wrapped_std(phi: NDArray[np.float64], ddof: int) -> tuple[NDArray, NDArray]:
-    """Angles wrapped to ``[-pi, pi)`` or ``[0, 2 pi)``, whichever has the smaller std (Eq. 9 note).
-
-    Returns the chosen angles ``(..., m)`` and their standard deviation ``(...,)``.
-    """
-    a = np.mod(phi + np.pi, TWO_PI) - np.pi
-    b = np.mod(phi, TWO_PI)
-    m = phi.shape[-1]
+@njit
+def _spread(phi: NDArray[np.float64], m: int, ddof: int, wrapped: NDArray[np.float64]) -> float:
+    """Wrap ``phi[:m]`` into ``wrapped`` as ``[-pi, pi)`` or ``[0, 2 pi)``, whichever has the
+    smaller standard deviation (the note under Eq. 9), and return that standard deviation."""
     if m - ddof < 1:
-        zeros = np.zeros(phi.shape[:-1])
-        return a, zeros
-    std_a = a.std(axis=-1, ddof=ddof)
-    std_b = b.std(axis=-1, ddof=ddof)
+        for e in range(m):
+            wrapped[e] = (phi[e] + math.pi) % TWO_PI - math.pi
+        return 0.0
+    mean_a = 0.0
+    mean_b = 0.0
+    for e in range(m):
+        a = (phi[e] + math.pi) % TWO_PI - math.pi
+        mean_a += a
+        mean_b += phi[e] % TWO_PI
+    mean_a /= m
+    mean_b /= m
+    var_a = 0.0
+    var_b = 0.0
+    for e in range(m):
+        da = (phi[e] + math.pi) % TWO_PI - math.pi - mean_a
+        db = phi[e] % TWO_PI - mean_b
+        var_a += da * da
+        var_b += db * db
+    std_a = math.sqrt(var_a / (m - ddof))
+    std_b = math.sqrt(var_b / (m - ddof))
     use_b = std_b < std_a
-    return np.where(use_b[..., None], b, a), np.where(use_b, std_b, std_a)
+    for e in range(m):
+        wrapped[e] = phi[e] % TWO_PI if use_b else (phi[e] + math.pi) % TWO_PI - math.pi
+    return std_b if use_b else std_a
+
+
+@njit
+def _align_paper_batch(
+    M: NDArray[np.float64],
+    L: NDArray[np.float64],
+    self_index: int,
+    voters: NDArray[np.bool_],
+    ddof: int,
+    out: NDArray[np.float64],
+    mirrored: NDArray[np.bool_],
+    angle: NDArray[np.float64],
+) -> None:
+    """Eq. 6-9 for each configuration ``M[k]`` (n, 2) against ``L[k]``; writes the outputs."""
+    b = M.shape[0]
+    n = M.shape[1]
+    m = 0
+    for i in range(n):
+        if voters[i]:
+            m += 1
+    phi = np.empty(m)
+    phi_m = np.empty(m)
+    w = np.empty(m)
+    w_m = np.empty(m)
+    for k in range(b):
+        sx = M[k, self_index, 0]
+        sy = M[k, self_index, 1]
+        e = 0
+        for i in range(n):
+            if voters[i]:
+                x = M[k, i, 0] - sx
+                y = M[k, i, 1] - sy
+                theta_l = math.atan2(L[k, i, 1], L[k, i, 0])
+                phi[e] = theta_l - math.atan2(y, x)
+                phi_m[e] = theta_l - math.atan2(y, -x)  # Eq. 6: mirror image along y
+                e += 1
+        std = _spread(phi, m, ddof, w)
+        std_m = _spread(phi_m, m, ddof, w_m)
+        keep_direct = std < std_m  # Eq. 7
+        mean = 0.0
+        mean_m = 0.0
+        for e in range(m):
+            mean += w[e]
+            mean_m += w_m[e]
+        if m > 0:
+            mean /= m
+            mean_m /= m
+        # Residual rejection at one standard deviation in either hypothesis; Eq. 8 is the mean.
+        total = 0.0
+        kept = 0
+        for e in range(m):
+            if abs(w[e] - mean) > std or abs(w_m[e] - mean_m) > std_m:
+                continue
+            total += w[e] if keep_direct else w_m[e]
+            kept += 1
+        if kept == 0:
+            total = 0.0
+            for e in range(m):
+                total += w[e] if keep_direct else w_m[e]
+            kept = max(m, 1)
+        alpha = total / kept if m > 0 else 0.0
+        if m == 0:
+            keep_direct = True
+        c = math.cos(alpha)
+        s = math.sin(alpha)
+        flip = 1.0 if keep_direct else -1.0
+        for i in range(n):
+            x = flip * (M[k, i, 0] - sx)
+            y = M[k, i, 1] - sy
+            # Eq. 9: F = T [[cos a, sin a], [-sin a, cos a]]
+            out[k, i, 0] = x * c - y * s
+            out[k, i, 1] = x * s + y * c
+        mirrored[k] = not keep_direct
+        angle[k] = alpha
 
 
 def align_paper(
@@ -110,36 +201,22 @@ def align_paper(
     M = np.asarray(M, dtype=float)
     L = np.asarray(reference, dtype=float)
     n = M.shape[-2]
-    if L.shape[-2:] != (n, 2):
-        raise ValueError(f"reference must have shape (..., {n}, 2), got {L.shape}")
+    if M.shape[-1] != 2 or L.shape[-2:] != (n, 2):
+        raise ValueError(
+            f"M and reference must have shapes (..., {n}, 2), got {M.shape}, {L.shape}"
+        )
+    if not 0 <= self_index < n:
+        raise ValueError(f"self_index {self_index} out of range for {n} robots")
     voters = np.ones(n, dtype=bool) if use is None else np.asarray(use, dtype=bool).copy()
     voters[self_index] = False
-    Mc = M - M[..., self_index : self_index + 1, :]
-    Mm = Mc * MIRROR_Y
     batch = np.broadcast_shapes(M.shape[:-2], L.shape[:-2])
-    if not voters.any():
-        Mc = np.broadcast_to(Mc, (*batch, n, 2)).copy()
-        return Alignment(Mc, np.zeros(batch, dtype=bool), np.zeros(batch))
-    theta_L = np.arctan2(L[..., voters, 1], L[..., voters, 0])
-    phi, std_phi = _wrapped_std(theta_L - np.arctan2(Mc[..., voters, 1], Mc[..., voters, 0]), ddof)
-    phi_m, std_phi_m = _wrapped_std(
-        theta_L - np.arctan2(Mm[..., voters, 1], Mm[..., voters, 0]), ddof
-    )
-    # Eq. 7: the hypothesis whose robots need the most similar rotation.
-    keep_direct = std_phi < std_phi_m
-    # Residual rejection at one standard deviation, in either hypothesis.
-    outlier = (np.abs(phi - phi.mean(axis=-1, keepdims=True)) > std_phi[..., None]) | (
-        np.abs(phi_m - phi_m.mean(axis=-1, keepdims=True)) > std_phi_m[..., None]
-    )
-    chosen = np.where(keep_direct[..., None], phi, phi_m)
-    kept = ~outlier
-    none_kept = ~kept.any(axis=-1, keepdims=True)
-    kept = kept | none_kept
-    # Eq. 8: argmin_a sum (phi - a)^2 over the kept robots is their mean.
-    alpha = (chosen * kept).sum(axis=-1) / kept.sum(axis=-1)
-    T = np.where(keep_direct[..., None, None], Mc, Mm)
-    F = T @ rotation_matrix(alpha)
-    return Alignment(F, ~keep_direct, alpha)
+    Mb = np.ascontiguousarray(np.broadcast_to(M, (*batch, n, 2)).reshape(-1, n, 2))
+    Lb = np.ascontiguousarray(np.broadcast_to(L, (*batch, n, 2)).reshape(-1, n, 2))
+    out = np.empty_like(Mb)
+    mirrored = np.empty(Mb.shape[0], dtype=bool)
+    angle = np.empty(Mb.shape[0])
+    _align_paper_batch(Mb, Lb, self_index, voters, ddof, out, mirrored, angle)
+    return Alignment(out.reshape(*batch, n, 2), mirrored.reshape(batch), angle.reshape(batch))
 
 
 def align_least_squares(

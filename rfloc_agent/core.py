@@ -27,14 +27,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rfloc_agent import keyed_random
-from rfloc_agent.alignment import align_paper
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.covariance import perturbed_distances, sample_covariance
-from rfloc_agent.mds import classical_mds
+from rfloc_agent.measurement import paper_measurement
 from rfloc_agent.ranging import LinkFilters
 from rfloc_agent.rows import select_connected, symmetrise
 from rfloc_agent.tdma import Schedule
-from rfloc_agent.tracker import PositionTracker, paper_process_variance
+from rfloc_agent.tracker import PositionTracker, _process_variance
 
 
 def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -157,6 +155,8 @@ class AgentCore:
         np.fill_diagonal(self.V, 0.0)
         self.row_slot = np.full(self.n, -1, dtype=np.int64)
         self.tracker = PositionTracker(self.n, self.self_index)
+        self._process_var = np.zeros((self.n, 2))
+        self._id_cache: dict[bytes, tuple[NDArray[np.intp], tuple[int, ...]]] = {}
         self.slot: int | None = None
         self.t = 0.0
         self._finished = True
@@ -198,14 +198,17 @@ class AgentCore:
             return
         if row.slot <= self.row_slot[i]:
             return  # an old or repeated frame never replaces a newer one
-        d = np.zeros(self.n)
-        var = np.full(self.n, np.inf)
-        for rid, dist, v in zip(row.ids, row.d_m, row.var_m2, strict=True):
-            j = self.index.get(rid)
-            if j is not None:
-                d[j], var[j] = dist, v
-        d[i], var[i] = 0.0, 0.0
-        self.D[i], self.V[i] = d, var
+        if row.ids == self.team:
+            self.D[i] = row.d_m
+            self.V[i] = row.var_m2
+        else:
+            self.D[i] = 0.0
+            self.V[i] = np.inf
+            for rid, dist, v in zip(row.ids, row.d_m, row.var_m2, strict=True):
+                j = self.index.get(rid)
+                if j is not None:
+                    self.D[i, j], self.V[i, j] = dist, v
+        self.D[i, i] = self.V[i, i] = 0.0
         self.row_slot[i] = row.slot
         self.links.update_rssi(self._link_of[row.src], float(rssi_dbm))
 
@@ -233,21 +236,22 @@ class AgentCore:
         G, W = symmetrise(self.D, self.V)
         selected = select_connected(W, self.self_index)
         tracker = self.tracker
-        tracker.predict(paper_process_variance(tracker.positions, tracker.known, W, self.n))
-        if selected.sum() >= self.config.min_robots:
+        _process_variance(tracker.positions, tracker.known, W, self.n, self._process_var)
+        tracker.predict(self._process_var)
+        if np.count_nonzero(selected) >= self.config.min_robots:
             measured, Q = self._measure(G, W, selected, slot)
             tracker.update(measured, Q, selected)
-            measured_ids = tuple(self.team[k] for k in np.flatnonzero(selected))
+            measured_ids = self._ids_of(selected)[1]
         elif not tracker.initialised:
             return None
         else:
             measured_ids = ()
-        known = np.flatnonzero(tracker.known)
+        known, ids = self._ids_of(tracker.known)
         return Estimate(
             src=self.robot_id,
             slot=slot,
             t=self.t,
-            ids=tuple(self.team[k] for k in known),
+            ids=ids,
             pos_m=tracker.positions[known],
             cov_m2=tracker.covariances()[known],
             profile=self.config.profile,
@@ -255,19 +259,27 @@ class AgentCore:
         )
 
     # ------------------------------------------------------------------------------- internals
+    def _ids_of(self, mask: NDArray[np.bool_]) -> tuple[NDArray[np.intp], tuple[int, ...]]:
+        """Indices and ids of the robots in ``mask`` (cached: masks repeat slot after slot)."""
+        key = mask.tobytes()
+        found = self._id_cache.get(key)
+        if found is None:
+            idx = np.flatnonzero(mask)
+            found = (idx, tuple(self.team[k] for k in idx))
+            self._id_cache[key] = found
+        return found
+
     def _current_slot(self) -> int:
         if self.slot is None:
             raise RuntimeError("no slot started yet: call start_slot first")
         return self.slot
 
     def _refresh_own_row(self) -> None:
-        d, var = self.links.distances()
         i = self.self_index
-        mates = [self.index[rid] for rid in self._mates]
-        self.D[i, mates] = d
-        self.V[i, mates] = var
-        self.D[i, i] = 0.0
-        self.V[i, i] = 0.0
+        d, var = self.links.distances()
+        # Link k is team mate k, i.e. the team without self: row entries before and after i.
+        self.D[i, :i], self.D[i, i + 1 :] = d[:i], d[i:]
+        self.V[i, :i], self.V[i, i + 1 :] = var[:i], var[i:]
         self.row_slot[i] = self._current_slot()
 
     def _measure(
@@ -278,26 +290,22 @@ class AgentCore:
         slot: int,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Aligned MDS positions of the selected robots and their Monte-Carlo covariance."""
-        idx = np.flatnonzero(selected)
+        idx = self._ids_of(selected)[0]
         m = idx.size
         self_sub = int(np.searchsorted(idx, self.self_index))
-        Gs, Ws = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
+        if m == self.n:
+            Gs, Ws = G, W
+        else:
+            Gs, Ws = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
         q = self.config.mc_draws
         a = keyed_random.normals(
             (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
             q * m * (m - 1) // 2,
         ).reshape(q, -1)
-        # One batched eigendecomposition for the measurement and its q Monte-Carlo runs.
-        batch = np.concatenate([Gs[None], perturbed_distances(Gs, Ws, a)])
-        M = classical_mds(batch)
         tracker = self.tracker
-        reference = tracker.positions[idx]
-        use = tracker.known[idx]
-        # Eq. 6-9 against the tracker's previous state.
-        measured = align_paper(M[0], reference, self_sub, use=use).positions
-        # Each run aligned to the slot's measurement, as the paper does, then Q = cov (Eq. 17).
-        runs = align_paper(M[1:], measured, self_sub).positions
-        Q = sample_covariance(runs, self_sub)
+        voters = tracker.known[idx]
+        voters[self_sub] = False
+        measured, Q = paper_measurement(Gs, Ws, a, tracker.positions[idx], voters, self_sub)
         full = np.zeros((self.n, 2))
         full[idx] = measured
         return full, Q

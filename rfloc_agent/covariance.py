@@ -2,8 +2,28 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
+
+from rfloc_agent._jit import njit
+
+
+@njit
+def _perturb(G, W, a, out):
+    q = a.shape[0]
+    n = G.shape[0]
+    for z in range(q):
+        e = 0
+        for i in range(n):
+            out[z, i, i] = 0.0
+            for j in range(i + 1, n):
+                v = G[i, j] + a[z, e] * math.sqrt(W[i, j])
+                v = v if v > 0.0 else 0.0
+                out[z, i, j] = v
+                out[z, j, i] = v
+                e += 1
 
 
 def perturbed_distances(
@@ -31,16 +51,38 @@ def perturbed_distances(
     ndarray of shape (q, n, n)
         Perturbed symmetric distance matrices [m], zero diagonal, entries >= 0.
     """
+    G = np.ascontiguousarray(G, dtype=float)
+    W = np.ascontiguousarray(W, dtype=float)
+    a = np.ascontiguousarray(a, dtype=float)
     n = G.shape[0]
-    iu, ju = np.triu_indices(n, 1)
-    q = a.shape[0]
-    if a.shape[1] != iu.size:
-        raise ValueError(f"a must have shape (q, {iu.size}), got {a.shape}")
-    upper = np.maximum(G[iu, ju] + a * np.sqrt(W[iu, ju]), 0.0)
-    out = np.zeros((q, n, n))
-    out[:, iu, ju] = upper
-    out[:, ju, iu] = upper
+    pairs = n * (n - 1) // 2
+    if a.ndim != 2 or a.shape[1] != pairs:
+        raise ValueError(f"a must have shape (q, {pairs}), got {a.shape}")
+    out = np.empty((a.shape[0], n, n))
+    _perturb(G, W, a, out)
     return out
+
+
+@njit
+def _sample_covariance(aligned, self_index):
+    q = aligned.shape[0]
+    n = aligned.shape[1]
+    d = 2 * (n - 1)
+    X = np.empty((q, d))
+    for z in range(q):
+        e = 0
+        for i in range(n):
+            if i == self_index:
+                continue
+            X[z, e] = aligned[z, i, 0]
+            X[z, e + 1] = aligned[z, i, 1]
+            e += 2
+    mean = np.zeros(d)
+    for z in range(q):
+        mean += X[z]
+    mean /= q
+    Xc = X - mean
+    return Xc.T @ Xc / (q - 1)
 
 
 def sample_covariance(aligned: NDArray[np.float64], self_index: int) -> NDArray[np.float64]:
@@ -58,7 +100,7 @@ def sample_covariance(aligned: NDArray[np.float64], self_index: int) -> NDArray[
     ndarray of shape (2 (n - 1), 2 (n - 1))
         Sample covariance (``ddof = 1``) [m^2].
     """
-    others = np.delete(aligned, self_index, axis=1)
-    X = others.reshape(aligned.shape[0], -1)
-    Xc = X - X.mean(axis=0)
-    return Xc.T @ Xc / (X.shape[0] - 1)
+    aligned = np.ascontiguousarray(aligned, dtype=float)
+    if aligned.ndim != 3 or aligned.shape[0] < 2 or aligned.shape[2] != 2:
+        raise ValueError(f"aligned must have shape (q >= 2, n, 2), got {aligned.shape}")
+    return _sample_covariance(aligned, int(self_index))

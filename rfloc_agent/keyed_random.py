@@ -9,9 +9,7 @@ The generator is SplitMix64 (Steele, Lea and Flood, "Fast splittable pseudorando
 generators", OOPSLA 2014) used in counter mode: the key is folded into a 64-bit stream id ``h``
 and the ``i``-th value of the stream is ``mix64(h + (i + 1) * GOLDEN)``. A scalar path in pure
 Python (fast for the handful of draws the radio makes per slot) and a vectorised numpy path
-(for Monte-Carlo batches) draw the same uniforms bit for bit; their normals agree to within an
-ulp or two (libm and numpy may round ``log``/``cos`` differently), so each kind of draw always
-uses one path.
+(for Monte-Carlo batches), both compiled with numba, draw the same values bit for bit.
 """
 
 from __future__ import annotations
@@ -22,7 +20,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-_MASK = (1 << 64) - 1
+from rfloc_agent._jit import njit
+
 _GOLDEN = 0x9E3779B97F4A7C15
 _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
@@ -42,14 +41,45 @@ class DrawKind(enum.IntEnum):
     TRAJECTORY = 7
 
 
-def _mix64(z: int) -> int:
-    z = ((z ^ (z >> 30)) * _M1) & _MASK
-    z = ((z ^ (z >> 27)) * _M2) & _MASK
-    return z ^ (z >> 31)
+@njit
+def _mix64(z: np.uint64) -> np.uint64:
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(_M1)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(_M2)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit
+def _stream_id(key) -> np.uint64:  # key: tuple of int64
+    h = np.uint64(0x243F6A8885A308D3)
+    position = 0
+    for k in key:
+        if k < 0:
+            raise ValueError("key elements must be non-negative integers")
+        position += 1
+        h = _mix64((h ^ np.uint64(k)) + np.uint64(_GOLDEN) * np.uint64(position))
+    return h
+
+
+@njit
+def _to_unit(v: np.uint64) -> float:
+    return np.float64(v >> np.uint64(11)) * _INV_2_53
+
+
+@njit
+def _uniform(key) -> float:
+    return _to_unit(_mix64(_stream_id(key) + np.uint64(_GOLDEN)))
+
+
+@njit
+def _normal(key) -> float:
+    h = _stream_id(key)
+    u0 = _to_unit(_mix64(h + np.uint64(_GOLDEN)))
+    u1 = _to_unit(_mix64(h + np.uint64(2) * np.uint64(_GOLDEN)))
+    return math.sqrt(-2.0 * math.log1p(-u0)) * math.cos(_TWO_PI * u1)
 
 
 def stream_id(*key: int) -> int:
-    """Fold a key of non-negative integers into a 64-bit stream id.
+    """Fold a key of non-negative integers (each below 2**63) into a 64-bit stream id.
 
     Parameters
     ----------
@@ -61,27 +91,39 @@ def stream_id(*key: int) -> int:
     int
         The stream id in ``[0, 2**64)``.
     """
-    h = 0x243F6A8885A308D3
-    for position, k in enumerate(key):
-        k = int(k)
-        if k < 0:
-            raise ValueError(f"key elements must be non-negative integers, got {k} at {position}")
-        h = _mix64((h ^ (k & _MASK) ^ (k >> 64)) + _GOLDEN * (position + 1) & _MASK)
-    return h
+    return int(_stream_id(tuple(map(int, key))))
 
 
 def uniform(*key: int) -> float:
     """The first uniform value in ``[0, 1)`` of the stream ``key`` (scalar path)."""
-    v = _mix64((stream_id(*key) + _GOLDEN) & _MASK)
-    return (v >> 11) * _INV_2_53
+    return float(_uniform(tuple(map(int, key))))
 
 
 def normal(*key: int) -> float:
     """The first standard-normal value of the stream ``key`` (scalar path, Box-Muller)."""
-    h = stream_id(*key)
-    u0 = (_mix64((h + _GOLDEN) & _MASK) >> 11) * _INV_2_53
-    u1 = (_mix64((h + 2 * _GOLDEN) & _MASK) >> 11) * _INV_2_53
-    return math.sqrt(-2.0 * math.log1p(-u0)) * math.cos(_TWO_PI * u1)
+    return float(_normal(tuple(map(int, key))))
+
+
+@njit
+def _fill_uniforms(h: np.uint64, out: NDArray[np.float64]) -> None:
+    z = h
+    for i in range(out.shape[0]):
+        z = z + np.uint64(_GOLDEN)
+        out[i] = _to_unit(_mix64(z))
+
+
+@njit
+def _fill_normals(h: np.uint64, out: NDArray[np.float64]) -> None:
+    size = out.shape[0]
+    pairs = (size + 1) // 2
+    u = np.empty(2 * pairs)
+    _fill_uniforms(h, u)
+    for m in range(pairs):
+        r = math.sqrt(-2.0 * math.log1p(-u[2 * m]))
+        angle = _TWO_PI * u[2 * m + 1]
+        out[2 * m] = r * math.cos(angle)
+        if 2 * m + 1 < size:
+            out[2 * m + 1] = r * math.sin(angle)
 
 
 def uniforms(key: tuple[int, ...], size: int) -> NDArray[np.float64]:
@@ -91,13 +133,9 @@ def uniforms(key: tuple[int, ...], size: int) -> NDArray[np.float64]:
     -------
     ndarray of shape (size,)
     """
-    h = np.uint64(stream_id(*key))
-    counters = np.arange(1, size + 1, dtype=np.uint64) * np.uint64(_GOLDEN) + h
-    z = counters
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(_M1)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(_M2)
-    z = z ^ (z >> np.uint64(31))
-    return (z >> np.uint64(11)).astype(np.float64) * _INV_2_53
+    out = np.empty(size)
+    _fill_uniforms(np.uint64(_stream_id(tuple(map(int, key)))), out)
+    return out
 
 
 def normals(key: tuple[int, ...], size: int) -> NDArray[np.float64]:
@@ -110,11 +148,6 @@ def normals(key: tuple[int, ...], size: int) -> NDArray[np.float64]:
     -------
     ndarray of shape (size,)
     """
-    pairs = (size + 1) // 2
-    u = uniforms(key, 2 * pairs).reshape(pairs, 2)
-    r = np.sqrt(-2.0 * np.log1p(-u[:, 0]))
-    angle = _TWO_PI * u[:, 1]
-    out = np.empty((pairs, 2))
-    out[:, 0] = r * np.cos(angle)
-    out[:, 1] = r * np.sin(angle)
-    return out.reshape(-1)[:size]
+    out = np.empty(size)
+    _fill_normals(np.uint64(_stream_id(tuple(map(int, key)))), out)
+    return out

@@ -26,9 +26,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from rfloc_agent._jit import njit
 from rfloc_agent.config import RangingConfig
 
 _LN10 = math.log(10.0)
+_H_TOF = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def process_noise(dt: float, config: RangingConfig) -> NDArray[np.float64]:
@@ -53,6 +55,44 @@ def process_noise(dt: float, config: RangingConfig) -> NDArray[np.float64]:
 def rssi_model_dbm(d_m: float | NDArray[np.float64], rho0_dbm: float, alpha: float):
     """Log-distance path loss (Eq. 19): ``rho0 - 10 alpha log10(d)`` [dBm]."""
     return rho0_dbm - 10.0 * alpha * np.log10(d_m)
+
+
+@njit
+def _scalar_update(
+    x: NDArray[np.float64],
+    P: NDArray[np.float64],
+    y: float,
+    H: NDArray[np.float64],
+    R: float,
+    gate_chi2: float,
+) -> bool:
+    n = x.shape[0]
+    PHt = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            PHt[i] += P[i, j] * H[j]
+    # S = H P H' + R
+    S = R
+    for i in range(n):
+        S += H[i] * PHt[i]
+    if gate_chi2 > 0.0 and y * y / S > gate_chi2:
+        return False
+    # K = P H' / S
+    K = PHt / S
+    for i in range(n):
+        x[i] += K[i] * y
+    # Joseph form P = (I - K H) P (I - K H)' + K R K', which stays symmetric positive
+    # semi-definite under rounding where the short form (I - K H) P need not.
+    A = np.eye(n)
+    for i in range(n):
+        for j in range(n):
+            A[i, j] -= K[i] * H[j]
+    AP = A @ P
+    P[:, :] = AP @ A.T
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += R * K[i] * K[j]
+    return True
 
 
 def scalar_update(
@@ -85,19 +125,25 @@ def scalar_update(
     bool
         Whether the measurement was applied.
     """
-    PHt = P @ H
-    # S = H P H' + R
-    S = float(H @ PHt) + R
-    if gate_chi2 is not None and y * y / S > gate_chi2:
-        return False
-    # K = P H' / S
-    K = PHt / S
-    x += K * y
-    # Joseph form P = (I - K H) P (I - K H)' + K R K', which stays symmetric positive
-    # semi-definite under rounding where the short form (I - K H) P need not.
-    IKH = np.eye(4) - np.outer(K, H)
-    P[:] = IKH @ P @ IKH.T + R * np.outer(K, K)
-    return True
+    return bool(
+        _scalar_update(x, P, float(y), H, float(R), 0.0 if gate_chi2 is None else gate_chi2)
+    )
+
+
+@njit
+def _predict_links(x, P, dt, Q, min_distance):
+    """Constant-velocity prediction of every link, in place: ``x = F x``, ``P = F P F' + Q``
+    with ``F = [[1, dt, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]``."""
+    for k in range(x.shape[0]):
+        x[k, 0] = max(x[k, 0] + dt * x[k, 1], min_distance)
+        # F P: row 0 += dt * row 1; then (F P) F': column 0 += dt * column 1
+        for j in range(4):
+            P[k, 0, j] += dt * P[k, 1, j]
+        for i in range(4):
+            P[k, i, 0] += dt * P[k, i, 1]
+        for i in range(4):
+            for j in range(4):
+                P[k, i, j] += Q[i, j]
 
 
 class LinkFilters:
@@ -128,7 +174,6 @@ class LinkFilters:
         self.t: float | None = None
         self.rejected = 0
         self._cached_dt: float | None = None
-        self._F = np.eye(4)
         self._Q = np.zeros((4, 4))
 
     def predict(self, t: float) -> None:
@@ -143,16 +188,9 @@ class LinkFilters:
         if dt == 0 or not self.initialised.any():
             return
         if dt != self._cached_dt:
-            self._F = np.eye(4)
-            self._F[0, 1] = dt
             self._Q = process_noise(dt, self.config)
             self._cached_dt = dt
-        F, Q = self._F, self._Q
-        # x = F x
-        self.x[:, 0] += dt * self.x[:, 1]
-        # P = F P F' + Q
-        self.P = F @ self.P @ F.T + Q
-        self._clamp()
+        _predict_links(self.x, self.P, dt, self._Q, self.config.min_distance_m)
 
     def update_tof(self, link: int, tof_m: float) -> bool:
         """Apply a ToF measurement ``z = d + b + v`` [m] to ``link``; initialises it the first time.
@@ -177,7 +215,7 @@ class LinkFilters:
             return True
         x, P = self.x[link], self.P[link]
         y = tof_m - (x[0] + c.tof_bias_m)
-        used = scalar_update(x, P, y, np.array([1.0, 0.0, 0.0, 0.0]), c.tof_var_m2, c.gate_chi2)
+        used = scalar_update(x, P, y, _H_TOF, c.tof_var_m2, c.gate_chi2)
         self._after_update(link, used)
         return used
 
@@ -218,6 +256,3 @@ class LinkFilters:
             self.rejected += 1
         if self.x[link, 0] < self.config.min_distance_m:
             self.x[link, 0] = self.config.min_distance_m
-
-    def _clamp(self) -> None:
-        np.maximum(self.x[:, 0], self.config.min_distance_m, out=self.x[:, 0])

@@ -2,8 +2,52 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
+
+from rfloc_agent._jit import njit
+
+
+@njit
+def _symmetrise(D, V, G, W):
+    n = D.shape[0]
+    for i in range(n):
+        G[i, i] = 0.0
+        W[i, i] = 0.0
+        for j in range(i + 1, n):
+            if V[i, j] < V[j, i]:
+                G[i, j] = G[j, i] = D[i, j]
+                W[i, j] = W[j, i] = V[i, j]
+            else:
+                G[i, j] = G[j, i] = D[j, i]
+                W[i, j] = W[j, i] = V[j, i]
+
+
+@njit
+def _select_connected(W, self_index, selected):
+    n = W.shape[0]
+    for i in range(n):
+        selected[i] = True
+    counts = np.zeros(n, dtype=np.int64)
+    while True:
+        worst = -1
+        most = 0
+        for i in range(n):
+            counts[i] = 0
+            if not selected[i]:
+                continue
+            for j in range(n):
+                if selected[j] and not math.isfinite(W[i, j]):
+                    counts[i] += 1
+            # an unknown link of self is also one of the other robot's
+            if i != self_index and counts[i] > 0 and counts[i] >= most:
+                most = counts[i]
+                worst = i
+        if worst < 0:
+            return
+        selected[worst] = False
 
 
 def symmetrise(
@@ -12,7 +56,10 @@ def symmetrise(
     """Symmetric distance and variance matrices from the team's rows (Eq. 3-4).
 
     ``G(i, j) = D(i, j)`` and ``W(i, j) = V(i, j)`` if ``V(i, j) < V(j, i)``, otherwise the
-    ``(j, i)`` entries: each link takes the direction measured with the smaller variance.
+    ``(j, i)`` entries: each link takes the direction measured with the smaller variance. Eq. 3
+    is applied to the upper triangle (``i < j``) and mirrored, so that ties (which Eq. 3 applied
+    to both triangles would resolve asymmetrically) take robot ``j``'s entry and ``G`` stays
+    symmetric.
 
     Parameters
     ----------
@@ -28,15 +75,13 @@ def symmetrise(
     W : ndarray of shape (n, n)
         Symmetric variances [m^2], zero diagonal; ``+inf`` for links unknown in both directions.
     """
-    D = np.asarray(D, dtype=float)
-    V = np.asarray(V, dtype=float)
+    D = np.ascontiguousarray(D, dtype=float)
+    V = np.ascontiguousarray(V, dtype=float)
     if D.ndim != 2 or D.shape[0] != D.shape[1] or D.shape != V.shape:
         raise ValueError(f"D and V must be square and of one shape, got {D.shape} and {V.shape}")
-    take_row = V < V.T
-    G = np.where(take_row, D, D.T)
-    W = np.where(take_row, V, V.T)
-    np.fill_diagonal(G, 0.0)
-    np.fill_diagonal(W, 0.0)
+    G = np.empty_like(D)
+    W = np.empty_like(V)
+    _symmetrise(D, V, G, W)
     return G, W
 
 
@@ -58,13 +103,7 @@ def select_connected(W: NDArray[np.float64], self_index: int) -> NDArray[np.bool
     ndarray of shape (n,), bool
         The selected robots.
     """
-    unknown = ~np.isfinite(W)
-    selected = np.ones(W.shape[0], dtype=bool)
-    while True:
-        missing = unknown & selected[:, None] & selected[None, :]
-        if not missing.any():
-            return selected
-        counts = missing.sum(axis=1)
-        counts[self_index] = -1  # an unknown link of self is also one of the other robot's
-        worst = int(np.flatnonzero(counts == counts.max())[-1])
-        selected[worst] = False
+    W = np.ascontiguousarray(W, dtype=float)
+    selected = np.empty(W.shape[0], dtype=bool)
+    _select_connected(W, int(self_index), selected)
+    return selected

@@ -15,11 +15,37 @@ convention; the code says ``process_var`` and ``measurement_cov``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
+from rfloc_agent._jit import njit
+
 _S_FLOOR_M2 = 1e-9
-"""Added to the innovation covariance's diagonal so that it is always invertible [m^2]."""
+"""Added to the innovation covariance's diagonal so that it is always invertible [m^2]: the
+Monte-Carlo ``Q`` is singular along the rotation that the alignment removes, and the prior can be
+too (collinear robots give ``R = 0`` across their line)."""
+
+
+@njit
+def _process_variance(positions, known, W, n_team, out):
+    n = positions.shape[0]
+    for i in range(n):
+        rx = 0.0
+        ry = 0.0
+        if known[i]:
+            for j in range(n):
+                if j == i or not known[j] or not math.isfinite(W[i, j]):
+                    continue
+                dx = positions[i, 0] - positions[j, 0]
+                dy = positions[i, 1] - positions[j, 1]
+                norm = math.hypot(dx, dy)
+                if norm > 0.0:
+                    rx += W[i, j] * abs(dx) / norm
+                    ry += W[i, j] * abs(dy) / norm
+        out[i, 0] = rx / n_team
+        out[i, 1] = ry / n_team
 
 
 def paper_process_variance(
@@ -50,14 +76,69 @@ def paper_process_variance(
     ndarray of shape (n, 2)
         ``(r_i^x, r_i^y)`` [m^2]; the diagonal of ``R`` (Eq. 15) is its flattening.
     """
-    diff = positions[:, None, :] - positions[None, :, :]
-    norm = np.hypot(diff[..., 0], diff[..., 1])
-    valid = known[:, None] & known[None, :] & np.isfinite(W) & (norm > 0)
-    np.fill_diagonal(valid, False)
-    safe_norm = np.where(valid, norm, 1.0)
-    u_abs = np.abs(diff) / safe_norm[..., None]
-    weights = np.where(valid, W, 0.0)
-    return (weights[..., None] * u_abs).sum(axis=1) / n_team
+    out = np.empty((positions.shape[0], 2))
+    _process_variance(
+        np.ascontiguousarray(positions, dtype=float),
+        np.ascontiguousarray(known, dtype=np.bool_),
+        np.ascontiguousarray(W, dtype=float),
+        int(n_team),
+        out,
+    )
+    return out
+
+
+@njit
+def _add_process_noise(P, process_var, known, self_index):
+    for i in range(known.shape[0]):
+        if known[i] and i != self_index:
+            P[2 * i, 2 * i] += process_var[i, 0]
+            P[2 * i + 1, 2 * i + 1] += process_var[i, 1]
+
+
+@njit
+def _diagonal_blocks(P, out):
+    for i in range(out.shape[0]):
+        for a in range(2):
+            for b in range(2):
+                out[i, a, b] = P[2 * i + a, 2 * i + b]
+
+
+@njit
+def _kalman_update(pos, P, k_idx, h_cols, z, Q, floor):
+    """Joseph-form KF update of the states ``k_idx`` measured at ``h_cols`` (in place)."""
+    m = k_idx.shape[0]
+    u = h_cols.shape[0]
+    P_kk = np.empty((m, m))
+    for a in range(m):
+        for b in range(m):
+            P_kk[a, b] = P[k_idx[a], k_idx[b]]
+    PHt = np.empty((m, u))
+    for a in range(m):
+        for c in range(u):
+            PHt[a, c] = P_kk[a, h_cols[c]]
+    # S = H P H' + Q (+ floor I)
+    S = np.empty((u, u))
+    for c in range(u):
+        for d in range(u):
+            S[c, d] = PHt[h_cols[c], d] + Q[c, d]
+        S[c, c] += floor
+    # K = P H' S^-1
+    K = np.linalg.solve(S, PHt.T).T
+    y = np.empty(u)
+    for c in range(u):
+        y[c] = z[c] - pos[k_idx[h_cols[c]]]
+    dx = K @ y
+    for a in range(m):
+        pos[k_idx[a]] += dx[a]
+    # Joseph form: P = (I - K H) P (I - K H)' + K Q K'
+    A = np.eye(m)
+    for a in range(m):
+        for c in range(u):
+            A[a, h_cols[c]] -= K[a, c]
+    P_new = A @ P_kk @ A.T + K @ Q @ K.T
+    for a in range(m):
+        for b in range(m):
+            P[k_idx[a], k_idx[b]] = 0.5 * (P_new[a, b] + P_new[b, a])
 
 
 class PositionTracker:
@@ -87,6 +168,7 @@ class PositionTracker:
         self.P = np.zeros((2 * n, 2 * n))
         self.known = np.zeros(n, dtype=bool)
         self.known[self_index] = True
+        self._index_cache: dict[bytes, NDArray[np.intp]] = {}
 
     @property
     def initialised(self) -> bool:
@@ -94,10 +176,16 @@ class PositionTracker:
         return int(self.known.sum()) > 1
 
     def _others(self, mask: NDArray[np.bool_]) -> NDArray[np.intp]:
-        mask = mask.copy()
-        mask[self.self_index] = False
-        robots = np.flatnonzero(mask)
-        return np.stack([2 * robots, 2 * robots + 1], axis=1).reshape(-1)
+        """State indices ``[2r, 2r + 1, ...]`` of the robots in ``mask`` other than self."""
+        key = mask.tobytes()
+        idx = self._index_cache.get(key)
+        if idx is None:
+            mask = mask.copy()
+            mask[self.self_index] = False
+            robots = np.flatnonzero(mask)
+            idx = np.stack([2 * robots, 2 * robots + 1], axis=1).reshape(-1)
+            self._index_cache[key] = idx
+        return idx
 
     def predict(self, process_var: NDArray[np.float64]) -> None:
         """Random-walk prediction (Eq. 11): ``P += diag(R)`` for the known robots.
@@ -107,8 +195,7 @@ class PositionTracker:
         process_var : ndarray of shape (n, 2)
             Per-robot ``(r^x, r^y)`` [m^2], e.g. from :func:`paper_process_variance`.
         """
-        idx = self._others(self.known)
-        self.P[idx, idx] += process_var.reshape(-1)[idx]
+        _add_process_noise(self.P, process_var, self.known, self.self_index)
 
     def update(
         self,
@@ -138,28 +225,15 @@ class PositionTracker:
         z = measured.reshape(-1)
         old = self.known[sel // 2]
         upd, new = sel[old], sel[~old]
-        Q_sel = measurement_cov
         if upd.size:
             k_idx = self._others(self.known)
-            q_upd = np.flatnonzero(old)
-            Q = Q_sel[np.ix_(q_upd, q_upd)]
-            P_kk = self.P[np.ix_(k_idx, k_idx)]
-            # H selects the updated robots among the known ones.
+            if upd.size == sel.size:
+                Q = measurement_cov
+            else:
+                q_upd = np.flatnonzero(old)
+                Q = np.ascontiguousarray(measurement_cov[np.ix_(q_upd, q_upd)])
             h_cols = np.searchsorted(k_idx, upd)
-            PHt = P_kk[:, h_cols]
-            # S = H P H' + Q, floored: the Monte-Carlo Q is singular along the rotation that
-            # the alignment removes, and the prior can be too (collinear robots give R = 0
-            # across the line).
-            S = PHt[h_cols, :] + Q + _S_FLOOR_M2 * np.eye(upd.size)
-            # K = P H' S^-1
-            K = np.linalg.solve(S, PHt.T).T
-            y = z[upd] - pos[upd]
-            pos[k_idx] += K @ y
-            # Joseph form: P = (I - K H) P (I - K H)' + K Q K'
-            IKH = np.eye(k_idx.size)
-            IKH[:, h_cols] -= K
-            P_new = IKH @ P_kk @ IKH.T + K @ Q @ K.T
-            self.P[np.ix_(k_idx, k_idx)] = 0.5 * (P_new + P_new.T)
+            _kalman_update(pos, self.P, k_idx, h_cols, z[upd], Q, _S_FLOOR_M2)
         if new.size:
             q_new = np.flatnonzero(~old)
             pos[new] = z[new]
@@ -171,6 +245,6 @@ class PositionTracker:
 
     def covariances(self) -> NDArray[np.float64]:
         """Per-robot 2x2 position covariances [m^2], shape (n, 2, 2); zero for self."""
-        idx = np.arange(self.n)
-        blocks = self.P.reshape(self.n, 2, self.n, 2)
-        return blocks[idx, :, idx, :]
+        out = np.empty((self.n, 2, 2))
+        _diagonal_blocks(self.P, out)
+        return out

@@ -22,12 +22,14 @@ def test_symmetrise_takes_the_direction_with_smaller_variance():
     np.testing.assert_array_equal(W, [[0, 0.1, 0.3], [0.1, 0, 0.4], [0.3, 0.4, 0]])
 
 
-def test_symmetrise_ties_take_the_transposed_entry():
-    """Eq. 3: G(i, j) = D(i, j) only if V(i, j) < V(j, i); ``otherwise`` D(j, i)."""
+def test_symmetrise_ties_take_the_later_robots_entry_and_stay_symmetric():
+    """Eq. 3 read for i < j: G(i, j) = D(i, j) only if V(i, j) < V(j, i), otherwise D(j, i); the
+    lower triangle mirrors it (Eq. 3 applied literally to both triangles would be asymmetric on
+    ties)."""
     D = np.array([[0, 1.0], [2.0, 0]])
     V = np.array([[0, 0.5], [0.5, 0]])
     G, _ = symmetrise(D, V)
-    assert G[0, 1] == 2.0 and G[1, 0] == 1.0
+    assert G[0, 1] == 2.0 and G[1, 0] == 2.0
 
 
 def test_symmetrise_unknown_both_ways_stays_unknown():

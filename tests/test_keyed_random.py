@@ -14,8 +14,8 @@ def test_vector_uniforms_equal_scalar_first_value_bit_for_bit(key, size):
 
 
 @given(KEYS)
-def test_vector_normal_matches_scalar_normal(key):
-    assert kr.normals(key, 3)[0] == pytest.approx(kr.normal(*key), rel=1e-14, abs=1e-14)
+def test_vector_normal_equals_scalar_normal_bit_for_bit(key):
+    assert kr.normals(key, 3)[0] == kr.normal(*key)
 
 
 @given(KEYS, st.integers(1, 40))

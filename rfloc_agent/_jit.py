@@ -1,0 +1,32 @@
+"""Just-in-time compilation of the numerical kernels with numba.
+
+The estimator's inner loops (Jacobi eigen-decomposition for MDS, the Eq. 6-9 alignment, the
+Kalman updates) run on tiny matrices, where numpy's per-call overhead dominates; numba compiles
+them to machine code once and caches the result next to the source (``__pycache__``).
+
+Set ``RFLOC_NO_JIT=1`` to run the same kernels as plain Python (slow, but steppable in a
+debugger); results agree to rounding.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+JIT_ENABLED = os.environ.get("RFLOC_NO_JIT", "") not in ("1", "true", "yes")
+
+if JIT_ENABLED:
+    from numba import njit as _numba_njit
+
+    def njit(func: F) -> F:
+        """Compile ``func`` in nopython mode with an on-disk cache."""
+        return _numba_njit(cache=True, nogil=True)(func)  # type: ignore[no-any-return]
+
+else:
+
+    def njit(func: F) -> F:
+        """Identity: kernels run as plain Python."""
+        return func
