@@ -86,10 +86,20 @@ class Simulation:
         }
         self._index = {rid: k for k, rid in enumerate(trajectory.ids)}
 
-    def step(self, slot: int) -> tuple[list[Estimate], NDArray[np.float64]]:
-        """Run slot ``slot``; returns every agent's estimate and the slot's truth (n, 2) [m]."""
+    def truth(self, slots: int) -> NDArray[np.float64]:
+        """Ground truth of slots ``0 .. slots - 1``, shape (slots, n, 2) [m]."""
+        return self.trajectory.sampled(np.arange(slots) * self.schedule.slot_s)
+
+    def step(
+        self, slot: int, truth: NDArray[np.float64] | None = None
+    ) -> tuple[list[Estimate], NDArray[np.float64]]:
+        """Run slot ``slot``; returns every agent's estimate and the slot's truth (n, 2) [m].
+
+        ``truth`` may be given (from :meth:`truth`) to save the interpolation.
+        """
         t = self.schedule.slot_time(slot)
-        truth = self.trajectory.positions_at(t)
+        if truth is None:
+            truth = self.trajectory.positions_at(t)
         for agent in self.agents.values():
             agent.start_slot(slot, t)
         owner = self.schedule.owner(slot)
@@ -152,8 +162,9 @@ def run(
     n = sim.schedule.n
     first_agent = sim.schedule.team[0]
     start = time.perf_counter()
+    truths = sim.truth(slots)
     for slot in range(slots):
-        estimates, truth = sim.step(slot)
+        estimates, truth = sim.step(slot, truths[slot])
         for est in estimates:
             scorer.add(est, truth, spec.trajectory.ids)
             if est.src == first_agent and slot >= snapshot_slot and snapshot is None:

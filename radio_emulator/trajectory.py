@@ -63,26 +63,27 @@ class Trajectory:
         return float(self.t_s[-1] - self.t_s[0])
 
     def positions_at(self, t: float) -> NDArray[np.float64]:
-        """Positions at time ``t`` [s] relative to the first sample, linearly interpolated.
+        """Positions at time ``t`` [s] after the first sample, linearly interpolated.
 
         Returns
         -------
         ndarray of shape (n, 2)
             World-frame positions [m]. Outside the covered span the end positions are held.
         """
-        ts = self.t_s
-        tt = ts[0] + t
-        k = int(np.searchsorted(ts, tt, side="right")) - 1
-        if k < 0:
-            return self.xy_m[0].copy()
-        if k >= ts.size - 1:
-            return self.xy_m[-1].copy()
-        w = (tt - ts[k]) / (ts[k + 1] - ts[k])
-        return (1.0 - w) * self.xy_m[k] + w * self.xy_m[k + 1]
+        return self.sampled(np.array([t], dtype=float))[0]
 
     def sampled(self, times_s: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at many times, shape (len(times_s), n, 2) [m]."""
-        return np.stack([self.positions_at(float(t)) for t in times_s])
+        """Positions at many times after the first sample, shape (len(times_s), n, 2) [m].
+
+        Linear interpolation (``numpy.interp``) per robot and axis; the end positions are held
+        outside the covered span.
+        """
+        tt = self.t_s[0] + np.asarray(times_s, dtype=float)
+        out = np.empty((tt.size, len(self.ids), 2))
+        for j in range(len(self.ids)):
+            for axis in range(2):
+                out[:, j, axis] = np.interp(tt, self.t_s, self.xy_m[:, j, axis])
+        return out
 
 
 def load_csv(path: str | Path) -> Trajectory:

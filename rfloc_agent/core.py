@@ -276,10 +276,8 @@ class AgentCore:
 
     def _refresh_own_row(self) -> None:
         i = self.self_index
-        d, var = self.links.distances()
-        # Link k is team mate k, i.e. the team without self: row entries before and after i.
-        self.D[i, :i], self.D[i, i + 1 :] = d[:i], d[i:]
-        self.V[i, :i], self.V[i, i + 1 :] = var[:i], var[i:]
+        # Link k is team mate k, i.e. the team without self.
+        self.links.write_row(self.D[i], self.V[i], i)
         self.row_slot[i] = self._current_slot()
 
     def _measure(

@@ -4,8 +4,9 @@
 ``J = I - 11'/n``, and keep the two largest eigenpairs, ``M = V_2 sqrt(Lambda_2)``. Negative
 eigenvalues (distances that no planar point set could have) are clipped to zero.
 
-The eigen-decomposition is cyclic Jacobi for small teams (n <= 8: exact to rounding and several
-times faster than a LAPACK call on a 5 x 5 matrix) and LAPACK's ``syevd`` above.
+The eigen-decomposition is cyclic Jacobi on the (n - 1)-dimensional centred subspace for small
+teams (n <= 8: exact to rounding and several times faster than a LAPACK call on a 5 x 5 matrix)
+and LAPACK's ``syevd`` above.
 """
 
 from __future__ import annotations
@@ -25,9 +26,8 @@ JACOBI_MAX_N = 8
 def _jacobi_eigh(A: NDArray[np.float64], V: NDArray[np.float64]) -> None:
     """Cyclic Jacobi: on return ``A`` is diagonal (the eigenvalues), ``V`` the eigenvectors.
 
-    ``A`` (n, n) must be symmetric and is overwritten. ``V`` holds the starting rotation on entry
-    (the identity, or the eigenvectors of a nearby matrix with ``A`` already rotated into them)
-    and the eigenvectors on return. Stops when the off-diagonal norm is below 1e-15 of the total
+    ``A`` (n, n) must be symmetric and is overwritten. ``V`` holds the identity on entry and the
+    eigenvectors on return. Stops when the off-diagonal norm is below 1e-15 of the total
     (at most 50 sweeps).
     """
     n = A.shape[0]
@@ -76,67 +76,86 @@ def _jacobi_eigh(A: NDArray[np.float64], V: NDArray[np.float64]) -> None:
 
 
 @njit
-def _rotate_into(B: NDArray[np.float64], V: NDArray[np.float64], T: NDArray[np.float64]) -> None:
-    """``B = V' B V`` in place for symmetric ``B``, with ``T`` as scratch (plain loops: BLAS calls
-    cost more than they save at this size)."""
-    n = B.shape[0]
+def _centring_basis(n: int) -> NDArray[np.float64]:
+    """An orthonormal basis (n, n - 1) of the vectors orthogonal to ``1``: columns 1..n-1 of the
+    Householder reflection that swaps ``e_0`` and ``1 / sqrt(n)``."""
+    u = np.full(n, 1.0 / math.sqrt(n))
+    u[0] -= 1.0
+    uu = 0.0
     for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += B[i, k] * V[k, j]
-            T[i, j] = acc
+        uu += u[i] * u[i]
+    basis = np.empty((n, n - 1))
     for i in range(n):
-        for j in range(i, n):
-            acc = 0.0
-            for k in range(n):
-                acc += V[k, i] * T[k, j]
-            B[i, j] = acc
-            B[j, i] = acc
+        for j in range(1, n):
+            basis[i, j - 1] = (1.0 if i == j else 0.0) - 2.0 * u[i] * u[j] / uu
+    return basis
 
 
 @njit
-def _mds_batch(G: NDArray[np.float64], dim: int, warm_start: bool) -> NDArray[np.float64]:
+def _mds_batch(G: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
     """Classical MDS of each symmetric (n, n) matrix of ``G`` (b, n, n); returns (b, n, dim).
 
-    With ``warm_start``, matrices after the first are perturbations of it (Monte-Carlo runs):
-    Jacobi starts from the first matrix's eigenvectors, which needs fewer sweeps for the same
-    result.
+    ``B = -1/2 J (G o G) J`` has the null vector ``1``; with ``U`` an orthonormal basis of its
+    complement, ``B = U C U'`` for the (n - 1) x (n - 1) matrix ``C = -1/2 U' (G o G) U``, so the
+    eigenpairs of ``B`` are ``(mu, U w)`` for those ``(mu, w)`` of ``C``. Small problems
+    decompose ``C`` by Jacobi; larger ones ``B`` by LAPACK.
     """
     b = G.shape[0]
     n = G.shape[1]
     out = np.zeros((b, n, dim))
-    B = np.empty((n, n))
-    V = np.empty((n, n))
-    V0 = np.eye(n)
-    T = np.empty((n, n))
+    small = n <= JACOBI_MAX_N
+    r = n - 1 if small else n
+    U = _centring_basis(n)
+    D2 = np.empty((n, n))
+    T = np.empty((n, r))
+    C = np.empty((r, r))
+    W = np.empty((r, r))
+    V = np.empty((n, r))
     row = np.empty(n)
-    lam = np.empty(n)
+    lam = np.empty(r)
     for k in range(b):
-        grand = 0.0
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += G[k, i, j] * G[k, i, j]
-            row[i] = s / n
-            grand += s
-        grand /= n * n
-        # B = -1/2 J (G o G) J
         for i in range(n):
             for j in range(n):
-                B[i, j] = -0.5 * (G[k, i, j] * G[k, i, j] - row[i] - row[j] + grand)
-        if n <= JACOBI_MAX_N:
-            if warm_start and k > 0:
-                _rotate_into(B, V0, T)
-                V[:, :] = V0
-            else:
-                V[:, :] = np.eye(n)
-            _jacobi_eigh(B, V)
-            if warm_start and k == 0:
-                V0[:, :] = V
+                D2[i, j] = G[k, i, j] * G[k, i, j]
+        if small:
+            # C = -1/2 U' D2 U, then C = W diag(lam) W' by Jacobi and V = U W
             for i in range(n):
-                lam[i] = B[i, i]
+                for j in range(r):
+                    acc = 0.0
+                    for m in range(n):
+                        acc += D2[i, m] * U[m, j]
+                    T[i, j] = acc
+            for i in range(r):
+                for j in range(i, r):
+                    acc = 0.0
+                    for m in range(n):
+                        acc += U[m, i] * T[m, j]
+                    C[i, j] = C[j, i] = -0.5 * acc
+            for i in range(r):
+                for j in range(r):
+                    W[i, j] = 1.0 if i == j else 0.0
+            _jacobi_eigh(C, W)
+            for i in range(r):
+                lam[i] = C[i, i]
+            for i in range(n):
+                for j in range(r):
+                    acc = 0.0
+                    for m in range(r):
+                        acc += U[i, m] * W[m, j]
+                    V[i, j] = acc
         else:
+            grand = 0.0
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s += D2[i, j]
+                row[i] = s / n
+                grand += s
+            grand /= n * n
+            B = np.empty((n, n))
+            for i in range(n):
+                for j in range(n):
+                    B[i, j] = -0.5 * (D2[i, j] - row[i] - row[j] + grand)
             w, vec = np.linalg.eigh(B)
             lam[:] = w
             V[:, :] = vec
@@ -184,4 +203,4 @@ def classical_mds(G: NDArray[np.float64], dim: int = 2) -> NDArray[np.float64]:
     if not np.allclose(G, np.swapaxes(G, -1, -2), rtol=0.0, atol=1e-9):
         raise ValueError("G must be symmetric")
     flat = np.ascontiguousarray(G.reshape(-1, n, n))
-    return _mds_batch(flat, dim, False).reshape(*G.shape[:-2], n, dim)
+    return _mds_batch(flat, dim).reshape(*G.shape[:-2], n, dim)

@@ -6,8 +6,7 @@ covariance of ``q`` Monte-Carlo MDS runs on ``G + A o H`` (Eq. 16-17), each alig
 with the same Eq. 6-9 procedure ("adjust the robots positions to minimise the error with relation
 to P_bar(k)"; the paper uses these words for Eq. 6-9).
 
-The measurement and its runs share one batched MDS, warm-started from the measurement's
-eigenvectors.
+The measurement and its runs share one batched MDS.
 """
 
 from __future__ import annotations
@@ -59,7 +58,7 @@ def paper_measurement(
     batch = np.empty((q + 1, m, m))
     batch[0] = G
     _perturb(G, W, a, batch[1:])
-    M = _mds_batch(batch, 2, True)
+    M = _mds_batch(batch, 2)
     aligned = np.empty((q + 1, m, 2))
     mirrored = np.empty(q + 1, dtype=np.bool_)
     angle = np.empty(q + 1)

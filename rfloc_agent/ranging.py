@@ -131,6 +131,45 @@ def scalar_update(
 
 
 @njit
+def _tof_update(x, P, tof_m, bias_m, var_m2, gate_chi2, min_distance):
+    """ToF update ``z = d + b + v``, ``H = [1, 0, 0, 0]``; clamps ``d``. Returns whether used."""
+    used = _scalar_update(x, P, tof_m - (x[0] + bias_m), _H_TOF, var_m2, gate_chi2)
+    x[0] = max(x[0], min_distance)
+    return used
+
+
+@njit
+def _rssi_update(x, P, rssi_dbm, var_dbm2, gate_chi2, min_distance):
+    """RSSI update ``z = rho0 - 10 alpha log10(d) + v`` in the RSSI domain; clamps ``d``."""
+    d = x[0]
+    alpha = x[3]
+    log_d = math.log10(d)
+    y = rssi_dbm - (x[2] - 10.0 * alpha * log_d)
+    H = np.empty(4)
+    H[0] = -10.0 * alpha / (d * _LN10)
+    H[1] = 0.0
+    H[2] = 1.0
+    H[3] = -10.0 * log_d
+    used = _scalar_update(x, P, y, H, var_dbm2, gate_chi2)
+    x[0] = max(x[0], min_distance)
+    return used
+
+
+@njit
+def _write_row(x, P, initialised, skip, d_row, var_row):
+    d_row[skip] = 0.0
+    var_row[skip] = 0.0
+    for k in range(x.shape[0]):
+        e = k if k < skip else k + 1
+        if initialised[k]:
+            d_row[e] = x[k, 0]
+            var_row[e] = P[k, 0, 0]
+        else:
+            d_row[e] = 0.0
+            var_row[e] = np.inf
+
+
+@njit
 def _predict_links(x, P, dt, Q, min_distance):
     """Constant-velocity prediction of every link, in place: ``x = F x``, ``P = F P F' + Q``
     with ``F = [[1, dt, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]``."""
@@ -175,6 +214,8 @@ class LinkFilters:
         self.rejected = 0
         self._cached_dt: float | None = None
         self._Q = np.zeros((4, 4))
+        self._gate = 0.0 if config.gate_chi2 is None else float(config.gate_chi2)
+        self._rssi_var = config.rssi_total_var_dbm2
 
     def predict(self, t: float) -> None:
         """Predict every initialised link to time ``t`` [s]."""
@@ -213,10 +254,16 @@ class LinkFilters:
             )
             self.initialised[link] = True
             return True
-        x, P = self.x[link], self.P[link]
-        y = tof_m - (x[0] + c.tof_bias_m)
-        used = scalar_update(x, P, y, _H_TOF, c.tof_var_m2, c.gate_chi2)
-        self._after_update(link, used)
+        used = _tof_update(
+            self.x[link],
+            self.P[link],
+            tof_m,
+            c.tof_bias_m,
+            c.tof_var_m2,
+            self._gate,
+            c.min_distance_m,
+        )
+        self.rejected += not used
         return used
 
     def update_rssi(self, link: int, rssi_dbm: float) -> bool:
@@ -228,14 +275,21 @@ class LinkFilters:
         low, high = c.rssi_saturation_dbm
         if not self.initialised[link] or rssi_dbm <= low or rssi_dbm >= high:
             return False
-        x, P = self.x[link], self.P[link]
-        d, _, rho0, alpha = x
-        log_d = math.log10(d)
-        y = rssi_dbm - (rho0 - 10.0 * alpha * log_d)
-        H = np.array([-10.0 * alpha / (d * _LN10), 0.0, 1.0, -10.0 * log_d])
-        used = scalar_update(x, P, y, H, c.rssi_total_var_dbm2, c.gate_chi2)
-        self._after_update(link, used)
+        used = _rssi_update(
+            self.x[link], self.P[link], rssi_dbm, self._rssi_var, self._gate, c.min_distance_m
+        )
+        self.rejected += not used
         return used
+
+    def write_row(
+        self, d_row: NDArray[np.float64], var_row: NDArray[np.float64], skip: int
+    ) -> None:
+        """Write the distances and variances into a team row, leaving out position ``skip``.
+
+        Link ``k`` goes to row entry ``k`` if ``k < skip``, else ``k + 1`` (the row has one more
+        entry, self's, at ``skip``, which is set to zero).
+        """
+        _write_row(self.x, self.P, self.initialised, skip, d_row, var_row)
 
     def distances(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Distance estimates and their variances.
@@ -250,9 +304,3 @@ class LinkFilters:
         d = np.where(self.initialised, self.x[:, 0], 0.0)
         var = np.where(self.initialised, self.P[:, 0, 0], np.inf)
         return d, var
-
-    def _after_update(self, link: int, used: bool) -> None:
-        if not used:
-            self.rejected += 1
-        if self.x[link, 0] < self.config.min_distance_m:
-            self.x[link, 0] = self.config.min_distance_m

@@ -104,6 +104,36 @@ def _diagonal_blocks(P, out):
 
 
 @njit
+def _cholesky_solve(S, B):
+    """Solve ``S X = B`` for symmetric positive-definite ``S`` (u, u) and ``B`` (u, m)."""
+    u = S.shape[0]
+    Lc = np.zeros((u, u))
+    for i in range(u):
+        for j in range(i + 1):
+            acc = S[i, j]
+            for k in range(j):
+                acc -= Lc[i, k] * Lc[j, k]
+            if i == j:
+                Lc[i, i] = math.sqrt(acc) if acc > 0.0 else 1e-300
+            else:
+                Lc[i, j] = acc / Lc[j, j]
+    X = B.copy()
+    m = B.shape[1]
+    for c in range(m):
+        for i in range(u):  # L y = b
+            acc = X[i, c]
+            for k in range(i):
+                acc -= Lc[i, k] * X[k, c]
+            X[i, c] = acc / Lc[i, i]
+        for i in range(u - 1, -1, -1):  # L' x = y
+            acc = X[i, c]
+            for k in range(i + 1, u):
+                acc -= Lc[k, i] * X[k, c]
+            X[i, c] = acc / Lc[i, i]
+    return X
+
+
+@njit
 def _kalman_update(pos, P, k_idx, h_cols, z, Q, floor):
     """Joseph-form KF update of the states ``k_idx`` measured at ``h_cols`` (in place)."""
     m = k_idx.shape[0]
@@ -112,33 +142,53 @@ def _kalman_update(pos, P, k_idx, h_cols, z, Q, floor):
     for a in range(m):
         for b in range(m):
             P_kk[a, b] = P[k_idx[a], k_idx[b]]
-    PHt = np.empty((m, u))
-    for a in range(m):
-        for c in range(u):
-            PHt[a, c] = P_kk[a, h_cols[c]]
     # S = H P H' + Q (+ floor I)
     S = np.empty((u, u))
+    HP = np.empty((u, m))
     for c in range(u):
         for d in range(u):
-            S[c, d] = PHt[h_cols[c], d] + Q[c, d]
+            S[c, d] = P_kk[h_cols[c], h_cols[d]] + Q[c, d]
         S[c, c] += floor
-    # K = P H' S^-1
-    K = np.linalg.solve(S, PHt.T).T
+        for a in range(m):
+            HP[c, a] = P_kk[h_cols[c], a]
+    # K = P H' S^-1, i.e. K' = S^-1 H P (S and P symmetric)
+    Kt = _cholesky_solve(S, HP)
     y = np.empty(u)
     for c in range(u):
         y[c] = z[c] - pos[k_idx[h_cols[c]]]
-    dx = K @ y
     for a in range(m):
-        pos[k_idx[a]] += dx[a]
+        acc = 0.0
+        for c in range(u):
+            acc += Kt[c, a] * y[c]
+        pos[k_idx[a]] += acc
     # Joseph form: P = (I - K H) P (I - K H)' + K Q K'
     A = np.eye(m)
     for a in range(m):
         for c in range(u):
-            A[a, h_cols[c]] -= K[a, c]
-    P_new = A @ P_kk @ A.T + K @ Q @ K.T
+            A[a, h_cols[c]] -= Kt[c, a]
+    AP = np.zeros((m, m))
     for a in range(m):
         for b in range(m):
-            P[k_idx[a], k_idx[b]] = 0.5 * (P_new[a, b] + P_new[b, a])
+            acc = 0.0
+            for e in range(m):
+                acc += A[a, e] * P_kk[e, b]
+            AP[a, b] = acc
+    KQ = np.zeros((m, u))
+    for a in range(m):
+        for d in range(u):
+            acc = 0.0
+            for c in range(u):
+                acc += Kt[c, a] * Q[c, d]
+            KQ[a, d] = acc
+    for a in range(m):
+        for b in range(a, m):
+            acc = 0.0
+            for e in range(m):
+                acc += AP[a, e] * A[b, e]
+            for d in range(u):
+                acc += KQ[a, d] * Kt[d, b]
+            P[k_idx[a], k_idx[b]] = acc
+            P[k_idx[b], k_idx[a]] = acc
 
 
 class PositionTracker:
@@ -168,7 +218,7 @@ class PositionTracker:
         self.P = np.zeros((2 * n, 2 * n))
         self.known = np.zeros(n, dtype=bool)
         self.known[self_index] = True
-        self._index_cache: dict[bytes, NDArray[np.intp]] = {}
+        self._index_cache: dict[bytes | int, NDArray[np.intp]] = {}
 
     @property
     def initialised(self) -> bool:
@@ -223,10 +273,15 @@ class PositionTracker:
             return
         pos = self.positions.reshape(-1)
         z = measured.reshape(-1)
+        k_idx = self._others(self.known)
+        if sel.size == k_idx.size and np.array_equal(sel, k_idx):
+            # The steady state: every known robot measured, and no new one.
+            _kalman_update(pos, self.P, k_idx, self._arange(k_idx.size), z[sel],
+                           measurement_cov, _S_FLOOR_M2)
+            return
         old = self.known[sel // 2]
         upd, new = sel[old], sel[~old]
         if upd.size:
-            k_idx = self._others(self.known)
             if upd.size == sel.size:
                 Q = measurement_cov
             else:
@@ -241,7 +296,12 @@ class PositionTracker:
             self.P[:, new] = 0.0
             self.P[np.ix_(new, new)] = measurement_cov[np.ix_(q_new, q_new)]
             self.known[new // 2] = True
-        self.positions = pos.reshape(self.n, 2)
+
+    def _arange(self, size: int) -> NDArray[np.intp]:
+        found = self._index_cache.get(size)
+        if found is None:
+            found = self._index_cache[size] = np.arange(size)
+        return found
 
     def covariances(self) -> NDArray[np.float64]:
         """Per-robot 2x2 position covariances [m^2], shape (n, 2, 2); zero for self."""
