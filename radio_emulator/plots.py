@@ -27,7 +27,7 @@ def write_plots(results: list[RunResult], report: dict, directory: str | Path) -
     samples = Samples.concatenate([r.samples.select(r.samples.t_s >= warmup) for r in results])
     title = f"{report['scenario']} / {report['profile']}"
     paths = [
-        _error_histogram(samples, title, out / "fig3_error_histogram.png"),
+        _error_histogram(samples, results, warmup, title, out / "fig3_error_histogram.png"),
         _coverage(report, title, out / "fig5_coverage.png"),
         _error_over_time(results[0], warmup, title, out / "error_over_time.png"),
     ]
@@ -36,7 +36,9 @@ def write_plots(results: list[RunResult], report: dict, directory: str | Path) -
     return paths
 
 
-def _error_histogram(samples: Samples, title: str, path: Path) -> Path:
+def _error_histogram(
+    samples: Samples, results: list[RunResult], warmup: float, title: str, path: Path
+) -> Path:
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     err = samples.error_m
     top = max(float(np.percentile(err, 99.5)), 1e-3) if err.size else 1.0
@@ -50,6 +52,17 @@ def _error_histogram(samples: Samples, title: str, path: Path) -> Path:
     ):
         x = np.sort(e)
         ax2.plot(x, np.arange(1, x.size + 1) / max(x.size, 1), style, label=frame)
+    if len(results) > 1:
+        for k, r in enumerate(results):
+            x = np.sort(r.samples.error_m[r.samples.t_s >= warmup])
+            ax2.plot(
+                x,
+                np.arange(1, x.size + 1) / max(x.size, 1),
+                color="grey",
+                lw=0.5,
+                alpha=0.6,
+                label="per run (LS frame)" if k == 0 else None,
+            )
     ax2.axhline(0.9, color="grey", lw=0.8, ls=":")
     ax2.set_xlim(0, top)
     ax2.set_xlabel("position error [m]")

@@ -18,6 +18,7 @@ Report JSON, schema version 1. Top-level fields (stable; more may be added):
 ``coverage``         ``{"1": f, ..., "10": f}``: fraction inside the k-sigma ellipse
 ``coverage_ideal``   ``1 - exp(-k^2/2)`` for the same keys
 ``nees_mean``        mean squared Mahalanobis distance (ideal 2)
+``nees_median``      its median (ideal 2 ln 2 = 1.386)
 ``paper_frame``      the same error fields, ``coverage`` and ``nees_mean`` in the paper's frame
 ``per_run``          list of per-run objects: ``label``, ``seed``, ``duration_s``,
                      ``all_links_measured_s`` and the same metrics
@@ -119,7 +120,9 @@ def _pct(x: float | None) -> str:
 
 
 def _m(x: float | None) -> str:
-    return "     -" if x is None or not math.isfinite(x) else f"{x:6.2f}"
+    if x is None or not math.isfinite(x):
+        return "     -"
+    return f"{x:6.2f}" if abs(x) < 1e5 else f"{x:9.2e}"
 
 
 def format_table(report: dict) -> str:
@@ -155,5 +158,9 @@ def format_table(report: dict) -> str:
     lines.append(
         f"{'mean NEES':<22}{_m(report['nees_mean']):>10}{_m(pf['nees_mean']):>13}"
         f"{'     -':>9}{_m(2.0):>9}"
+    )
+    lines.append(
+        f"{'median NEES':<22}{_m(report['nees_median']):>10}{'':>13}"
+        f"{'     -':>9}{_m(2 * math.log(2)):>9}"
     )
     return "\n".join(lines)

@@ -177,6 +177,9 @@ def summarise(samples: Samples, warmup_s: float) -> dict:
     out: dict = {"samples": len(s), **error_stats(s.error_m)}
     out["coverage"] = coverage(s.mahalanobis2)
     out["nees_mean"] = float(np.mean(s.mahalanobis2[finite])) if finite.any() else float("nan")
+    # The mean is dominated by a few near-singular covariances; the median (ideal 2 ln 2 = 1.386
+    # for a calibrated 2-D estimator) shows the bulk.
+    out["nees_median"] = float(np.median(s.mahalanobis2)) if len(s) else float("nan")
     pf = np.isfinite(s.paper_mahalanobis2)
     out["paper_frame"] = {
         **error_stats(s.paper_error_m),

@@ -276,8 +276,9 @@ class PositionTracker:
         k_idx = self._others(self.known)
         if sel.size == k_idx.size and np.array_equal(sel, k_idx):
             # The steady state: every known robot measured, and no new one.
-            _kalman_update(pos, self.P, k_idx, self._arange(k_idx.size), z[sel],
-                           measurement_cov, _S_FLOOR_M2)
+            _kalman_update(
+                pos, self.P, k_idx, self._arange(k_idx.size), z[sel], measurement_cov, _S_FLOOR_M2
+            )
             return
         old = self.known[sel // 2]
         upd, new = sel[old], sel[~old]
