@@ -26,7 +26,17 @@ if JIT_ENABLED:
         return _numba_njit(cache=True, nogil=True)(func)  # type: ignore[no-any-return]
 
 else:
+    import functools
+
+    import numpy as np
 
     def njit(func: F) -> F:
-        """Identity: kernels run as plain Python."""
-        return func
+        """Run ``func`` as plain Python; unsigned overflow wraps silently, as compiled."""
+
+        @functools.wraps(func)
+        def plain(*args: Any, **kwargs: Any) -> Any:
+            with np.errstate(over="ignore"):
+                return func(*args, **kwargs)
+
+        plain.py_func = func  # type: ignore[attr-defined]
+        return plain  # type: ignore[return-value]

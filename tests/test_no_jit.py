@@ -1,0 +1,47 @@
+"""The numba kernels and their plain-Python twins (RFLOC_NO_JIT=1) compute the same estimates."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+SAME_AS_COMPILED = 1e-9  # m; rounding differences only
+
+SCRIPT = """
+import json, sys
+from radio_emulator.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.simulation import Simulation
+trajectory = generate_trajectory(cyberrescue_arena("F"), 4, 6.0, seed=2)
+sim = Simulation(trajectory, seed=2)
+out = []
+for k in range(120):
+    for e in sim.step(k)[0]:
+        out.extend(e.pos_m.ravel().tolist() + e.cov_m2.ravel().tolist())
+json.dump(out, sys.stdout)
+"""
+
+
+def _run(no_jit: bool) -> np.ndarray:
+    env = dict(os.environ)
+    env.pop("RFLOC_NO_JIT", None)
+    if no_jit:
+        env["RFLOC_NO_JIT"] = "1"
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=Path(__file__).resolve().parents[1],
+        check=True,
+    )
+    return np.array(json.loads(done.stdout), dtype=float)
+
+
+def test_plain_python_kernels_match_compiled():
+    compiled, plain = _run(False), _run(True)
+    assert compiled.shape == plain.shape and compiled.size > 0
+    np.testing.assert_allclose(plain, compiled, rtol=0, atol=SAME_AS_COMPILED)
