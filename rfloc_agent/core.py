@@ -30,7 +30,7 @@ from rfloc_agent import keyed_random
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.measurement import paper_measurement
 from rfloc_agent.ranging import LinkFilters
-from rfloc_agent.rows import select_connected, symmetrise
+from rfloc_agent.rows import _select_connected, _symmetrise
 from rfloc_agent.tdma import Schedule
 from rfloc_agent.tracker import PositionTracker, _process_variance
 
@@ -156,6 +156,10 @@ class AgentCore:
         self.row_slot = np.full(self.n, -1, dtype=np.int64)
         self.tracker = PositionTracker(self.n, self.self_index)
         self._process_var = np.zeros((self.n, 2))
+        # Work buffers of finish_slot, overwritten every slot.
+        self._G = np.zeros((self.n, self.n))
+        self._W = np.zeros((self.n, self.n))
+        self._selected = np.zeros(self.n, dtype=bool)
         self._id_cache: dict[bytes, tuple[NDArray[np.intp], tuple[int, ...]]] = {}
         self.slot: int | None = None
         self.t = 0.0
@@ -233,27 +237,33 @@ class AgentCore:
             raise RuntimeError(f"slot {slot} is already finished")
         self._finished = True
         self._refresh_own_row()
-        G, W = symmetrise(self.D, self.V)
-        selected = select_connected(W, self.self_index)
+        G, W, selected = self._G, self._W, self._selected
+        _symmetrise(self.D, self.V, G, W)
+        _select_connected(W, self.self_index, selected)
+        count = int(np.count_nonzero(selected))
         tracker = self.tracker
         _process_variance(tracker.positions, tracker.known, W, self.n, self._process_var)
         tracker.predict(self._process_var)
-        if np.count_nonzero(selected) >= self.config.min_robots:
-            measured, Q = self._measure(G, W, selected, slot)
+        if count >= self.config.min_robots:
+            measured, Q = self._measure(G, W, selected, count, slot)
             tracker.update(measured, Q, selected)
-            measured_ids = self._ids_of(selected)[1]
+            measured_ids = self.team if count == self.n else self._ids_of(selected)[1]
         elif not tracker.initialised:
             return None
         else:
             measured_ids = ()
         known, ids = self._ids_of(tracker.known)
+        if len(ids) == self.n:
+            pos, cov = tracker.positions.copy(), tracker.covariances()
+        else:
+            pos, cov = tracker.positions[known], tracker.covariances()[known]
         return Estimate(
             src=self.robot_id,
             slot=slot,
             t=self.t,
             ids=ids,
-            pos_m=tracker.positions[known],
-            cov_m2=tracker.covariances()[known],
+            pos_m=pos,
+            cov_m2=cov,
             profile=self.config.profile,
             measured=measured_ids,
         )
@@ -285,25 +295,27 @@ class AgentCore:
         G: NDArray[np.float64],
         W: NDArray[np.float64],
         selected: NDArray[np.bool_],
+        count: int,
         slot: int,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Aligned MDS positions of the selected robots and their Monte-Carlo covariance."""
-        idx = self._ids_of(selected)[0]
-        m = idx.size
-        self_sub = int(np.searchsorted(idx, self.self_index))
-        if m == self.n:
-            Gs, Ws = G, W
-        else:
-            Gs, Ws = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
+        """Aligned MDS positions of the selected robots (n, 2) and their Monte-Carlo covariance."""
         q = self.config.mc_draws
         a = keyed_random.normals(
             (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
-            q * m * (m - 1) // 2,
+            q * count * (count - 1) // 2,
         ).reshape(q, -1)
         tracker = self.tracker
-        voters = tracker.known[idx]
+        voters = tracker.known.copy()
+        if count == self.n:  # the usual case: the whole team
+            voters[self.self_index] = False
+            return paper_measurement(G, W, a, tracker.positions, voters, self.self_index)
+        idx = self._ids_of(selected)[0]
+        self_sub = int(np.searchsorted(idx, self.self_index))
+        voters = voters[idx]
         voters[self_sub] = False
-        measured, Q = paper_measurement(Gs, Ws, a, tracker.positions[idx], voters, self_sub)
+        measured, Q = paper_measurement(
+            G[np.ix_(idx, idx)], W[np.ix_(idx, idx)], a, tracker.positions[idx], voters, self_sub
+        )
         full = np.zeros((self.n, 2))
         full[idx] = measured
         return full, Q

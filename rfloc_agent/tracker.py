@@ -274,7 +274,7 @@ class PositionTracker:
         pos = self.positions.reshape(-1)
         z = measured.reshape(-1)
         k_idx = self._others(self.known)
-        if sel.size == k_idx.size and np.array_equal(sel, k_idx):
+        if sel is k_idx:  # cached index arrays: the same mask gives the same object
             # The steady state: every known robot measured, and no new one.
             _kalman_update(
                 pos, self.P, k_idx, self._arange(k_idx.size), z[sel], measurement_cov, _S_FLOOR_M2
