@@ -46,8 +46,8 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
-    """Scenario options shared by ``rfloc-sim`` and the emulator."""
+def add_scenario_arguments(parser: argparse.ArgumentParser, runs: bool = True) -> None:
+    """Scenario options shared by ``rfloc-sim``, the emulator and the launcher."""
     g = parser.add_argument_group("scenario")
     g.add_argument(
         "--scenario",
@@ -61,12 +61,20 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="CSV",
         help="ground-truth CSV with header t,robot,x,y (seconds, metres)",
     )
-    g.add_argument(
-        "--runs",
-        type=int,
-        default=None,
-        help="number of runs (paper: 9 = 3 arenas x 3 seeds; others: 1)",
-    )
+    if runs:
+        g.add_argument(
+            "--runs",
+            type=int,
+            default=None,
+            help="number of runs (paper: 9 = 3 arenas x 3 seeds; others: 1)",
+        )
+    else:
+        g.add_argument(
+            "--run-index",
+            type=_non_negative_int,
+            default=0,
+            help="which run of the scenario (paper: arena r mod 3, seed seed+r)",
+        )
     g.add_argument(
         "--duration",
         type=_positive_float,

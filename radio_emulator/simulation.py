@@ -50,7 +50,7 @@ class RunResult:
     snapshot: tuple[Estimate, NDArray[np.float64]] | None = None
     """One estimate of the first agent and the world-frame truth of its robots (for Fig. 4)."""
     all_links_measured_s: float | None = None
-    """Time of the first slot in which every agent's measurement held every robot [s]."""
+    """Time of the first slot in which every agent's estimate held every robot [s]."""
     kept: list[Estimate] = field(default_factory=list)
 
 
@@ -169,11 +169,7 @@ def run(
             scorer.add(est, truth, spec.trajectory.ids)
             if est.src == first_agent and slot >= snapshot_slot and snapshot is None:
                 snapshot = (est, truth[[sim._index[r] for r in est.ids]])
-        if (
-            all_links is None
-            and len(estimates) == n
-            and all(len(e.measured) == n for e in estimates)
-        ):
+        if all_links is None and len(estimates) == n and all(len(e.ids) == n for e in estimates):
             all_links = sim.schedule.slot_time(slot)
         if keep_estimates:
             kept.extend(estimates)

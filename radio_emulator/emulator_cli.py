@@ -1,0 +1,219 @@
+"""``radio-emulator``: the emulated radio medium and TDMA clock as a process (see
+:mod:`radio_emulator.runtime`).
+
+Exit codes: 0 when the run completed (or was stopped cleanly by SIGINT/SIGTERM); 1 on a runtime
+failure; 2 on bad options, configuration or trajectory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from radio_emulator.arena import ArenaError
+from radio_emulator.channel import ChannelConfig
+from radio_emulator.report import build_report, format_table, write_report
+from radio_emulator.scenarios import build_runs
+from radio_emulator.sim_cli import add_scenario_arguments
+from radio_emulator.trajectory import TrajectoryError
+from rfloc_agent import protocol
+from rfloc_agent.transport import (
+    DEFAULT_ENDPOINT,
+    add_team_arguments,
+    add_zenoh_arguments,
+    configure_logging,
+    zenoh_config,
+)
+
+log = logging.getLogger("rfloc.emulator")
+
+
+def latency_summary(stats) -> dict:
+    """Median and p99 of clock(k+1) -> estimate(k) latencies per robot and overall [ms]."""
+    import numpy as np
+
+    out = {}
+    every = []
+    for rid, values in sorted(stats.latency_s.items()):
+        v = np.array(values) * 1e3
+        every.append(v)
+        out[str(rid)] = {
+            "median_ms": float(np.median(v)),
+            "p99_ms": float(np.percentile(v, 99)),
+            "count": int(v.size),
+        }
+    if every:
+        v = np.concatenate(every)
+        out["all"] = {
+            "median_ms": float(np.median(v)),
+            "p99_ms": float(np.percentile(v, 99)),
+            "count": int(v.size),
+        }
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="radio-emulator", description=__doc__.split("\n")[0])
+    add_scenario_arguments(parser, runs=False)
+    parser.add_argument(
+        "--mode",
+        dest="clock_mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="TDMA pacing (default lockstep)",
+    )
+    parser.add_argument(
+        "--deadline-s",
+        type=float,
+        default=1.0,
+        help="lockstep: wall-clock wait for a row or an estimate [s]",
+    )
+    parser.add_argument(
+        "--join-timeout-s",
+        type=float,
+        default=30.0,
+        help="wait this long for every robot's agent before slot 0 [s]",
+    )
+    parser.add_argument("--samples-out", type=Path, help="write the run's scores (.npz)")
+    parser.add_argument("--stats-json", type=Path, help="write timing and drop statistics")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--log-level", default="info", choices=("debug", "info", "warning", "error")
+    )
+    add_team_arguments(parser)
+    add_zenoh_arguments(parser, default_mode="router", mode_flag="--zenoh-mode")
+    args = parser.parse_args(argv)
+    configure_logging(args.log_level)
+    scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
+    try:
+        specs = build_runs(
+            scenario,
+            args.run_index + 1,
+            args.duration,
+            args.seed,
+            args.trajectory,
+            robots=args.robots,
+        )
+        spec = specs[args.run_index]
+        channel = ChannelConfig(delivery=args.delivery)
+        keys = protocol.Keys.for_team(args.team, args.prefix)
+        zconf = zenoh_config(
+            args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
+        )
+    except (TrajectoryError, ArenaError, ValueError) as exc:
+        print(f"radio-emulator: error: {exc}", file=sys.stderr)
+        return 2
+
+    import zenoh
+
+    from radio_emulator.runtime import EmulatorRuntime
+
+    zenoh.init_log_from_env_or("error")
+    show = not args.no_progress and sys.stderr.isatty()
+    start = time.perf_counter()
+    try:
+        with (
+            zenoh.open(zconf) as session,
+            tqdm(
+                total=round(spec.duration_s / 0.05), unit="slot", disable=not show, desc="emulating"
+            ) as bar,
+        ):
+            runtime = EmulatorRuntime(
+                session,
+                spec,
+                keys,
+                channel,
+                mode=args.clock_mode,
+                deadline_s=args.deadline_s,
+                join_timeout_s=args.join_timeout_s,
+                progress=bar.update,
+            )
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: runtime.stop())
+            result = runtime.run()
+    except Exception:
+        log.exception("emulator failed")
+        return 1
+    wall = time.perf_counter() - start
+    stats = runtime.stats
+    log.info(
+        "done: %d slots, %d frames relayed, ranging %d ok / %d lost, %d dropped messages",
+        stats.slots,
+        stats.relayed,
+        stats.ranging_replies,
+        stats.ranging_lost,
+        sum(stats.drops.values()),
+    )
+    if args.samples_out:
+        from radio_emulator.results_io import save_run
+
+        save_run(result, args.samples_out)
+    if args.stats_json:
+        import json
+
+        import numpy as np
+
+        pacing = np.abs(np.array(stats.pacing_error_s)) * 1e3 if stats.pacing_error_s else None
+        args.stats_json.parent.mkdir(parents=True, exist_ok=True)
+        args.stats_json.write_text(
+            json.dumps(
+                {
+                    "mode": args.clock_mode,
+                    "slots": stats.slots,
+                    "wall_s": wall,
+                    "relayed": stats.relayed,
+                    "ranging_replies": stats.ranging_replies,
+                    "ranging_lost": stats.ranging_lost,
+                    "late_rows": stats.late_rows,
+                    "missing_rows": stats.missing_rows,
+                    "late_estimates": {str(k): v for k, v in stats.late_estimates.items()},
+                    "drops": stats.drops,
+                    "drops_total": sum(stats.drops.values()),
+                    "latency": latency_summary(stats),
+                    "pacing_error_ms": None
+                    if pacing is None
+                    else {
+                        "median": float(np.median(pacing)),
+                        "p99": float(np.percentile(pacing, 99)),
+                        "max": float(pacing.max()),
+                    },
+                },
+                indent=2,
+            )
+            + "\n"
+        )
+    if result.estimates and (args.report_json or args.plots):
+        report = build_report(
+            [result],
+            scenario=scenario,
+            profile="distributed",
+            warmup_s=args.warmup,
+            wall_s=wall,
+            config={
+                "seed": args.seed,
+                "run_index": args.run_index,
+                "delivery": args.delivery,
+                "mode": args.clock_mode,
+                "channel": dataclasses.asdict(channel),
+            },
+        )
+        print(format_table(report))
+        if args.report_json:
+            print(f"\nreport: {write_report(report, args.report_json)}")
+        if args.plots:
+            from radio_emulator.plots import write_plots
+
+            for p in write_plots([result], report, args.plots):
+                print(f"plot:   {p}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,396 @@
+"""The ``radio-emulator`` process: the radio medium, the TDMA clock and the scorer, over Zenoh.
+
+It opens a Zenoh ``router`` session that the agents connect to, so every frame passes through it:
+
+* publishes ``clock(k)`` at the start of each slot and the ground truth of the slot;
+* answers each ranging query of the slot's owner with ToF and RSSI, or stays silent when the
+  emulated exchange is lost;
+* relays the owner's row to every other live agent with probability ``delivery`` and the RSSI
+  that the receiver measures;
+* tracks agents by liveliness and scores every estimate against the truth of its slot.
+
+Lockstep (default): slot ``k + 1`` starts only when the owner's row of slot ``k`` has been relayed
+and every live agent has published ``estimate(k - 1)``, each wait bounded by a wall-clock
+deadline after which the late agent is logged. The run is then deterministic and reproduces the
+in-process simulator exactly. Realtime: slots are paced at ``slot_s`` of wall-clock time and late
+frames are relayed late.
+
+All the randomness comes from the same keyed draws as the simulator (:class:`Channel`).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from radio_emulator.channel import Channel, ChannelConfig
+from radio_emulator.scoring import Scorer
+from radio_emulator.simulation import RunResult, RunSpec
+from rfloc_agent import protocol
+from rfloc_agent.core import Estimate
+from rfloc_agent.tdma import SLOT_S, Schedule
+from rfloc_agent.transport import DropCounter
+
+log = logging.getLogger("rfloc.emulator")
+
+ROW, ESTIMATE, QUERY, ALIVE, STOP = "row", "estimate", "query", "alive", "stop"
+
+
+@dataclass
+class EmulatorStats:
+    slots: int = 0
+    relayed: int = 0
+    ranging_replies: int = 0
+    ranging_lost: int = 0
+    late_rows: int = 0
+    late_estimates: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    missing_rows: int = 0
+    pacing_error_s: list[float] = field(default_factory=list)
+    latency_s: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
+    drops: dict[str, int] = field(default_factory=dict)
+
+
+class EmulatorRuntime:
+    """One emulated run on an open Zenoh (router) session.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    spec : RunSpec
+        Trajectory, seed and duration.
+    keys : protocol.Keys
+    channel_config : ChannelConfig
+    mode : {"lockstep", "realtime"}
+    slot_s : float
+        TDMA slot [s].
+    deadline_s : float
+        Lockstep wall-clock deadline for each wait (row, estimates) [s].
+    join_timeout_s : float
+        How long to wait for every robot's agent before slot 0 [s].
+    progress : callable, optional
+        Called with the number of slots done since the last call.
+    """
+
+    def __init__(
+        self,
+        session,
+        spec: RunSpec,
+        keys: protocol.Keys,
+        channel_config: ChannelConfig | None = None,
+        mode: str = "lockstep",
+        slot_s: float = SLOT_S,
+        deadline_s: float = 1.0,
+        join_timeout_s: float = 30.0,
+        progress: Callable[[int], None] | None = None,
+    ) -> None:
+        if mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
+        self.session = session
+        self.spec = spec
+        self.keys = keys
+        self.mode = mode
+        self.slot_s = slot_s
+        self.deadline_s = deadline_s
+        self.join_timeout_s = join_timeout_s
+        self.progress = progress
+        self.schedule = Schedule(spec.trajectory.ids, slot_s)
+        self.team = self.schedule.team
+        self.channel = Channel(channel_config, seed=spec.seed)
+        self.slots = round(spec.duration_s / slot_s)
+        self.truth = spec.trajectory.sampled(np.arange(self.slots) * slot_s)
+        self._index = {rid: k for k, rid in enumerate(spec.trajectory.ids)}
+        self.events: queue.Queue = queue.Queue()
+        self.drops = DropCounter(log)
+        self.stats = EmulatorStats()
+        self.scorer = Scorer()
+        self.live: set[int] = set()
+        self.slot = -1
+        self._rows: dict[int, protocol.Row] = {}
+        self._estimated: dict[int, set[int]] = defaultdict(set)
+        self._clock_wall: dict[int, float] = {}
+        self._stop = threading.Event()
+        self.snapshot: tuple[Estimate, np.ndarray] | None = None
+        self.all_links_s: float | None = None
+        self._full: dict[int, set[int]] = defaultdict(set)
+
+    # ------------------------------------------------------------------------- zenoh callbacks
+    def _enqueue(self, kind: str):
+        def callback(sample) -> None:
+            self.events.put((kind, str(sample.key_expr), sample.payload.to_bytes(), sample))
+
+        return callback
+
+    def _on_query(self, query) -> None:
+        self.events.put((QUERY, str(query.key_expr), None, query))
+
+    def _on_alive(self, sample) -> None:
+        self.events.put((ALIVE, str(sample.key_expr), None, sample.kind))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.events.put((STOP, "", None, None))
+
+    # ------------------------------------------------------------------------------ the run
+    def run(self) -> RunResult:
+        import zenoh
+
+        s = self.session
+        block = zenoh.CongestionControl.BLOCK
+        self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=block)
+        self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=block)
+        self._rx_pub = {
+            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block)
+            for rid in self.team
+        }
+        declared = [
+            s.declare_subscriber(self.keys.tx("*"), self._enqueue(ROW)),
+            s.declare_subscriber(self.keys.estimate("*"), self._enqueue(ESTIMATE)),
+            s.declare_queryable(self.keys.range("*", "*"), self._on_query),
+            s.liveliness().declare_subscriber(
+                self.keys.alive("agent", "*"), self._on_alive, history=True
+            ),
+        ]
+        token = s.liveliness().declare_token(self.keys.alive("emulator", "0"))
+        start = time.perf_counter()
+        try:
+            self._wait_for_agents()
+            if self.mode == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            token.undeclare()
+            for d in declared:
+                d.undeclare()
+            for p in (self._clock_pub, self._truth_pub, *self._rx_pub.values()):
+                p.undeclare()
+        wall = time.perf_counter() - start
+        self.stats.drops = dict(self.drops.by_key)
+        return RunResult(
+            spec=self.spec,
+            samples=self.scorer.samples(),
+            slots=self.slot + 1 if self.slot < self.slots else self.slots,
+            estimates=self.scorer.count,
+            wall_s=wall,
+            snapshot=self.snapshot,
+            all_links_measured_s=self.all_links_s,
+        )
+
+    def _wait_for_agents(self) -> None:
+        deadline = time.monotonic() + self.join_timeout_s
+        while not self._stop.is_set() and set(self.team) - self.live:
+            if time.monotonic() > deadline:
+                log.warning(
+                    "no agent for robot(s) %s after %.0f s; starting without them",
+                    sorted(set(self.team) - self.live),
+                    self.join_timeout_s,
+                )
+                return
+            self._process(timeout=0.1)
+        log.info(
+            "agents %s live; %d slots of %.0f ms, %s",
+            sorted(self.live),
+            self.slots,
+            1e3 * self.slot_s,
+            self.mode,
+        )
+
+    def _run_lockstep(self) -> None:
+        for k in range(self.slots):
+            if self._stop.is_set():
+                return
+            self._start_slot(k)
+            owner = self.schedule.owner(k)
+            self._wait(
+                lambda k=k, owner=owner: k in self._rows or owner not in self.live,
+                what=lambda k=k, owner=owner: f"the row of robot {owner} in slot {k}",
+            )
+            if k in self._rows:
+                self._relay(self._rows.pop(k), k)
+            elif owner in self.live:
+                self.stats.missing_rows += 1
+            if k > 0:
+                self._wait_estimates(k - 1)
+            self._tick()
+        self._finish()
+
+    def _run_realtime(self) -> None:
+        t0 = time.monotonic() + 0.2
+        for k in range(self.slots):
+            if self._stop.is_set():
+                return
+            due = t0 + k * self.slot_s
+            while (now := time.monotonic()) < due:
+                self._process(timeout=due - now)
+            self.stats.pacing_error_s.append(time.monotonic() - due)
+            self._start_slot(k)
+            self._tick()
+        due = t0 + self.slots * self.slot_s
+        while (now := time.monotonic()) < due:
+            self._process(timeout=due - now)
+        self._finish()
+
+    def _start_slot(self, k: int) -> None:
+        self.slot = k
+        self._live_at_clock = set(self.live)
+        self._truth_pub.put(
+            protocol.encode(
+                protocol.Truth(k, k * self.slot_s, self.spec.trajectory.ids, self.truth[k])
+            )
+        )
+        self._clock_wall[k] = time.perf_counter()
+        self._clock_pub.put(
+            protocol.encode(
+                protocol.Clock(k, k * self.slot_s, self.schedule.owner(k), self.team, False)
+            )
+        )
+        self.stats.slots += 1
+
+    def _finish(self) -> None:
+        end = self.slots
+        self._clock_wall[end] = time.perf_counter()
+        self._live_at_clock = set(self.live)
+        self._clock_pub.put(
+            protocol.encode(
+                protocol.Clock(end, end * self.slot_s, self.schedule.owner(end), self.team, True)
+            )
+        )
+        self._wait_estimates(end - 1)
+
+    def _tick(self) -> None:
+        if self.progress is not None:
+            self.progress(1)
+
+    def _wait(self, done: Callable[[], bool], what: Callable[[], str]) -> None:
+        deadline = time.monotonic() + self.deadline_s
+        while not done() and not self._stop.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                log.warning("late: %s (deadline %.1f s)", what(), self.deadline_s)
+                return
+            self._process(timeout=left)
+
+    def _wait_estimates(self, slot: int) -> None:
+        def missing() -> set[int]:
+            return (self._live_at_clock & self.live) - self._estimated[slot]
+
+        self._wait(
+            lambda: not missing(), what=lambda: f"estimate {slot} of robot(s) {sorted(missing())}"
+        )
+        for rid in missing():
+            self.stats.late_estimates[rid] += 1
+        self._estimated.pop(slot - 2, None)
+
+    # ------------------------------------------------------------------------------ events
+    def _process(self, timeout: float) -> None:
+        try:
+            kind, key, payload, extra = self.events.get(timeout=max(timeout, 0.0))
+        except queue.Empty:
+            return
+        try:
+            if kind == ROW:
+                self._on_row(key, payload)
+            elif kind == ESTIMATE:
+                self._on_estimate(key, payload)
+            elif kind == QUERY:
+                self._on_range(key, extra)
+            elif kind == ALIVE:
+                self._on_liveliness(key, extra)
+        except protocol.ProtocolError as exc:
+            self.drops.drop(key, str(exc))
+
+    def _on_liveliness(self, key: str, kind) -> None:
+        import zenoh
+
+        (rid,) = self.keys.robot_in(key, self.keys.alive("agent", "*"))
+        if rid not in self._index:
+            raise protocol.ProtocolError(f"robot {rid} is not in the team {self.team}")
+        if kind == zenoh.SampleKind.PUT:
+            if rid not in self.live:
+                log.info("robot %d joined", rid)
+            self.live.add(rid)
+        else:
+            log.warning("robot %d left", rid)
+            self.live.discard(rid)
+
+    def _on_row(self, key: str, payload: bytes) -> None:
+        (src,) = self.keys.robot_in(key, self.keys.tx("*"))
+        row = protocol.decode_row(payload, src)
+        if src not in self._index or row.slot > self.slot or row.slot < 0:
+            raise protocol.ProtocolError(f"row of robot {src} for slot {row.slot} out of place")
+        if self.schedule.owner(row.slot) != src:
+            raise protocol.ProtocolError(f"robot {src} does not own slot {row.slot}")
+        if self.mode == "lockstep":
+            if row.slot == self.slot:
+                self._rows.setdefault(row.slot, row)
+            else:
+                self.stats.late_rows += 1
+        else:
+            if row.slot != self.slot:
+                self.stats.late_rows += 1
+            self._relay(row, row.slot)
+
+    def _relay(self, row: protocol.Row, slot: int) -> None:
+        p = self.truth[slot]
+        src = self._index[row.src]
+        for rid in self.team:
+            if rid == row.src or rid not in self.live:
+                continue
+            d = float(np.hypot(*(p[self._index[rid]] - p[src])))
+            rssi = self.channel.broadcast(slot, row.src, rid, d)
+            if rssi is not None:
+                self._rx_pub[rid].put(protocol.encode(protocol.RxFrame(row, rssi)))
+                self.stats.relayed += 1
+
+    def _on_range(self, key: str, query) -> None:
+        with query:
+            src, dst = self.keys.robot_in(key, self.keys.range("*", "*"))
+            if query.payload is None:
+                raise protocol.ProtocolError("ranging query without payload")
+            slot = protocol.decode_range_query(query.payload.to_bytes()).slot
+            if slot != self.slot or self.schedule.owner(slot) != src:
+                raise protocol.ProtocolError(f"robot {src} may not range in slot {slot}")
+            if dst != self.schedule.ranging_target(slot):
+                raise protocol.ProtocolError(f"robot {src} ranges {dst} out of turn")
+            p = self.truth[slot]
+            d = float(np.hypot(*(p[self._index[dst]] - p[self._index[src]])))
+            result = self.channel.ranging(slot, src, dst, d)
+            if result is None:
+                self.stats.ranging_lost += 1
+                return
+            query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
+            self.stats.ranging_replies += 1
+
+    def _on_estimate(self, key: str, payload: bytes) -> None:
+        (src,) = self.keys.robot_in(key, self.keys.estimate("*"))
+        est = protocol.decode_estimate(payload, src)
+        if src not in self._index or not 0 <= est.slot < self.slots:
+            raise protocol.ProtocolError(
+                f"estimate of robot {src} for slot {est.slot} out of place"
+            )
+        if est.slot in self._estimated and src in self._estimated[est.slot]:
+            raise protocol.ProtocolError(f"second estimate of robot {src} for slot {est.slot}")
+        if any(rid not in self._index for rid in est.ids):
+            raise protocol.ProtocolError(f"estimate of robot {src} names unknown robots")
+        self._estimated[est.slot].add(src)
+        sent = self._clock_wall.get(est.slot + 1)
+        if sent is not None:
+            self.stats.latency_s[src].append(time.perf_counter() - sent)
+        if len(est.ids) < 2:
+            return  # the robot could not estimate yet
+        truth = self.truth[est.slot]
+        self.scorer.add(est, truth, self.spec.trajectory.ids)
+        if len(est.ids) == len(self.team):
+            self._full[est.slot].add(src)
+            if self.all_links_s is None and len(self._full[est.slot]) == len(self.team):
+                self.all_links_s = est.slot * self.slot_s
+        first = self.team[0]
+        if src == first and self.snapshot is None and est.slot >= self.slots // 2:
+            self.snapshot = (est, truth[[self._index[r] for r in est.ids]])

@@ -1,0 +1,149 @@
+"""``rfloc-agent``: one robot's estimator as a process.
+
+Exit codes: 0 after the final clock or a clean stop on SIGINT/SIGTERM; 1 on a runtime failure;
+2 on bad options or configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from rfloc_agent import protocol
+from rfloc_agent.config import PROFILES, AgentConfig
+from rfloc_agent.transport import (
+    DEFAULT_ENDPOINT,
+    add_team_arguments,
+    add_zenoh_arguments,
+    configure_logging,
+    open_session,
+    zenoh_config,
+)
+
+log = logging.getLogger("rfloc.agent")
+
+
+def load_agent_config(path: Path | None, profile: str, mc_draws: int | None) -> AgentConfig:
+    """An :class:`AgentConfig` from an optional TOML file (``[agent]`` and ``[ranging]``
+    tables), with command-line overrides. Errors name the file and the field."""
+    import dataclasses
+    import tomllib
+
+    from rfloc_agent.config import RangingConfig
+
+    agent_fields: dict = {}
+    ranging_fields: dict = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        unknown = set(data) - {"agent", "ranging"}
+        if unknown:
+            raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}")
+        for table, cls, out in (
+            ("agent", AgentConfig, agent_fields),
+            ("ranging", RangingConfig, ranging_fields),
+        ):
+            names = {f.name for f in dataclasses.fields(cls)} - {"ranging"}
+            for k, v in data.get(table, {}).items():
+                if k not in names:
+                    raise ValueError(f"{path}: [{table}] unknown field {k!r}")
+                out[k] = tuple(v) if isinstance(v, list) else v
+    agent_fields["profile"] = profile or agent_fields.get("profile", "paper")
+    if mc_draws is not None:
+        agent_fields["mc_draws"] = mc_draws
+    try:
+        return AgentConfig(ranging=RangingConfig(**ranging_fields), **agent_fields)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path or 'options'}: {exc}") from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="rfloc-agent", description=__doc__.split("\n")[0])
+    parser.add_argument("--robot-id", type=int, required=True, help="this robot's id")
+    parser.add_argument(
+        "--profile", choices=PROFILES, default=None, help="estimator profile (default paper)"
+    )
+    parser.add_argument("--mc-draws", type=int, default=None, help="Monte-Carlo runs per slot")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
+    parser.add_argument("--config", type=Path, help="TOML file with [agent] and [ranging] tables")
+    parser.add_argument(
+        "--range-timeout-s",
+        type=float,
+        default=2.0,
+        help="ranging query timeout [s] (use ~0.02 on a real 50 ms TDMA)",
+    )
+    parser.add_argument(
+        "--log-level", default="info", choices=("debug", "info", "warning", "error")
+    )
+    add_team_arguments(parser)
+    add_zenoh_arguments(parser, default_mode="client")
+    args = parser.parse_args(argv)
+    configure_logging(args.log_level)
+    if args.robot_id < 0 or args.seed < 0:
+        parser.error("--robot-id and --seed must be >= 0")
+    try:
+        config = load_agent_config(args.config, args.profile, args.mc_draws)
+        keys = protocol.Keys.for_team(args.team, args.prefix)
+        # validates the Zenoh options now, so that mistakes exit with status 2
+        zenoh_config(
+            args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
+        )
+    except ValueError as exc:
+        print(f"rfloc-agent: error: {exc}", file=sys.stderr)
+        return 2
+
+    import zenoh
+
+    from rfloc_agent.runtime import AgentRuntime
+
+    zenoh.init_log_from_env_or("error")
+    stop = threading.Event()
+    runtime: AgentRuntime | None = None
+
+    def on_signal(*_) -> None:
+        stop.set()
+        if runtime is not None:
+            runtime.stop()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+
+    def make_config():
+        return zenoh_config(
+            args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
+        )
+
+    try:
+        session = open_session(make_config, stop, log, f"robot {args.robot_id}")
+        if session is None:
+            return 0
+        with session:
+            runtime = AgentRuntime(
+                session, args.robot_id, keys, config, args.seed, args.range_timeout_s
+            )
+            if stop.is_set():
+                runtime.stop()
+            stats = runtime.run()
+    except Exception:
+        log.exception("robot %d failed", args.robot_id)
+        return 1
+    log.info(
+        "robot %d done: %d slots, %d estimates, ranging %d ok / %d lost, %d dropped",
+        args.robot_id,
+        stats.slots,
+        stats.estimates,
+        stats.ranging_ok,
+        stats.ranging_lost,
+        sum(stats.drops.values()),
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,396 @@
+"""Wire protocol (DESIGN 3): messages, msgpack codec with full validation, and key expressions.
+
+Every payload is a msgpack map with a schema version ``v`` and a ``type``. Units are in the field
+names (metres, m^2, dBm, seconds). Decoding validates everything -- version, type, that ``src``
+matches the key, unique ids, lengths, finite numbers (``+inf`` only as an unknown variance),
+non-negative distances and variances, sane magnitudes -- and raises :class:`ProtocolError`,
+which the runtimes count and drop; a bad message never changes state.
+
+This module is an adapter: the estimation core never imports it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+from numpy.typing import NDArray
+
+from rfloc_agent.core import Estimate, Row
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD_BYTES = 64 * 1024
+"""Payloads larger than this are dropped before they are unpacked."""
+MAX_ROBOTS = 256
+MAX_SLOT = 2**53
+MAX_ID = 2**31 - 1
+MAX_DISTANCE_M = 1e5
+MAX_VARIANCE_M2 = 1e12
+MAX_POSITION_M = 1e6
+RSSI_RANGE_DBM = (-200.0, 50.0)
+PROFILE_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}$")
+
+
+class ProtocolError(ValueError):
+    """A payload that is not a valid message of the expected type."""
+
+
+@dataclass(frozen=True)
+class Clock:
+    """Start of TDMA slot ``slot`` at virtual time ``t`` [s]; ``end`` marks the final clock."""
+
+    slot: int
+    t: float
+    owner: int
+    team: tuple[int, ...]
+    end: bool = False
+
+
+@dataclass(frozen=True)
+class RangeQuery:
+    """A ranging request of the slot's owner; source and target are in the key."""
+
+    slot: int
+
+
+@dataclass(frozen=True)
+class RangeReply:
+    """The result of a ranging exchange: ToF distance [m] and RSSI [dBm]."""
+
+    slot: int
+    src: int
+    dst: int
+    tof_m: float
+    rssi_dbm: float
+
+
+@dataclass(frozen=True, eq=False)
+class RxFrame:
+    """A broadcast row as received by one robot, with the RSSI it measured [dBm]."""
+
+    row: Row
+    rssi_dbm: float
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """World-frame ground truth of slot ``slot`` (for scoring and viewers)."""
+
+    slot: int
+    t: float
+    ids: tuple[int, ...]
+    pos_m: NDArray[np.float64]
+
+
+# ------------------------------------------------------------------------------------ encode
+def _floats(a: NDArray[np.float64]) -> list:
+    return np.asarray(a, dtype=float).tolist()
+
+
+def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate | Truth) -> bytes:
+    """The msgpack payload of a message."""
+    v = SCHEMA_VERSION
+    if isinstance(message, Clock):
+        body: dict[str, Any] = {
+            "v": v,
+            "type": "clock",
+            "slot": message.slot,
+            "t": message.t,
+            "owner": message.owner,
+            "team": list(message.team),
+            "end": message.end,
+        }
+    elif isinstance(message, RangeQuery):
+        body = {"v": v, "type": "range_query", "slot": message.slot}
+    elif isinstance(message, RangeReply):
+        body = {
+            "v": v,
+            "type": "range",
+            "slot": message.slot,
+            "src": message.src,
+            "dst": message.dst,
+            "tof_m": message.tof_m,
+            "rssi_dbm": message.rssi_dbm,
+        }
+    elif isinstance(message, Row):
+        body = _row_body(message)
+    elif isinstance(message, RxFrame):
+        body = {**_row_body(message.row), "rssi_dbm": message.rssi_dbm}
+    elif isinstance(message, Estimate):
+        body = {
+            "v": v,
+            "type": "estimate",
+            "src": message.src,
+            "slot": message.slot,
+            "t": message.t,
+            "ids": list(message.ids),
+            "pos_m": _floats(message.pos_m),
+            "cov_m2": _floats(message.cov_m2),
+            "profile": message.profile,
+        }
+    elif isinstance(message, Truth):
+        body = {
+            "v": v,
+            "type": "truth",
+            "slot": message.slot,
+            "t": message.t,
+            "ids": list(message.ids),
+            "pos_m": _floats(message.pos_m),
+        }
+    else:
+        raise TypeError(f"not a protocol message: {type(message).__name__}")
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def _row_body(row: Row) -> dict[str, Any]:
+    return {
+        "v": SCHEMA_VERSION,
+        "type": "row",
+        "src": row.src,
+        "slot": row.slot,
+        "ids": list(row.ids),
+        "d_m": _floats(row.d_m),
+        "var_m2": _floats(row.var_m2),
+    }
+
+
+# ------------------------------------------------------------------------------------ decode
+def _unpack(payload: bytes, expected_type: str) -> dict[str, Any]:
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        raise ProtocolError(f"payload must be bytes, got {type(payload).__name__}")
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        body = msgpack.unpackb(
+            bytes(payload),
+            raw=False,
+            strict_map_key=True,
+            use_list=True,
+            max_array_len=MAX_ROBOTS * 4,
+            max_map_len=32,
+            max_str_len=256,
+            max_bin_len=0,
+            max_ext_len=0,
+        )
+    except Exception as exc:  # msgpack raises several types for malformed input
+        raise ProtocolError(f"not msgpack: {type(exc).__name__}: {exc}") from None
+    if not isinstance(body, dict):
+        raise ProtocolError(f"payload must be a map, got {type(body).__name__}")
+    version = body.get("v")
+    if version != SCHEMA_VERSION or type(version) is not int:
+        raise ProtocolError(f"unsupported schema version {version!r} (expected {SCHEMA_VERSION})")
+    if body.get("type") != expected_type:
+        raise ProtocolError(f"expected type {expected_type!r}, got {body.get('type')!r}")
+    return body
+
+
+def _field(body: dict, name: str) -> Any:
+    if name not in body:
+        raise ProtocolError(f"missing field {name!r}")
+    return body[name]
+
+
+def _int(body: dict, name: str, low: int, high: int) -> int:
+    value = _field(body, name)
+    if type(value) is not int or not low <= value <= high:
+        raise ProtocolError(f"field {name!r} must be an integer in [{low}, {high}], got {value!r}")
+    return value
+
+
+def _float(body: dict, name: str, low: float, high: float) -> float:
+    value = _field(body, name)
+    if type(value) not in (int, float) or not (math.isfinite(value) and low <= value <= high):
+        raise ProtocolError(
+            f"field {name!r} must be a finite number in [{low}, {high}], got {value!r}"
+        )
+    return float(value)
+
+
+def _ids(body: dict, name: str = "ids") -> tuple[int, ...]:
+    ids = _field(body, name)
+    if not isinstance(ids, list) or not 1 <= len(ids) <= MAX_ROBOTS:
+        raise ProtocolError(f"field {name!r} must be a list of 1..{MAX_ROBOTS} ids")
+    for i in ids:
+        if type(i) is not int or not 0 <= i <= MAX_ID:
+            raise ProtocolError(f"field {name!r}: bad robot id {i!r}")
+    if len(set(ids)) != len(ids):
+        raise ProtocolError(f"field {name!r}: ids are not unique")
+    return tuple(ids)
+
+
+def _array(body: dict, name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    value = _field(body, name)
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ProtocolError(f"field {name!r} must be numbers of shape {shape}") from None
+    if a.shape != shape or a.dtype != np.float64 or _has_non_numbers(value):
+        raise ProtocolError(f"field {name!r} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def _has_non_numbers(value: Any) -> bool:
+    if isinstance(value, list):
+        return any(_has_non_numbers(v) for v in value)
+    return type(value) not in (int, float)
+
+
+def _src(body: dict, key_src: int | None) -> int:
+    src = _int(body, "src", 0, MAX_ID)
+    if key_src is not None and src != key_src:
+        raise ProtocolError(f"src {src} does not match the key's robot {key_src}")
+    return src
+
+
+def _decode_row(body: dict, key_src: int | None) -> Row:
+    src = _src(body, key_src)
+    slot = _int(body, "slot", 0, MAX_SLOT)
+    ids = _ids(body)
+    n = len(ids)
+    d = _array(body, "d_m", (n,))
+    var = _array(body, "var_m2", (n,))
+    if not (np.all(np.isfinite(d)) and np.all((d >= 0) & (d <= MAX_DISTANCE_M))):
+        raise ProtocolError(f"field 'd_m' must be finite distances in [0, {MAX_DISTANCE_M}] m")
+    if not np.all((var >= 0) & ((var <= MAX_VARIANCE_M2) | np.isposinf(var))):
+        raise ProtocolError("field 'var_m2' must be variances in [0, 1e12] m^2 or +inf")
+    if src not in ids:
+        raise ProtocolError(f"row of robot {src} does not list it in 'ids'")
+    return Row(src, slot, ids, d, var)
+
+
+def decode_clock(payload: bytes) -> Clock:
+    body = _unpack(payload, "clock")
+    team = _ids(body, "team")
+    owner = _int(body, "owner", 0, MAX_ID)
+    if owner not in team:
+        raise ProtocolError(f"owner {owner} is not in the team")
+    end = _field(body, "end")
+    if type(end) is not bool:
+        raise ProtocolError(f"field 'end' must be a boolean, got {end!r}")
+    if len(team) < 2:
+        raise ProtocolError("a team needs at least 2 robots")
+    return Clock(_int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), owner, team, end)
+
+
+def decode_range_query(payload: bytes) -> RangeQuery:
+    return RangeQuery(_int(_unpack(payload, "range_query"), "slot", 0, MAX_SLOT))
+
+
+def decode_range_reply(payload: bytes, src: int, dst: int) -> RangeReply:
+    body = _unpack(payload, "range")
+    reply = RangeReply(
+        _int(body, "slot", 0, MAX_SLOT),
+        _src(body, src),
+        _int(body, "dst", 0, MAX_ID),
+        _float(body, "tof_m", -MAX_DISTANCE_M, MAX_DISTANCE_M),
+        _float(body, "rssi_dbm", *RSSI_RANGE_DBM),
+    )
+    if reply.dst != dst:
+        raise ProtocolError(f"dst {reply.dst} does not match the key's robot {dst}")
+    return reply
+
+
+def decode_row(payload: bytes, key_src: int | None = None) -> Row:
+    return _decode_row(_unpack(payload, "row"), key_src)
+
+
+def decode_rx_frame(payload: bytes) -> RxFrame:
+    body = _unpack(payload, "row")
+    return RxFrame(_decode_row(body, None), _float(body, "rssi_dbm", *RSSI_RANGE_DBM))
+
+
+def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
+    body = _unpack(payload, "estimate")
+    src = _src(body, key_src)
+    ids = _ids(body)
+    n = len(ids)
+    pos = _array(body, "pos_m", (n, 2))
+    cov = _array(body, "cov_m2", (n, 2, 2))
+    if not (np.all(np.isfinite(pos)) and np.all(np.abs(pos) <= MAX_POSITION_M)):
+        raise ProtocolError("field 'pos_m' must be finite positions within 1e6 m")
+    if not (np.all(np.isfinite(cov)) and np.all(np.abs(cov) <= MAX_VARIANCE_M2)):
+        raise ProtocolError("field 'cov_m2' must be finite covariances")
+    if not np.all(cov[:, [0, 1], [0, 1]] >= 0):
+        raise ProtocolError("field 'cov_m2' has negative variances")
+    if src not in ids:
+        raise ProtocolError(f"estimate of robot {src} does not list it in 'ids'")
+    profile = _field(body, "profile")
+    if not isinstance(profile, str) or not PROFILE_RE.match(profile):
+        raise ProtocolError(f"field 'profile' must be a short lower-case name, got {profile!r}")
+    return Estimate(
+        src, _int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), ids, pos, cov, profile
+    )
+
+
+def decode_truth(payload: bytes) -> Truth:
+    body = _unpack(payload, "truth")
+    ids = _ids(body)
+    pos = _array(body, "pos_m", (len(ids), 2))
+    if not (np.all(np.isfinite(pos)) and np.all(np.abs(pos) <= MAX_POSITION_M)):
+        raise ProtocolError("field 'pos_m' must be finite positions within 1e6 m")
+    return Truth(_int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), ids, pos)
+
+
+# -------------------------------------------------------------------------------------- keys
+_PREFIX_RE = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one team under a prefix (default ``rfloc/<team>``)."""
+
+    prefix: str = "rfloc/default"
+
+    def __post_init__(self) -> None:
+        if not _PREFIX_RE.match(self.prefix):
+            raise ValueError(
+                f"bad key prefix {self.prefix!r}: use letters, digits, '_', '-', '.' and '/' "
+                "(no wildcards, no leading or trailing '/')"
+            )
+
+    @classmethod
+    def for_team(cls, team: str = "default", prefix: str | None = None) -> Keys:
+        return cls(prefix if prefix is not None else f"rfloc/{team}")
+
+    @property
+    def clock(self) -> str:
+        return f"{self.prefix}/clock"
+
+    def tx(self, robot: int | str) -> str:
+        return f"{self.prefix}/air/tx/{robot}"
+
+    def rx(self, robot: int | str) -> str:
+        return f"{self.prefix}/air/rx/{robot}"
+
+    def range(self, src: int | str, dst: int | str) -> str:
+        return f"{self.prefix}/air/range/{src}/{dst}"
+
+    def estimate(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/estimate"
+
+    @property
+    def truth(self) -> str:
+        return f"{self.prefix}/truth"
+
+    def alive(self, role: str, name: int | str) -> str:
+        return f"{self.prefix}/alive/{role}/{name}"
+
+    def robot_in(self, key: str, template: str) -> list[int]:
+        """The robot ids that ``key`` holds where ``template`` (e.g. ``self.range('*', '*')``)
+        has ``*``; raises :class:`ProtocolError` if the key does not fit."""
+        parts, pattern = str(key).split("/"), template.split("/")
+        if len(parts) != len(pattern):
+            raise ProtocolError(f"unexpected key {key!r}")
+        out = []
+        for p, t in zip(parts, pattern, strict=True):
+            if t == "*":
+                if not p.isdigit() or len(p) > 10 or int(p) > MAX_ID:
+                    raise ProtocolError(f"key {key!r}: {p!r} is not a robot id")
+                out.append(int(p))
+            elif p != t:
+                raise ProtocolError(f"unexpected key {key!r}")
+        return out

@@ -1,0 +1,175 @@
+"""Zenoh session configuration and the small pieces every process shares at its edge.
+
+Only the runtimes import this module (and ``zenoh``); the estimation core never does.
+
+Defaults are safe for one machine: multicast and gossip scouting off, explicit loopback
+endpoints. A LAN deployment passes ``--connect tcp/<emulator-ip>:7447`` or a config file from
+``deploy/`` (which is the only way to turn multicast scouting on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from collections import Counter
+from pathlib import Path
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+
+
+def add_zenoh_arguments(
+    parser: argparse.ArgumentParser, *, default_mode: str, mode_flag: str = "--mode"
+) -> None:
+    """The usual Zenoh options: ``--zenoh-config``, ``--mode`` (or ``mode_flag``, where
+    ``--mode`` means something else), ``--connect``, ``--listen``, ``--namespace``."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        help="Zenoh JSON5 config file (the options below override it)",
+    )
+    g.add_argument(
+        mode_flag,
+        dest="zenoh_mode",
+        choices=("client", "peer", "router"),
+        default=None,
+        help=f"session mode (default {default_mode}, or the config file's)",
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--namespace",
+        default=None,
+        help="Zenoh namespace that isolates this team on a shared network",
+    )
+    g.add_argument(
+        "--lease-s",
+        type=float,
+        default=None,
+        help="transport lease [s]: how fast a vanished peer is noticed",
+    )
+
+
+def add_team_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("team")
+    g.add_argument("--team", default="default", help="team name: keys live under rfloc/<team>")
+    g.add_argument("--prefix", default=None, help="key prefix (overrides rfloc/<team>)")
+
+
+def zenoh_config(
+    args: argparse.Namespace,
+    *,
+    default_mode: str,
+    default_listen: list[str],
+    default_connect: list[str],
+):
+    """Build a ``zenoh.Config`` from the parsed options."""
+    import zenoh
+
+    if args.zenoh_config is not None:
+        try:
+            config = zenoh.Config.from_file(str(args.zenoh_config))
+        except Exception as exc:  # zenoh raises its own error type
+            raise ValueError(f"{args.zenoh_config}: cannot load Zenoh config: {exc}") from None
+        mode = args.zenoh_mode
+    else:
+        config = zenoh.Config()
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("scouting/gossip/enabled", "false")
+        mode = args.zenoh_mode or default_mode
+        if not args.listen and not default_listen:
+            config.insert_json5("listen/endpoints", "[]")
+    if mode is not None:
+        config.insert_json5("mode", json.dumps(mode))
+    listen = args.listen or (default_listen if args.zenoh_config is None else [])
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+    connect = args.connect or (default_connect if args.zenoh_config is None else [])
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+        # Start in any order: open() waits up to a second for the router and is retried by
+        # open_session(); once connected, the session reconnects by itself.
+        config.insert_json5("connect/timeout_ms", "1000")
+        config.insert_json5(
+            "connect/retry",
+            '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}',
+        )
+    if args.namespace:
+        config.insert_json5("namespace", json.dumps(args.namespace))
+    if args.lease_s is not None:
+        if not args.lease_s > 0:
+            raise ValueError(f"--lease-s must be > 0, got {args.lease_s}")
+        config.insert_json5("transport/link/tx/lease", str(int(args.lease_s * 1000)))
+    return config
+
+
+def open_session(config_factory, stop, log: logging.Logger, what: str):
+    """Open a Zenoh session, retrying while the router is not reachable yet.
+
+    ``config_factory()`` builds a fresh config for each try; ``stop`` (a ``threading.Event``)
+    ends the wait early, in which case None is returned.
+    """
+    import zenoh
+
+    waited = False
+    while not stop.is_set():
+        try:
+            return zenoh.open(config_factory())
+        except zenoh.ZError as exc:
+            if "Unable to connect" not in str(exc):
+                raise
+            if not waited:
+                log.info("%s: waiting for the router (%s)", what, str(exc).split("!")[0])
+                waited = True
+    return None
+
+
+class DropCounter:
+    """Counts dropped (malformed) messages by key and reason, and logs them rate-limited."""
+
+    def __init__(self, log: logging.Logger, interval_s: float = 2.0) -> None:
+        self.log = log
+        self.interval_s = interval_s
+        self.by_key: Counter[str] = Counter()
+        self._suppressed = 0
+        self._last = -float("inf")
+
+    @property
+    def total(self) -> int:
+        return sum(self.by_key.values())
+
+    def drop(self, key: str, reason: str) -> None:
+        self.by_key[key] += 1
+        now = time.monotonic()
+        if now - self._last >= self.interval_s:
+            extra = (
+                f" (+{self._suppressed} more since the last warning)" if self._suppressed else ""
+            )
+            self.log.warning("dropped a bad message on %s: %s%s", key, reason, extra)
+            self._last = now
+            self._suppressed = 0
+        else:
+            self._suppressed += 1
+
+
+def configure_logging(level: str) -> None:
+    logging.basicConfig(
+        level=getattr(logging, level.upper()),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
