@@ -168,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
                     "mode": args.clock_mode,
                     "slots": stats.slots,
                     "wall_s": wall,
+                    "run_wall_s": stats.run_wall_s,
+                    "speed_x": stats.slots * 0.05 / stats.run_wall_s if stats.run_wall_s else None,
                     "relayed": stats.relayed,
                     "ranging_replies": stats.ranging_replies,
                     "ranging_lost": stats.ranging_lost,
@@ -193,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         report = build_report(
             [result],
             scenario=scenario,
-            profile="distributed",
+            profile=runtime.profiles.most_common(1)[0][0] if runtime.profiles else "unknown",
             warmup_s=args.warmup,
             wall_s=wall,
             config={

@@ -24,7 +24,7 @@ import logging
 import queue
 import threading
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -55,6 +55,17 @@ class EmulatorStats:
     pacing_error_s: list[float] = field(default_factory=list)
     latency_s: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
     drops: dict[str, int] = field(default_factory=dict)
+    first_clock: float = 0.0
+    run_wall_s: float = 0.0
+    """Wall time from clock(0) to the final clock [s]."""
+
+
+def direct(callback):
+    """Run ``callback`` on Zenoh's receiving thread (it only queues): no extra thread hop, and
+    the link's order is kept across keys."""
+    from zenoh.handlers import Callback
+
+    return Callback(callback, indirect=False)
 
 
 class EmulatorRuntime:
@@ -106,7 +117,8 @@ class EmulatorRuntime:
         self.slots = round(spec.duration_s / slot_s)
         self.truth = spec.trajectory.sampled(np.arange(self.slots) * slot_s)
         self._index = {rid: k for k, rid in enumerate(spec.trajectory.ids)}
-        self.events: queue.Queue = queue.Queue()
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
+        self.profiles: Counter[str] = Counter()
         self.drops = DropCounter(log)
         self.stats = EmulatorStats()
         self.scorer = Scorer()
@@ -143,18 +155,22 @@ class EmulatorRuntime:
 
         s = self.session
         block = zenoh.CongestionControl.BLOCK
-        self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=block)
-        self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=block)
+        self._clock_pub = s.declare_publisher(
+            self.keys.clock, congestion_control=block, express=True
+        )
+        self._truth_pub = s.declare_publisher(
+            self.keys.truth, congestion_control=block, express=True
+        )
         self._rx_pub = {
-            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block)
+            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block, express=True)
             for rid in self.team
         }
         declared = [
-            s.declare_subscriber(self.keys.tx("*"), self._enqueue(ROW)),
-            s.declare_subscriber(self.keys.estimate("*"), self._enqueue(ESTIMATE)),
-            s.declare_queryable(self.keys.range("*", "*"), self._on_query),
+            s.declare_subscriber(self.keys.tx("*"), direct(self._enqueue(ROW))),
+            s.declare_subscriber(self.keys.estimate("*"), direct(self._enqueue(ESTIMATE))),
+            s.declare_queryable(self.keys.range("*", "*"), direct(self._on_query)),
             s.liveliness().declare_subscriber(
-                self.keys.alive("agent", "*"), self._on_alive, history=True
+                self.keys.alive("agent", "*"), direct(self._on_alive), history=True
             ),
         ]
         token = s.liveliness().declare_token(self.keys.alive("emulator", "0"))
@@ -238,6 +254,8 @@ class EmulatorRuntime:
         self._finish()
 
     def _start_slot(self, k: int) -> None:
+        if k == 0:
+            self.stats.first_clock = time.perf_counter()
         self.slot = k
         self._live_at_clock = set(self.live)
         self._truth_pub.put(
@@ -254,6 +272,7 @@ class EmulatorRuntime:
         self.stats.slots += 1
 
     def _finish(self) -> None:
+        self.stats.run_wall_s = time.perf_counter() - self.stats.first_clock
         end = self.slots
         self._clock_wall[end] = time.perf_counter()
         self._live_at_clock = set(self.live)
@@ -365,7 +384,9 @@ class EmulatorRuntime:
             if result is None:
                 self.stats.ranging_lost += 1
                 return
-            query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
+            query.reply(
+                key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)), express=True
+            )
             self.stats.ranging_replies += 1
 
     def _on_estimate(self, key: str, payload: bytes) -> None:
@@ -380,6 +401,7 @@ class EmulatorRuntime:
         if any(rid not in self._index for rid in est.ids):
             raise protocol.ProtocolError(f"estimate of robot {src} names unknown robots")
         self._estimated[est.slot].add(src)
+        self.profiles[est.profile] += 1
         sent = self._clock_wall.get(est.slot + 1)
         if sent is not None:
             self.stats.latency_s[src].append(time.perf_counter() - sent)

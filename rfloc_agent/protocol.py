@@ -11,6 +11,7 @@ This module is an adapter: the estimation core never imports it.
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from dataclasses import dataclass
@@ -223,20 +224,25 @@ def _ids(body: dict, name: str = "ids") -> tuple[int, ...]:
 
 
 def _array(body: dict, name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """A float array of exactly ``shape`` from nested lists of numbers (no strings, booleans
+    or ragged lists: numpy infers a numeric dtype only from numbers)."""
     value = _field(body, name)
+    if not isinstance(value, list):
+        raise ProtocolError(f"field {name!r} must be a list of numbers of shape {shape}")
     try:
-        a = np.array(value, dtype=float)
+        a = np.array(value)
     except (TypeError, ValueError):
         raise ProtocolError(f"field {name!r} must be numbers of shape {shape}") from None
-    if a.shape != shape or a.dtype != np.float64 or _has_non_numbers(value):
+    if a.shape != shape:
         raise ProtocolError(f"field {name!r} must have shape {shape}, got {a.shape}")
-    return a
-
-
-def _has_non_numbers(value: Any) -> bool:
-    if isinstance(value, list):
-        return any(_has_non_numbers(v) for v in value)
-    return type(value) not in (int, float)
+    if a.dtype.kind not in "fi":
+        raise ProtocolError(f"field {name!r} must hold numbers, got {a.dtype}")
+    flat = value
+    for _ in range(len(shape) - 1):
+        flat = list(itertools.chain.from_iterable(flat))
+    if any(type(x) is bool for x in flat):
+        raise ProtocolError(f"field {name!r} must hold numbers, not booleans")
+    return a.astype(np.float64)
 
 
 def _src(body: dict, key_src: int | None) -> int:

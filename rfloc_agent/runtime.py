@@ -25,6 +25,7 @@ import numpy as np
 from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore, Estimate
+from rfloc_agent.tdma import Schedule
 from rfloc_agent.transport import DropCounter
 
 log = logging.getLogger("rfloc.agent")
@@ -72,7 +73,7 @@ class AgentRuntime:
         self.config = config
         self.seed = seed
         self.range_timeout_s = range_timeout_s
-        self.events: queue.Queue = queue.Queue()
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
         self.stats = AgentStats()
         self.core: AgentCore | None = None
@@ -109,10 +110,14 @@ class AgentRuntime:
             s.declare_subscriber(self.keys.rx(self.robot_id), self._enqueue(RX)),
         ]
         self._tx = s.declare_publisher(
-            self.keys.tx(self.robot_id), congestion_control=zenoh.CongestionControl.BLOCK
+            self.keys.tx(self.robot_id),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=True,
         )
         self._est = s.declare_publisher(
-            self.keys.estimate(self.robot_id), congestion_control=zenoh.CongestionControl.BLOCK
+            self.keys.estimate(self.robot_id),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=True,
         )
         # Declared last: once the emulator sees the token, the subscribers above exist.
         token = s.liveliness().declare_token(self.keys.alive("agent", self.robot_id))
@@ -155,6 +160,15 @@ class AgentRuntime:
             core = self.core = None
         if core is not None and core.slot is not None and clock.slot <= core.slot:
             raise protocol.ProtocolError(f"clock {clock.slot} does not advance ({core.slot})")
+        schedule = core.schedule if core is not None else Schedule(clock.team)
+        owner = not clock.end and schedule.owner(clock.slot) == self.robot_id
+        # The owner's ranging query goes out first: its round trip overlaps the estimate of the
+        # previous slot. Its result is applied after start_slot, as in the simulator.
+        answers = (
+            self._send_range_query(clock.slot, schedule.ranging_target(clock.slot))
+            if (owner)
+            else None
+        )
         if core is not None and core.slot is not None:
             self._publish_estimate(core.finish_slot(), core)
         if clock.end:
@@ -164,33 +178,52 @@ class AgentRuntime:
             core = self.core = AgentCore(self.robot_id, clock.team, self.config, seed=self.seed)
         core.start_slot(clock.slot, clock.t)
         self.stats.slots += 1
-        if core.owns(clock.slot):
-            self._range_and_send_row(clock.slot, core.schedule.ranging_target(clock.slot))
+        if answers is not None:
+            self._apply_range_and_send_row(clock.slot, schedule.ranging_target(clock.slot), answers)
 
-    def _range_and_send_row(self, slot: int, target: int) -> None:
-        """The owner's turn: range ``target`` and broadcast the row.
+    def _send_range_query(self, slot: int, target: int) -> queue.SimpleQueue:
+        """Send the owner's ranging query; its replies, then None, arrive on the returned queue.
 
-        The query's replies are read here, until Zenoh closes the query (the emulator answered,
-        or stayed silent because the exchange was lost) or the timeout expires; events that
-        arrive meanwhile wait in the queue, in order.
+        The callback runs on Zenoh's receiving thread; ``None`` marks the end of the query (the
+        emulator answered, or stayed silent because the exchange was lost, or it timed out).
         """
+        import zenoh
+        from zenoh.handlers import Callback
+
+        answers: queue.SimpleQueue = queue.SimpleQueue()
+
+        def on_reply(reply) -> None:
+            if reply.ok is not None:
+                answers.put(reply.ok.payload.to_bytes())
+
+        self.session.get(
+            self.keys.range(self.robot_id, target),
+            Callback(on_reply, lambda: answers.put(None), indirect=False),
+            payload=protocol.encode(protocol.RangeQuery(slot)),
+            timeout=self.range_timeout_s,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=True,
+        )
+        return answers
+
+    def _apply_range_and_send_row(self, slot: int, target: int, answers) -> None:
+        """Wait for the ranging query to end, apply its result (if any) and broadcast the row;
+        events that arrive meanwhile wait in the main queue, in order."""
         core = self.core
         assert core is not None
         key = self.keys.range(self.robot_id, target)
-        replies = self.session.get(
-            key, payload=protocol.encode(protocol.RangeQuery(slot)), timeout=self.range_timeout_s
-        )
         result = None
-        for reply in replies:
-            if reply.ok is None:
-                continue
-            try:
-                r = protocol.decode_range_reply(reply.ok.payload.to_bytes(), self.robot_id, target)
-            except protocol.ProtocolError as exc:
-                self.drops.drop(key, str(exc))
-                continue
-            if r.slot == slot and result is None:
-                result = r
+        try:
+            while (payload := answers.get(timeout=self.range_timeout_s + 1.0)) is not None:
+                try:
+                    r = protocol.decode_range_reply(payload, self.robot_id, target)
+                except protocol.ProtocolError as exc:
+                    self.drops.drop(key, str(exc))
+                    continue
+                if r.slot == slot and result is None:
+                    result = r
+        except queue.Empty:
+            log.warning("ranging query of slot %d did not finish", slot)
         if result is not None:
             core.on_range(result.dst, result.tof_m, result.rssi_dbm)
             self.stats.ranging_ok += 1
