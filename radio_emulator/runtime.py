@@ -281,7 +281,7 @@ class EmulatorRuntime:
                 protocol.Clock(end, end * self.slot_s, self.schedule.owner(end), self.team, True)
             )
         )
-        self._wait_estimates(end - 1)
+        self._wait_estimates(end - 1, final=True)
 
     def _tick(self) -> None:
         if self.progress is not None:
@@ -296,9 +296,15 @@ class EmulatorRuntime:
                 return
             self._process(timeout=left)
 
-    def _wait_estimates(self, slot: int) -> None:
+    def _wait_estimates(self, slot: int, final: bool = False) -> None:
+        """Wait (bounded by the deadline) for ``estimate(slot)`` of every agent live at the last
+        clock. At the final clock an agent's last estimate can arrive after its liveliness
+        token is gone (agents exit right after it, and declarations may overtake data), so
+        there every agent live at the clock is waited for."""
+
         def missing() -> set[int]:
-            return (self._live_at_clock & self.live) - self._estimated[slot]
+            alive = self._live_at_clock if final else self._live_at_clock & self.live
+            return alive - self._estimated[slot]
 
         self._wait(
             lambda: not missing(), what=lambda: f"estimate {slot} of robot(s) {sorted(missing())}"

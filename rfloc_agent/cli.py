@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
+    parser.add_argument(
+        "--stats-json", type=Path, help="write slot, ranging and drop counts here at exit"
+    )
     add_team_arguments(parser)
     add_zenoh_arguments(parser, default_mode="client")
     args = parser.parse_args(argv)
@@ -142,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
         stats.ranging_lost,
         sum(stats.drops.values()),
     )
+    if args.stats_json:
+        import dataclasses
+        import json
+
+        args.stats_json.parent.mkdir(parents=True, exist_ok=True)
+        args.stats_json.write_text(json.dumps(dataclasses.asdict(stats), indent=2) + "\n")
     return 0
 
 

@@ -93,6 +93,7 @@ def running_team(
     seed: int,
     listen: bool = True,
     endpoint: str | None = None,
+    agent_stats: bool = False,
 ):
     """Start the emulator, a listener of estimates and one agent per robot; stop all after."""
     endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
@@ -121,7 +122,10 @@ def running_team(
             lock = threading.Lock()
 
             def on_estimate(sample) -> None:
-                est = protocol.decode_estimate(sample.payload.to_bytes())
+                try:
+                    est = protocol.decode_estimate(sample.payload.to_bytes())
+                except protocol.ProtocolError:
+                    return  # a test's own malformed traffic
                 with lock:
                     if (est.src, est.slot) in team.estimates:
                         team.duplicates += 1
@@ -129,7 +133,8 @@ def running_team(
 
             session.declare_subscriber(keys.estimate("*"), on_estimate)
         for rid in robots:
-            start_agent(team, rid, seed)
+            extra = ["--stats-json", str(workdir / f"agent{rid}.json")] if agent_stats else []
+            start_agent(team, rid, seed, extra)
         yield team
     finally:
         stop_all(team.processes)
