@@ -175,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
                     "ranging_lost": stats.ranging_lost,
                     "late_rows": stats.late_rows,
                     "missing_rows": stats.missing_rows,
+                    "late_estimates_realtime": stats.late_after_next_clock,
                     "late_estimates": {str(k): v for k, v in stats.late_estimates.items()},
                     "drops": stats.drops,
                     "drops_total": sum(stats.drops.values()),

@@ -55,6 +55,8 @@ class EmulatorStats:
     pacing_error_s: list[float] = field(default_factory=list)
     latency_s: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
     drops: dict[str, int] = field(default_factory=dict)
+    late_after_next_clock: int = 0
+    """Estimates of slot k that arrived after clock(k + 2) had been sent."""
     first_clock: float = 0.0
     run_wall_s: float = 0.0
     """Wall time from clock(0) to the final clock [s]."""
@@ -155,14 +157,10 @@ class EmulatorRuntime:
 
         s = self.session
         block = zenoh.CongestionControl.BLOCK
-        self._clock_pub = s.declare_publisher(
-            self.keys.clock, congestion_control=block, express=True
-        )
-        self._truth_pub = s.declare_publisher(
-            self.keys.truth, congestion_control=block, express=True
-        )
+        self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=block)
+        self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=block)
         self._rx_pub = {
-            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block, express=True)
+            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block)
             for rid in self.team
         }
         declared = [
@@ -174,6 +172,7 @@ class EmulatorRuntime:
             ),
         ]
         token = s.liveliness().declare_token(self.keys.alive("emulator", "0"))
+        self.channel.ranging(0, self.team[0], self.team[1], 1.0)  # load the compiled draws
         start = time.perf_counter()
         try:
             self._wait_for_agents()
@@ -390,9 +389,7 @@ class EmulatorRuntime:
             if result is None:
                 self.stats.ranging_lost += 1
                 return
-            query.reply(
-                key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)), express=True
-            )
+            query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
             self.stats.ranging_replies += 1
 
     def _on_estimate(self, key: str, payload: bytes) -> None:
@@ -411,6 +408,8 @@ class EmulatorRuntime:
         sent = self._clock_wall.get(est.slot + 1)
         if sent is not None:
             self.stats.latency_s[src].append(time.perf_counter() - sent)
+        if est.slot + 2 in self._clock_wall:
+            self.stats.late_after_next_clock += 1  # realtime: it missed its slot
         if len(est.ids) < 2:
             return  # the robot could not estimate yet
         truth = self.truth[est.slot]

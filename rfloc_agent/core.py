@@ -319,3 +319,21 @@ class AgentCore:
         full = np.zeros((self.n, 2))
         full[idx] = measured
         return full, Q
+
+
+def warm_up() -> None:
+    """Run every compiled kernel once on a made-up 3-robot team.
+
+    The first call of each numba kernel in a process loads it from the on-disk cache (or
+    compiles it), which takes a few hundred milliseconds; a process that must meet a 50 ms slot
+    calls this before it goes live.
+    """
+    core = AgentCore(1, (1, 2, 3), seed=0)
+    bias = core.config.ranging.tof_bias_m
+    for slot in range(3):
+        core.start_slot(slot, 0.05 * slot)
+        core.on_range(2 + slot % 2, 3.0 + bias, -50.0)
+        core.on_row(Row(2, slot, (1, 2, 3), [3.0, 0.0, 5.0], [0.4, 0.0, 0.4]), -50.0)
+        core.on_row(Row(3, slot, (1, 2, 3), [4.0, 5.0, 0.0], [0.4, 0.4, 0.0]), -50.0)
+        core.own_row()
+        core.finish_slot()

@@ -24,7 +24,7 @@ import numpy as np
 
 from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore, Estimate
+from rfloc_agent.core import AgentCore, Estimate, warm_up
 from rfloc_agent.tdma import Schedule
 from rfloc_agent.transport import DropCounter
 
@@ -112,13 +112,12 @@ class AgentRuntime:
         self._tx = s.declare_publisher(
             self.keys.tx(self.robot_id),
             congestion_control=zenoh.CongestionControl.BLOCK,
-            express=True,
         )
         self._est = s.declare_publisher(
             self.keys.estimate(self.robot_id),
             congestion_control=zenoh.CongestionControl.BLOCK,
-            express=True,
         )
+        warm_up()  # load the compiled kernels before going live
         # Declared last: once the emulator sees the token, the subscribers above exist.
         token = s.liveliness().declare_token(self.keys.alive("agent", self.robot_id))
         log.info("robot %d up on %s", self.robot_id, self.keys.prefix)
@@ -202,7 +201,6 @@ class AgentRuntime:
             payload=protocol.encode(protocol.RangeQuery(slot)),
             timeout=self.range_timeout_s,
             congestion_control=zenoh.CongestionControl.BLOCK,
-            express=True,
         )
         return answers
 

@@ -1,0 +1,168 @@
+"""The distributed system's speed: lockstep throughput and realtime latency.
+
+* **Throughput**: the emulator and 5 agent processes in lockstep over loopback Zenoh for
+  ``--duration`` virtual seconds; ``speed_x`` = virtual time / wall time from clock(0) to the
+  final clock. Target >= 20x.
+* **Real time**: 5 robots for ``--realtime`` seconds of wall-clock time in realtime mode: slot
+  pacing error, latency from clock(k+1) to each agent's estimate(k) (median, p99; target
+  p99 <= 10 ms), late estimates (after the next clock) and missed ones, CPU time and peak RSS per
+  process.
+
+Prints tables and exits non-zero when a target is missed.
+
+Usage: ``python benchmarks/bench_distributed.py [--duration S] [--realtime S]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+THROUGHPUT_TARGET_X = 20.0
+LATENCY_P99_TARGET_MS = 10.0
+ROBOTS = (1, 2, 3, 4, 5)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def run_team(mode: str, duration_s: float, workdir: Path) -> tuple[dict, dict]:
+    """Run the emulator and 5 agents; returns the emulator's stats and per-process usage."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    stats = workdir / f"{mode}.json"
+    py = sys.executable
+    procs: dict[str, subprocess.Popen] = {}
+    usage: dict[str, dict] = {}
+    try:
+        procs["emulator"] = subprocess.Popen(
+            [
+                py,
+                "-m",
+                "radio_emulator.emulator_cli",
+                "--scenario",
+                "paper",
+                "--duration",
+                str(duration_s),
+                "--mode",
+                mode,
+                "--listen",
+                endpoint,
+                "--stats-json",
+                str(stats),
+                "--no-progress",
+                "--log-level",
+                "error",
+            ],
+            cwd=ROOT,
+        )
+        for rid in ROBOTS:
+            procs[f"agent {rid}"] = subprocess.Popen(
+                [
+                    py,
+                    "-m",
+                    "rfloc_agent.cli",
+                    "--robot-id",
+                    str(rid),
+                    "--connect",
+                    endpoint,
+                    "--log-level",
+                    "error",
+                    "--range-timeout-s",
+                    "0.04" if mode == "realtime" else "2.0",
+                ],
+                cwd=ROOT,
+            )
+        deadline = time.monotonic() + 120 + 30 * duration_s
+        pending = dict(procs)
+        while pending:
+            if time.monotonic() > deadline:
+                raise TimeoutError("the run did not finish in time")
+            for name, p in list(pending.items()):
+                pid, status, ru = os.wait4(p.pid, os.WNOHANG)
+                if pid:
+                    p.returncode = os.waitstatus_to_exitcode(status)
+                    usage[name] = {
+                        "cpu_s": ru.ru_utime + ru.ru_stime,
+                        "max_rss_mb": ru.ru_maxrss / 1024,
+                        "exit": p.returncode,
+                    }
+                    del pending[name]
+            time.sleep(0.05)
+    finally:
+        for p in procs.values():
+            if p.returncode is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs.values():
+            if p.returncode is None:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(timeout=10)
+    return json.loads(stats.read_text()), usage
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="lockstep virtual seconds")
+    parser.add_argument("--realtime", type=float, default=60.0, help="realtime wall seconds")
+    args = parser.parse_args(argv)
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        s, usage = run_team("lockstep", args.duration, work)
+        speed = s["speed_x"]
+        hit = speed >= THROUGHPUT_TARGET_X
+        ok &= hit
+        print("Lockstep throughput, 5 agents + emulator, loopback Zenoh")
+        print(f"{'virtual [s]':>12} {'wall [s]':>9} {'speed_x':>8} {'target':>7}  verdict")
+        print(
+            f"{args.duration:>12.0f} {s['run_wall_s']:>9.2f} {speed:>8.1f} "
+            f"{THROUGHPUT_TARGET_X:>7.0f}  {'ok' if hit else 'MISSED'}"
+        )
+        print()
+        s, usage = run_team("realtime", args.realtime, work)
+        lat = s["latency"]["all"]
+        slots = s["slots"]
+        expected = slots * len(ROBOTS)
+        late = s.get("late_estimates_realtime", 0)
+        hit = lat["p99_ms"] <= LATENCY_P99_TARGET_MS
+        ok &= hit
+        pacing = s["pacing_error_ms"]
+        print(f"Real time, 5 robots, {args.realtime:.0f} s of 50 ms slots")
+        print(f"{'slots':>6} {'pacing med [ms]':>16} {'p99':>7} {'max':>7}")
+        print(f"{slots:>6} {pacing['median']:>16.3f} {pacing['p99']:>7.3f} {pacing['max']:>7.3f}")
+        print(
+            f"{'estimates':>10} {'missed':>7} {'late':>5} {'latency med [ms]':>17} {'p99':>7}"
+            f" {'target':>7}  verdict"
+        )
+        print(
+            f"{lat['count']:>10} {expected - lat['count']:>7} {late:>5} "
+            f"{lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f} {LATENCY_P99_TARGET_MS:>7.0f}  "
+            f"{'ok' if hit else 'MISSED'}"
+        )
+        print(f"\n{'process':>10} {'CPU [s]':>8} {'CPU [%]':>8} {'peak RSS [MB]':>14}")
+        wall = s["wall_s"]
+        for name, u in usage.items():
+            print(
+                f"{name:>10} {u['cpu_s']:>8.2f} {100 * u['cpu_s'] / wall:>8.1f} "
+                f"{u['max_rss_mb']:>14.0f}"
+            )
+        print("\n(CPU includes start-up: imports and loading the compiled kernels)")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
