@@ -364,13 +364,14 @@ class EmulatorRuntime:
     def _relay(self, row: protocol.Row, slot: int) -> None:
         p = self.truth[slot]
         src = self._index[row.src]
+        frame = protocol.RxFrameEncoder(row)
         for rid in self.team:
             if rid == row.src or rid not in self.live:
                 continue
             d = float(np.hypot(*(p[self._index[rid]] - p[src])))
             rssi = self.channel.broadcast(slot, row.src, rid, d)
             if rssi is not None:
-                self._rx_pub[rid].put(protocol.encode(protocol.RxFrame(row, rssi)))
+                self._rx_pub[rid].put(frame.encode(rssi))
                 self.stats.relayed += 1
 
     def _on_range(self, key: str, query) -> None:

@@ -147,6 +147,17 @@ def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate |
     return msgpack.packb(body, use_bin_type=True)
 
 
+class RxFrameEncoder:
+    """Encodes one row for many receivers, each with its own RSSI (the row is converted once)."""
+
+    def __init__(self, row: Row) -> None:
+        self._body = _row_body(row)
+
+    def encode(self, rssi_dbm: float) -> bytes:
+        """The payload of ``RxFrame(row, rssi_dbm)``."""
+        return msgpack.packb({**self._body, "rssi_dbm": rssi_dbm}, use_bin_type=True)
+
+
 def _row_body(row: Row) -> dict[str, Any]:
     return {
         "v": SCHEMA_VERSION,

@@ -192,3 +192,8 @@ def test_keys():
     for bad in ("", "a//b", "/a", "a/*", "a/**/b", "a/$b"):
         with pytest.raises(ValueError, match="bad key prefix"):
             p.Keys(bad)
+
+
+@given(rows(), st.floats(-97, -35))
+def test_rx_frame_encoder_equals_encode(row, rssi):
+    assert p.RxFrameEncoder(row).encode(rssi) == p.encode(p.RxFrame(row, rssi))
