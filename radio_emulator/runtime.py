@@ -130,6 +130,7 @@ class EmulatorRuntime:
         self._estimated: dict[int, set[int]] = defaultdict(set)
         self._clock_wall: dict[int, float] = {}
         self._stop = threading.Event()
+        self._ended = False
         self.snapshot: tuple[Estimate, np.ndarray] | None = None
         self.all_links_s: float | None = None
         self._full: dict[int, set[int]] = defaultdict(set)
@@ -271,6 +272,7 @@ class EmulatorRuntime:
         self.stats.slots += 1
 
     def _finish(self) -> None:
+        self._ended = True
         self.stats.run_wall_s = time.perf_counter() - self.stats.first_clock
         end = self.slots
         self._clock_wall[end] = time.perf_counter()
@@ -341,7 +343,8 @@ class EmulatorRuntime:
                 log.info("robot %d joined", rid)
             self.live.add(rid)
         else:
-            log.warning("robot %d left", rid)
+            # after the final clock, agents leaving is the normal end of the run
+            (log.info if self._ended else log.warning)("robot %d left", rid)
             self.live.discard(rid)
 
     def _on_row(self, key: str, payload: bytes) -> None:

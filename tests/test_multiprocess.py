@@ -72,8 +72,9 @@ def test_lockstep_reproduces_the_in_process_simulator(tmp_path):
     assert s["slots"] == slots and s["missing_rows"] == 0 and not s["late_estimates"]
 
 
-def test_launcher_report_equals_in_process_report(tmp_path):
-    common = ["--runs", "2", "--duration", "30", "--seed", "5", "--warmup", "5"]
+def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):
+    """The whole paper scenario (9 runs x 300 s, 5 robots) as processes, in lockstep."""
+    common = ["--scenario", "paper", "--seed", "5"]
     launched = tmp_path / "launch.json"
     proc = subprocess.Popen(
         [
@@ -94,7 +95,7 @@ def test_launcher_report_equals_in_process_report(tmp_path):
         start_new_session=True,
     )
     try:
-        out, _ = proc.communicate(timeout=300)
+        out, _ = proc.communicate(timeout=900)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGTERM)
@@ -207,6 +208,15 @@ def test_malformed_messages_are_dropped_counted_and_change_nothing(tmp_path):
                 ):
                     pass
                 sent += 1
+            # liveliness of robots that are not in the team, or not robots at all
+            tokens = [
+                fuzzer.liveliness().declare_token(keys.alive("agent", name))
+                for name in ("99", "abc", "7")
+            ]
+            time.sleep(0.2)
+            for token in tokens:
+                token.undeclare()
+            sent += len(tokens)
             # the run must still be going, so that every message met a live process
             assert team.emulator.poll() is None
             assert all(p.poll() is None for p in team.agents.values())
@@ -218,7 +228,7 @@ def test_malformed_messages_are_dropped_counted_and_change_nothing(tmp_path):
     assert sent >= 1000
     s = json.loads(stats.read_text())
     # the emulator listens to tx, estimate and range keys: 3 of every 16 puts, plus 100 queries
-    aimed_at_emulator = sum(1 for i in range(1600) if i % 16 >= 6) + 100
+    aimed_at_emulator = sum(1 for i in range(1600) if i % 16 >= 6) + 100 + 3
     assert s["drops_total"] >= 0.95 * aimed_at_emulator
     # each agent listens to the clock and its own rx key: 2 of every 16 puts
     for rid in ROBOTS:
