@@ -131,6 +131,7 @@ class EmulatorRuntime:
         self._clock_wall: dict[int, float] = {}
         self._stop = threading.Event()
         self._ended = False
+        self._tokens: Counter[int] = Counter()
         self.snapshot: tuple[Estimate, np.ndarray] | None = None
         self.all_links_s: float | None = None
         self._full: dict[int, set[int]] = defaultdict(set)
@@ -338,14 +339,20 @@ class EmulatorRuntime:
         (rid,) = self.keys.robot_in(key, self.keys.alive("agent", "*"))
         if rid not in self._index:
             raise protocol.ProtocolError(f"robot {rid} is not in the team {self.team}")
+        # Tokens are counted, not flagged: a restarted agent's new token can appear before the
+        # old session's token is reported gone (when the router notices the loss only at the
+        # lease's end).
         if kind == zenoh.SampleKind.PUT:
+            self._tokens[rid] += 1
             if rid not in self.live:
                 log.info("robot %d joined", rid)
             self.live.add(rid)
         else:
-            # after the final clock, agents leaving is the normal end of the run
-            (log.info if self._ended else log.warning)("robot %d left", rid)
-            self.live.discard(rid)
+            self._tokens[rid] = max(self._tokens[rid] - 1, 0)
+            if self._tokens[rid] == 0:
+                # after the final clock, agents leaving is the normal end of the run
+                (log.info if self._ended else log.warning)("robot %d left", rid)
+                self.live.discard(rid)
 
     def _on_row(self, key: str, payload: bytes) -> None:
         (src,) = self.keys.robot_in(key, self.keys.tx("*"))
@@ -389,7 +396,8 @@ class EmulatorRuntime:
                 raise protocol.ProtocolError(f"robot {src} ranges {dst} out of turn")
             p = self.truth[slot]
             d = float(np.hypot(*(p[self._index[dst]] - p[self._index[src]])))
-            result = self.channel.ranging(slot, src, dst, d)
+            # a robot without a live agent has no radio to answer
+            result = self.channel.ranging(slot, src, dst, d) if dst in self.live else None
             if result is None:
                 self.stats.ranging_lost += 1
                 return

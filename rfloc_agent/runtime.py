@@ -104,6 +104,7 @@ class AgentRuntime:
     def run(self) -> AgentStats:
         import zenoh
 
+        warm_up()  # load the compiled kernels before listening: no backlog of clocks
         s = self.session
         subs = [
             s.declare_subscriber(self.keys.clock, self._enqueue(CLOCK)),
@@ -117,7 +118,6 @@ class AgentRuntime:
             self.keys.estimate(self.robot_id),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
-        warm_up()  # load the compiled kernels before going live
         # Declared last: once the emulator sees the token, the subscribers above exist.
         token = s.liveliness().declare_token(self.keys.alive("agent", self.robot_id))
         log.info("robot %d up on %s", self.robot_id, self.keys.prefix)

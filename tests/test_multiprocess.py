@@ -240,7 +240,7 @@ def test_malformed_messages_are_dropped_counted_and_change_nothing(tmp_path):
 
 
 def test_a_robot_dies_and_rejoins(tmp_path):
-    duration = 60.0
+    duration = 120.0  # room for the restarted process to start (a few seconds of wall time)
     stats = tmp_path / "stats.json"
     with running_team(
         tmp_path, emulator_args(duration, stats) + ["--deadline-s", "0.5"], ROBOTS, seed=6
@@ -257,7 +257,7 @@ def test_a_robot_dies_and_rejoins(tmp_path):
         os.kill(victim.pid, signal.SIGKILL)
         victim.wait(timeout=10)
         killed_at = max(k for _, k in team.estimates)
-        wait_slot(killed_at + 200)
+        wait_slot(killed_at + 100)
         start_agent(team, 3, seed=6)
         assert wait_exit(team.emulator) == 0
     last = round(duration / 0.05) - 1
