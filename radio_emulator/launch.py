@@ -20,7 +20,7 @@ from pathlib import Path
 
 from radio_emulator.arena import ArenaError
 from radio_emulator.channel import ChannelConfig
-from radio_emulator.report import build_report, format_table, write_report
+from radio_emulator.report import build_report, present
 from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
 from radio_emulator.sim_cli import add_scenario_arguments
@@ -214,14 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             "channel": dataclasses.asdict(channel),
         },
     )
-    print(format_table(report))
-    if args.report_json:
-        print(f"\nreport: {write_report(report, args.report_json)}")
-    if args.plots:
-        from radio_emulator.plots import write_plots
-
-        for p in write_plots(results, report, args.plots):
-            print(f"plot:   {p}")
+    present(report, results, args.report_json, args.plots)
     print(f"logs:   {args.out}{os.sep}")
     return 0
 

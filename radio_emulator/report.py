@@ -164,3 +164,18 @@ def format_table(report: dict) -> str:
         f"{'     -':>9}{_m(2 * math.log(2)):>9}"
     )
     return "\n".join(lines)
+
+
+def present(
+    report: dict, results: list[RunResult], report_json: Path | None, plots: Path | None
+) -> None:
+    """Print the results table, then write the report and the figures where asked, printing
+    their paths."""
+    print(format_table(report))
+    if report_json:
+        print(f"\nreport: {write_report(report, report_json)}")
+    if plots:
+        from radio_emulator.plots import write_plots
+
+        for path in write_plots(results, report, plots):
+            print(f"plot:   {path}")

@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from radio_emulator.arena import ArenaError
 from radio_emulator.channel import ChannelConfig
-from radio_emulator.report import build_report, format_table, write_report
+from radio_emulator.report import build_report, present
 from radio_emulator.scenarios import SCENARIOS, build_runs
 from radio_emulator.simulation import RunResult, RunSpec, run
 from radio_emulator.trajectory import TrajectoryError
@@ -169,14 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             "channel": dataclasses.asdict(channel),
         },
     )
-    print(format_table(report))
-    if args.report_json:
-        print(f"\nreport: {write_report(report, args.report_json)}")
-    if args.plots:
-        from radio_emulator.plots import write_plots
-
-        for p in write_plots(results, report, args.plots):
-            print(f"plot:   {p}")
+    present(report, results, args.report_json, args.plots)
     return 0
 
 
