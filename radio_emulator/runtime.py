@@ -117,7 +117,7 @@ class EmulatorRuntime:
         self.team = self.schedule.team
         self.channel = Channel(channel_config, seed=spec.seed)
         self.slots = round(spec.duration_s / slot_s)
-        self.truth = spec.trajectory.sampled(np.arange(self.slots) * slot_s)
+        self.truth = spec.trajectory.at_slots(self.slots, slot_s)
         self._index = {rid: k for k, rid in enumerate(spec.trajectory.ids)}
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.profiles: Counter[str] = Counter()

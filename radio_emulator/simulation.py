@@ -88,7 +88,7 @@ class Simulation:
 
     def truth(self, slots: int) -> NDArray[np.float64]:
         """Ground truth of slots ``0 .. slots - 1``, shape (slots, n, 2) [m]."""
-        return self.trajectory.sampled(np.arange(slots) * self.schedule.slot_s)
+        return self.trajectory.at_slots(slots, self.schedule.slot_s)
 
     def step(
         self, slot: int, truth: NDArray[np.float64] | None = None

@@ -72,6 +72,11 @@ class Trajectory:
         """
         return self.sampled(np.array([t], dtype=float))[0]
 
+    def at_slots(self, slots: int, slot_s: float) -> NDArray[np.float64]:
+        """Positions at the slot times ``k * slot_s``, ``k = 0 .. slots - 1``, shape
+        (slots, n, 2) [m]. The simulator and the emulator both take their truth from here."""
+        return self.sampled(np.arange(slots) * slot_s)
+
     def sampled(self, times_s: NDArray[np.float64]) -> NDArray[np.float64]:
         """Positions at many times after the first sample, shape (len(times_s), n, 2) [m].
 

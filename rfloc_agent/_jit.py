@@ -38,5 +38,4 @@ else:
             with np.errstate(over="ignore"):
                 return func(*args, **kwargs)
 
-        plain.py_func = func  # type: ignore[attr-defined]
         return plain  # type: ignore[return-value]

@@ -52,11 +52,6 @@ def process_noise(dt: float, config: RangingConfig) -> NDArray[np.float64]:
     return Q
 
 
-def rssi_model_dbm(d_m: float | NDArray[np.float64], rho0_dbm: float, alpha: float):
-    """Log-distance path loss (Eq. 19): ``rho0 - 10 alpha log10(d)`` [dBm]."""
-    return rho0_dbm - 10.0 * alpha * np.log10(d_m)
-
-
 @njit
 def _scalar_update(
     x: NDArray[np.float64],
@@ -301,6 +296,7 @@ class LinkFilters:
         var_m2 : ndarray of shape (n_links,)
             ``P[0, 0]`` of each link [m^2]; ``+inf`` for links not initialised.
         """
-        d = np.where(self.initialised, self.x[:, 0], 0.0)
-        var = np.where(self.initialised, self.P[:, 0, 0], np.inf)
-        return d, var
+        n = self.x.shape[0]
+        d, var = np.empty(n + 1), np.empty(n + 1)
+        self.write_row(d, var, skip=n)  # the same rule as the broadcast row
+        return d[:n], var[:n]
