@@ -24,7 +24,7 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -135,13 +135,21 @@ class EmulatorRuntime:
         self.snapshot: tuple[Estimate, np.ndarray] | None = None
         self.all_links_s: float | None = None
         self._full: dict[int, set[int]] = defaultdict(set)
+        self._deferred: deque = deque()
 
     # ------------------------------------------------------------------------- zenoh callbacks
     def _enqueue(self, kind: str):
         def callback(sample) -> None:
-            self.events.put((kind, str(sample.key_expr), sample.payload.to_bytes(), sample))
+            self.events.put((kind, str(sample.key_expr), sample.payload.to_bytes(), None))
 
         return callback
+
+    def _on_estimate_sample(self, sample) -> None:
+        # stamped on arrival: the latency does not include the time the estimate waits behind
+        # the slot's critical events (see _process)
+        self.events.put(
+            (ESTIMATE, str(sample.key_expr), sample.payload.to_bytes(), time.perf_counter())
+        )
 
     def _on_query(self, query) -> None:
         self.events.put((QUERY, str(query.key_expr), None, query))
@@ -167,7 +175,7 @@ class EmulatorRuntime:
         }
         declared = [
             s.declare_subscriber(self.keys.tx("*"), direct(self._enqueue(ROW))),
-            s.declare_subscriber(self.keys.estimate("*"), direct(self._enqueue(ESTIMATE))),
+            s.declare_subscriber(self.keys.estimate("*"), direct(self._on_estimate_sample)),
             s.declare_queryable(self.keys.range("*", "*"), direct(self._on_query)),
             s.liveliness().declare_subscriber(
                 self.keys.alive("agent", "*"), direct(self._on_alive), history=True
@@ -182,6 +190,7 @@ class EmulatorRuntime:
                 self._run_lockstep()
             else:
                 self._run_realtime()
+            self._drain_estimates()
         finally:
             token.undeclare()
             for d in declared:
@@ -317,15 +326,38 @@ class EmulatorRuntime:
 
     # ------------------------------------------------------------------------------ events
     def _process(self, timeout: float) -> None:
+        """Handle one event, waiting up to ``timeout`` [s] for it.
+
+        Estimates give way: the slot's critical path (ranging query, row, liveliness) is
+        served first, and an estimate is decoded and scored only when nothing else waits.
+        Estimates are independent of each other and of the other events, so the order in
+        which they are handled changes no result.
+        """
         try:
-            kind, key, payload, extra = self.events.get(timeout=max(timeout, 0.0))
+            event = self.events.get_nowait()
         except queue.Empty:
-            return
+            if self._deferred:
+                self._handle(*self._deferred.popleft())
+                return
+            try:
+                event = self.events.get(timeout=max(timeout, 0.0))
+            except queue.Empty:
+                return
+        if event[0] == ESTIMATE:
+            self._deferred.append(event)
+        else:
+            self._handle(*event)
+
+    def _drain_estimates(self) -> None:
+        while self._deferred:
+            self._handle(*self._deferred.popleft())
+
+    def _handle(self, kind: str, key: str, payload: bytes | None, extra) -> None:
         try:
             if kind == ROW:
                 self._on_row(key, payload)
             elif kind == ESTIMATE:
-                self._on_estimate(key, payload)
+                self._on_estimate(key, payload, extra)
             elif kind == QUERY:
                 self._on_range(key, extra)
             elif kind == ALIVE:
@@ -404,7 +436,7 @@ class EmulatorRuntime:
             query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
             self.stats.ranging_replies += 1
 
-    def _on_estimate(self, key: str, payload: bytes) -> None:
+    def _on_estimate(self, key: str, payload: bytes, arrived: float) -> None:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))
         est = protocol.decode_estimate(payload, src)
         if src not in self._index or not 0 <= est.slot < self.slots:
@@ -419,8 +451,9 @@ class EmulatorRuntime:
         self.profiles[est.profile] += 1
         sent = self._clock_wall.get(est.slot + 1)
         if sent is not None:
-            self.stats.latency_s[src].append(time.perf_counter() - sent)
-        if est.slot + 2 in self._clock_wall:
+            self.stats.latency_s[src].append(arrived - sent)
+        next_clock = self._clock_wall.get(est.slot + 2)
+        if next_clock is not None and arrived > next_clock:
             self.stats.late_after_next_clock += 1  # realtime: it missed its slot
         if len(est.ids) < 2:
             return  # the robot could not estimate yet

@@ -90,12 +90,15 @@ class Scorer:
         default_factory=lambda: defaultdict(list)
     )
     count: int = 0
+    _index: dict[tuple[int, ...], dict[int, int]] = field(default_factory=dict, repr=False)
 
     def add(
         self, estimate: Estimate, truth_m: NDArray[np.float64], truth_ids: tuple[int, ...]
     ) -> None:
         """Record ``estimate`` with the world-frame truth (n, 2) [m] of robots ``truth_ids``."""
-        index = {rid: k for k, rid in enumerate(truth_ids)}
+        index = self._index.get(truth_ids)
+        if index is None:
+            index = self._index[truth_ids] = {rid: k for k, rid in enumerate(truth_ids)}
         rows = [index[rid] for rid in estimate.ids]
         self._groups[(estimate.src, estimate.ids)].append((estimate, truth_m[rows]))
         self.count += 1

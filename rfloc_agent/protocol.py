@@ -11,7 +11,6 @@ This module is an adapter: the estimation core never imports it.
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 from dataclasses import dataclass
@@ -33,6 +32,8 @@ MAX_DISTANCE_M = 1e5
 MAX_VARIANCE_M2 = 1e12
 MAX_POSITION_M = 1e6
 RSSI_RANGE_DBM = (-200.0, 50.0)
+_POSITION_BOUNDS = (-MAX_POSITION_M, MAX_POSITION_M)
+_COVARIANCE_BOUNDS = (-MAX_VARIANCE_M2, MAX_VARIANCE_M2)
 PROFILE_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}$")
 
 
@@ -234,26 +235,43 @@ def _ids(body: dict, name: str = "ids") -> tuple[int, ...]:
     return tuple(ids)
 
 
-def _array(body: dict, name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """A float array of exactly ``shape`` from nested lists of numbers (no strings, booleans
-    or ragged lists: numpy infers a numeric dtype only from numbers)."""
+def _array(
+    body: dict,
+    name: str,
+    shape: tuple[int, ...],
+    bounds: tuple[float, float],
+    what: str,
+    allow_posinf: bool = False,
+) -> NDArray[np.float64]:
+    """A float array of exactly ``shape`` from nested lists of numbers, every entry in
+    ``bounds`` (and finite unless ``allow_posinf``), checked in one pass.
+
+    Strings, booleans and ragged lists are refused; ``what`` names the entries in the error
+    ("finite distances in [0, 1e5] m").
+    """
     value = _field(body, name)
-    if not isinstance(value, list):
-        raise ProtocolError(f"field {name!r} must be a list of numbers of shape {shape}")
-    try:
-        a = np.array(value)
-    except (TypeError, ValueError):
-        raise ProtocolError(f"field {name!r} must be numbers of shape {shape}") from None
-    if a.shape != shape:
-        raise ProtocolError(f"field {name!r} must have shape {shape}, got {a.shape}")
-    if a.dtype.kind not in "fi":
-        raise ProtocolError(f"field {name!r} must hold numbers, got {a.dtype}")
-    flat = value
-    for _ in range(len(shape) - 1):
-        flat = list(itertools.chain.from_iterable(flat))
-    if any(type(x) is bool for x in flat):
-        raise ProtocolError(f"field {name!r} must hold numbers, not booleans")
-    return a.astype(np.float64)
+    flat: list = value
+    for depth, size in enumerate(shape):
+        if not isinstance(flat, list) or (depth and not all(type(x) is list for x in flat)):
+            raise ProtocolError(f"field {name!r} must have shape {shape}")
+        if depth:
+            if any(len(x) != size for x in flat):
+                raise ProtocolError(f"field {name!r} must have shape {shape}")
+            flat = [y for x in flat for y in x]
+        elif len(flat) != size:
+            raise ProtocolError(f"field {name!r} must have shape {shape}, got {len(flat)} entries")
+    low, high = bounds
+    for x in flat:
+        t = type(x)
+        if t is not float and t is not int:
+            if t is bool:
+                raise ProtocolError(f"field {name!r} must hold numbers, not booleans")
+            if t is list:
+                raise ProtocolError(f"field {name!r} must have shape {shape}")
+            raise ProtocolError(f"field {name!r} must hold numbers, got {t.__name__}")
+        if not low <= x <= high and not (allow_posinf and x == math.inf):
+            raise ProtocolError(f"field {name!r} must be {what}, got {x!r}")
+    return np.array(flat, dtype=np.float64).reshape(shape)
 
 
 def _src(body: dict, key_src: int | None) -> int:
@@ -268,12 +286,17 @@ def _decode_row(body: dict, key_src: int | None) -> Row:
     slot = _int(body, "slot", 0, MAX_SLOT)
     ids = _ids(body)
     n = len(ids)
-    d = _array(body, "d_m", (n,))
-    var = _array(body, "var_m2", (n,))
-    if not (np.all(np.isfinite(d)) and np.all((d >= 0) & (d <= MAX_DISTANCE_M))):
-        raise ProtocolError(f"field 'd_m' must be finite distances in [0, {MAX_DISTANCE_M}] m")
-    if not np.all((var >= 0) & ((var <= MAX_VARIANCE_M2) | np.isposinf(var))):
-        raise ProtocolError("field 'var_m2' must be variances in [0, 1e12] m^2 or +inf")
+    d = _array(
+        body, "d_m", (n,), (0.0, MAX_DISTANCE_M), f"finite distances in [0, {MAX_DISTANCE_M}] m"
+    )
+    var = _array(
+        body,
+        "var_m2",
+        (n,),
+        (0.0, MAX_VARIANCE_M2),
+        f"variances in [0, {MAX_VARIANCE_M2}] m^2 or +inf",
+        allow_posinf=True,
+    )
     if src not in ids:
         raise ProtocolError(f"row of robot {src} does not list it in 'ids'")
     return Row(src, slot, ids, d, var)
@@ -325,13 +348,9 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
     src = _src(body, key_src)
     ids = _ids(body)
     n = len(ids)
-    pos = _array(body, "pos_m", (n, 2))
-    cov = _array(body, "cov_m2", (n, 2, 2))
-    if not (np.all(np.isfinite(pos)) and np.all(np.abs(pos) <= MAX_POSITION_M)):
-        raise ProtocolError("field 'pos_m' must be finite positions within 1e6 m")
-    if not (np.all(np.isfinite(cov)) and np.all(np.abs(cov) <= MAX_VARIANCE_M2)):
-        raise ProtocolError("field 'cov_m2' must be finite covariances")
-    if not np.all(cov[:, [0, 1], [0, 1]] >= 0):
+    pos = _array(body, "pos_m", (n, 2), _POSITION_BOUNDS, "finite positions within 1e6 m")
+    cov = _array(body, "cov_m2", (n, 2, 2), _COVARIANCE_BOUNDS, "finite covariances")
+    if (cov[:, 0, 0] < 0).any() or (cov[:, 1, 1] < 0).any():
         raise ProtocolError("field 'cov_m2' has negative variances")
     if src not in ids:
         raise ProtocolError(f"estimate of robot {src} does not list it in 'ids'")
@@ -346,9 +365,7 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
 def decode_truth(payload: bytes) -> Truth:
     body = _unpack(payload, "truth")
     ids = _ids(body)
-    pos = _array(body, "pos_m", (len(ids), 2))
-    if not (np.all(np.isfinite(pos)) and np.all(np.abs(pos) <= MAX_POSITION_M)):
-        raise ProtocolError("field 'pos_m' must be finite positions within 1e6 m")
+    pos = _array(body, "pos_m", (len(ids), 2), _POSITION_BOUNDS, "finite positions within 1e6 m")
     return Truth(_int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), ids, pos)
 
 
