@@ -25,7 +25,7 @@ from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
 from radio_emulator.sim_cli import add_scenario_arguments
 from radio_emulator.trajectory import TrajectoryError
-from rfloc_agent.config import PROFILES
+from rfloc_agent.config import DEFAULT_PROFILE, PROFILES
 
 
 def free_port() -> int:
@@ -68,7 +68,12 @@ def scenario_args(args: argparse.Namespace) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rfloc-launch", description=__doc__.split("\n")[0])
     add_scenario_arguments(parser)
-    parser.add_argument("--profile", choices=PROFILES, default="paper")
+    parser.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=DEFAULT_PROFILE,
+        help=f"estimator profile of every agent (default {DEFAULT_PROFILE})",
+    )
     parser.add_argument("--mc-draws", type=int, default=10)
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")

@@ -163,6 +163,12 @@ def format_table(report: dict) -> str:
         f"{'median NEES':<22}{_m(report['nees_median']):>10}{'':>13}"
         f"{'     -':>9}{_m(2 * math.log(2)):>9}"
     )
+    if report.get("crb_samples"):
+        lines.append(f"{'CRB rms [m]':<22}{_m(report['crb_rms_m']):>10}")
+        lines.append(
+            f"{'rms error / CRB':<22}{_m(report['rms_over_crb']):>10}{'':>13}{'     -':>9}"
+            f"{_m(1.0):>9}"
+        )
     return "\n".join(lines)
 
 

@@ -12,6 +12,12 @@ Then the error ``|p_hat_j - p_j|`` [m] and the squared Mahalanobis distance
 ``e' C_j^-1 e`` with the estimate's 2x2 covariance ``C_j``. Coverage at ``k`` sigma is the
 fraction with squared Mahalanobis distance ``<= k^2``; for a calibrated estimator it is
 ``1 - exp(-k^2 / 2)``. NEES is the mean squared Mahalanobis distance (ideal 2 for 2-D).
+
+The physical limit (DESIGN 6): for estimates that carry their link variances ``W``, the
+anchor-free Cramér-Rao bound of the true geometry with those variances, in the least-squares
+frame (self at the origin, rotation about self removed: :func:`fisher_covariance`); each
+sample gets the trace of its robot's 2x2 block, and the report gives the RMS error over the
+RMS bound.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from numpy.typing import NDArray
 
 from rfloc_agent.alignment import align_least_squares, align_paper
 from rfloc_agent.core import Estimate
+from rfloc_agent.covariance import fisher_traces
 from rfloc_agent.ellipse import coverage_probability
 
 SIGMAS = tuple(range(1, 11))
@@ -44,6 +51,9 @@ class Samples:
     mahalanobis2: NDArray[np.float64]
     paper_error_m: NDArray[np.float64]
     paper_mahalanobis2: NDArray[np.float64]
+    crb_m2: NDArray[np.float64]
+    """Trace of the robot's Cramér-Rao bound [m^2]; NaN where the estimate has no (complete)
+    link variances."""
 
     @classmethod
     def concatenate(cls, parts: list[Samples]) -> Samples:
@@ -132,7 +142,36 @@ class Scorer:
             mahalanobis2=mahalanobis2(err, cov).reshape(-1),
             paper_error_m=np.hypot(err_p[..., 0], err_p[..., 1]).reshape(-1),
             paper_mahalanobis2=mahalanobis2(err_p, cov).reshape(-1),
+            crb_m2=_crb_traces(items, truth, i).reshape(-1),
         )
+
+
+def _crb_traces(items: list, truth: NDArray[np.float64], self_index: int) -> NDArray[np.float64]:
+    """Per-(estimate, other robot) trace of the bound, (b, m - 1) [m^2]; NaN rows for
+    estimates without link variances or with an unknown link among their robots."""
+    b, m = truth.shape[:2]
+    out = np.full((b, m - 1), np.nan)
+    have = [k for k, (e, _) in enumerate(items) if e.link_var_m2 is not None]
+    if not have:
+        return out
+    W = np.stack([items[k][0].link_var_m2 for k in have])
+    off = ~np.eye(m, dtype=bool)
+    complete = np.all(np.isfinite(W[:, off]), axis=1)
+    rows = np.asarray(have)[complete]
+    if rows.size:
+        out[rows] = fisher_traces(truth[rows], W[complete], self_index)
+    return out
+
+
+def crb_stats(error_m: NDArray[np.float64], crb_m2: NDArray[np.float64]) -> dict[str, float]:
+    """RMS bound [m] and RMS error over RMS bound, over the samples that have a bound."""
+    ok = np.isfinite(crb_m2)
+    if not ok.any():
+        nan = float("nan")
+        return {"crb_rms_m": nan, "rms_over_crb": nan, "crb_samples": 0}
+    crb = float(np.sqrt(np.mean(crb_m2[ok])))
+    rms = float(np.sqrt(np.mean(error_m[ok] ** 2)))
+    return {"crb_rms_m": crb, "rms_over_crb": rms / crb, "crb_samples": int(ok.sum())}
 
 
 def error_stats(error_m: NDArray[np.float64]) -> dict[str, float]:
@@ -183,6 +222,7 @@ def summarise(samples: Samples, warmup_s: float) -> dict:
     # The mean is dominated by a few near-singular covariances; the median (ideal 2 ln 2 = 1.386
     # for a calibrated 2-D estimator) shows the bulk.
     out["nees_median"] = float(np.median(s.mahalanobis2)) if len(s) else float("nan")
+    out.update(crb_stats(s.error_m, s.crb_m2))
     pf = np.isfinite(s.paper_mahalanobis2)
     out["paper_frame"] = {
         **error_stats(s.paper_error_m),

@@ -22,7 +22,7 @@ from radio_emulator.report import build_report, present
 from radio_emulator.scenarios import SCENARIOS, build_runs
 from radio_emulator.simulation import RunResult, RunSpec, run
 from radio_emulator.trajectory import TrajectoryError
-from rfloc_agent.config import PROFILES, AgentConfig
+from rfloc_agent.config import DEFAULT_PROFILE, PROFILES, AgentConfig
 
 
 def _positive_float(text: str) -> float:
@@ -114,7 +114,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_scenario_arguments(parser)
     e = parser.add_argument_group("estimator")
-    e.add_argument("--profile", choices=PROFILES, default="paper", help="estimator profile")
+    e.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=DEFAULT_PROFILE,
+        help=f"estimator profile (default {DEFAULT_PROFILE})",
+    )
     e.add_argument(
         "--mc-draws",
         type=int,

@@ -14,7 +14,7 @@ import threading
 from pathlib import Path
 
 from rfloc_agent import protocol
-from rfloc_agent.config import PROFILES, AgentConfig
+from rfloc_agent.config import DEFAULT_PROFILE, PROFILES, AgentConfig
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -54,11 +54,12 @@ def load_agent_config(path: Path | None, profile: str, mc_draws: int | None) -> 
                 if k not in names:
                     raise ValueError(f"{path}: [{table}] unknown field {k!r}")
                 out[k] = tuple(v) if isinstance(v, list) else v
-    agent_fields["profile"] = profile or agent_fields.get("profile", "paper")
+    agent_fields["profile"] = profile or agent_fields.get("profile", DEFAULT_PROFILE)
     if mc_draws is not None:
         agent_fields["mc_draws"] = mc_draws
     try:
-        return AgentConfig(ranging=RangingConfig(**ranging_fields), **agent_fields)
+        ranging = RangingConfig.for_profile(agent_fields["profile"], **ranging_fields)
+        return AgentConfig(ranging=ranging, **agent_fields)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path or 'options'}: {exc}") from None
 
@@ -67,7 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rfloc-agent", description=__doc__.split("\n")[0])
     parser.add_argument("--robot-id", type=int, required=True, help="this robot's id")
     parser.add_argument(
-        "--profile", choices=PROFILES, default=None, help="estimator profile (default paper)"
+        "--profile",
+        choices=PROFILES,
+        default=None,
+        help=f"estimator profile (default {DEFAULT_PROFILE})",
     )
     parser.add_argument("--mc-draws", type=int, default=None, help="Monte-Carlo runs per slot")
     parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")

@@ -7,10 +7,24 @@ docstrings. A config is immutable; build a new one with :func:`dataclasses.repla
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-PROFILES = ("paper",)
-"""Estimator profiles this version implements. ``paper`` is the paper's method exactly."""
+from rfloc_agent.smacof import DEFAULT_MAX_ITERATIONS, DEFAULT_TOLERANCE
+
+PROFILES = ("paper", "improved")
+"""Estimator profiles. ``paper`` is the paper's method exactly; ``improved`` is ours
+(see :class:`AgentConfig`)."""
+
+DEFAULT_PROFILE = "paper"
+"""The profile used when none is named."""
+
+PROFILE_RANGING: dict[str, dict] = {
+    "paper": {},
+    "improved": {"rssi_censor_margin_db": 4.5},
+}
+"""Ranging-EKF settings that differ from :class:`RangingConfig`'s defaults, per profile.
+``improved`` skips RSSI readings predicted within one noise standard deviation (4.5 dB) of
+saturation, which removes the heavy error tail of close robots (see the field)."""
 
 EMULATED_TOF_BIAS_M = 0.3842 * math.sqrt(0.4)
 """ToF bias of the emulated radio [m]: ``E[a_d] * sigma_d`` from Eq. 20 (about 0.243 m)."""
@@ -50,6 +64,11 @@ class RangingConfig:
     """Distances are clamped to at least this after each update [m]."""
     gate_chi2: float | None = None
     """If set, measurements whose normalised innovation ``y^2/S`` exceeds this are rejected."""
+    rssi_censor_margin_db: float | None = None
+    """If set, RSSI readings are skipped whenever the link's predicted RSSI lies within this
+    margin [dB] of a saturation limit. Skipping only the saturated readings (the default)
+    censors the noise near the limits: close robots then read as farther than they are. The
+    choice made from the prediction, not the reading, has no such bias."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -70,8 +89,20 @@ class RangingConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RangingConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.rssi_censor_margin_db is not None and not self.rssi_censor_margin_db >= 0:
+            raise ValueError(
+                f"RangingConfig.rssi_censor_margin_db must be >= 0 or None, "
+                f"got {self.rssi_censor_margin_db}"
+            )
         if self.gate_chi2 is not None and not self.gate_chi2 > 0:
             raise ValueError(f"RangingConfig.gate_chi2 must be > 0 or None, got {self.gate_chi2}")
+
+    @classmethod
+    def for_profile(cls, profile: str, **overrides) -> RangingConfig:
+        """The ranging defaults of ``profile`` (:data:`PROFILE_RANGING`) with ``overrides``."""
+        if profile not in PROFILES:
+            raise ValueError(f"unknown profile {profile!r}; expected one of {PROFILES}")
+        return cls(**{**PROFILE_RANGING[profile], **overrides})
 
     @property
     def rssi_total_var_dbm2(self) -> float:
@@ -91,19 +122,54 @@ class AgentConfig:
         Number ``q`` of Monte-Carlo MDS runs for the measurement covariance (Eq. 16-17).
     min_robots : int
         Fewest robots (self included) an estimate is made for.
-    ranging : RangingConfig
-        Per-link EKF tuning.
+    ranging : RangingConfig, optional
+        Per-link EKF tuning; default :meth:`RangingConfig.for_profile` of ``profile``.
+    stale_speed_m_s : float or None
+        ``improved``: RMS relative speed of two robots [m/s]; a row received ``a`` seconds
+        ago has its variances grown by ``(speed a)^2``, and a robot not measured for ``a``
+        seconds its position variance by the same. None: estimated every slot from the
+        robot's own links, ``sqrt(mean(d_dot^2 + var(d_dot)))``, at least
+        ``stale_speed_floor_m_s``.
+    stale_speed_floor_m_s : float
+        Least estimated relative speed [m/s].
+    smacof_max_iterations, smacof_tolerance : int, float
+        ``improved``: weighted-SMACOF stopping rule.
+    prior_sd_m : float
+        ``improved``: standard deviation of the weak prior on each position [m] that gives
+        directions the links do not see (collinear or coincident robots) a finite variance.
+    fold_prior : float
+        ``improved``: prior weight of a folded alternative solution (a robot reflected across
+        the line through two others) against the chosen one; its likelihood ratio
+        ``exp(-stress excess / 2)`` multiplies it. Chosen by measurement (README).
     """
 
-    profile: str = "paper"
+    profile: str = DEFAULT_PROFILE
     mc_draws: int = 10
     min_robots: int = 3
-    ranging: RangingConfig = field(default_factory=RangingConfig)
+    ranging: RangingConfig = None  # type: ignore[assignment]  # set in __post_init__
+    stale_speed_m_s: float | None = None
+    stale_speed_floor_m_s: float = 0.05
+    smacof_max_iterations: int = DEFAULT_MAX_ITERATIONS
+    smacof_tolerance: float = DEFAULT_TOLERANCE
+    prior_sd_m: float = 2.0
+    fold_prior: float = 0.002
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
             raise ValueError(f"unknown profile {self.profile!r}; expected one of {PROFILES}")
+        if self.ranging is None:
+            object.__setattr__(self, "ranging", RangingConfig.for_profile(self.profile))
         if self.mc_draws < 2:
             raise ValueError(f"mc_draws must be >= 2 to estimate a covariance, got {self.mc_draws}")
+        if self.stale_speed_m_s is not None and not self.stale_speed_m_s >= 0:
+            raise ValueError(f"stale_speed_m_s must be >= 0 or None, got {self.stale_speed_m_s}")
+        if not self.stale_speed_floor_m_s >= 0:
+            raise ValueError(
+                f"stale_speed_floor_m_s must be >= 0, got {self.stale_speed_floor_m_s}"
+            )
+        if not self.prior_sd_m > 0:
+            raise ValueError(f"prior_sd_m must be > 0, got {self.prior_sd_m}")
+        if self.smacof_max_iterations < 1 or not self.smacof_tolerance >= 0:
+            raise ValueError("smacof_max_iterations must be >= 1 and smacof_tolerance >= 0")
         if self.min_robots < 3:
             raise ValueError(f"min_robots must be >= 3 for 2-D positions, got {self.min_robots}")

@@ -21,6 +21,7 @@ Kalman tracker (Eq. 10-15).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,11 +29,11 @@ from numpy.typing import NDArray
 
 from rfloc_agent import keyed_random
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.measurement import paper_measurement
+from rfloc_agent.measurement import improved_measurement, paper_measurement
 from rfloc_agent.ranging import LinkFilters
-from rfloc_agent.rows import _select_connected, _symmetrise
+from rfloc_agent.rows import _fuse, _select_connected, _symmetrise
 from rfloc_agent.tdma import Schedule
-from rfloc_agent.tracker import PositionTracker, _process_variance
+from rfloc_agent.tracker import PositionTracker, _process_variance, motion_variance
 
 
 def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -93,6 +94,9 @@ class Estimate:
         Estimator profile that made it.
     measured : tuple of int
         Robots that entered this slot's MDS measurement (the rest were only predicted).
+    link_var_m2 : ndarray of shape (len(ids), len(ids)), optional
+        The symmetric link variances ``W`` [m^2] the slot's measurement used (``+inf`` for an
+        unknown link), for the Cramér-Rao bound in scoring; None if not given.
     """
 
     src: int
@@ -103,10 +107,13 @@ class Estimate:
     cov_m2: NDArray[np.float64]
     profile: str
     measured: tuple[int, ...] = ()
+    link_var_m2: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pos_m", _frozen(self.pos_m))
         object.__setattr__(self, "cov_m2", _frozen(self.cov_m2))
+        if self.link_var_m2 is not None:
+            object.__setattr__(self, "link_var_m2", _frozen(self.link_var_m2))
 
 
 class AgentCore:
@@ -156,6 +163,12 @@ class AgentCore:
         self.row_slot = np.full(self.n, -1, dtype=np.int64)
         self.tracker = PositionTracker(self.n, self.self_index)
         self._process_var = np.zeros((self.n, 2))
+        self._improved = self.config.profile == "improved"
+        self._slot_s = float(slot_s)
+        self._age_var = np.zeros(self.n)
+        self._unmeasured = np.zeros(self.n, dtype=np.int64)
+        """Slots since each robot last entered a measurement (``improved``)."""
+
         # Work buffers of finish_slot, overwritten every slot.
         self._G = np.zeros((self.n, self.n))
         self._W = np.zeros((self.n, self.n))
@@ -238,15 +251,27 @@ class AgentCore:
         self._finished = True
         self._refresh_own_row()
         G, W, selected = self._G, self._W, self._selected
-        _symmetrise(self.D, self.V, G, W)
+        tracker = self.tracker
+        if self._improved:
+            speed = self._stale_speed()
+            np.multiply(slot - self.row_slot, speed * self._slot_s, out=self._age_var)
+            np.square(self._age_var, out=self._age_var)
+            _fuse(self.D, self.V, self._age_var, G, W)
+            self._unmeasured += 1
+            motion_variance(self._unmeasured, speed * self._slot_s, self._process_var)
+        else:
+            _symmetrise(self.D, self.V, G, W)
+            _process_variance(tracker.positions, tracker.known, W, self.n, self._process_var)
         _select_connected(W, self.self_index, selected)
         count = int(np.count_nonzero(selected))
-        tracker = self.tracker
-        _process_variance(tracker.positions, tracker.known, W, self.n, self._process_var)
         tracker.predict(self._process_var)
         if count >= self.config.min_robots:
             measured, Q = self._measure(G, W, selected, count, slot)
-            tracker.update(measured, Q, selected)
+            if self._improved:
+                tracker.reset(measured, Q, selected)
+                self._unmeasured[selected] = 0
+            else:
+                tracker.update(measured, Q, selected)
             measured_ids = self.team if count == self.n else self._ids_of(selected)[1]
         elif not tracker.initialised:
             return None
@@ -254,9 +279,10 @@ class AgentCore:
             measured_ids = ()
         known, ids = self._ids_of(tracker.known)
         if len(ids) == self.n:
-            pos, cov = tracker.positions.copy(), tracker.covariances()
+            pos, cov, link_var = tracker.positions.copy(), tracker.covariances(), W.copy()
         else:
             pos, cov = tracker.positions[known], tracker.covariances()[known]
+            link_var = W[np.ix_(known, known)]
         return Estimate(
             src=self.robot_id,
             slot=slot,
@@ -266,6 +292,7 @@ class AgentCore:
             cov_m2=cov,
             profile=self.config.profile,
             measured=measured_ids,
+            link_var_m2=link_var,
         )
 
     # ------------------------------------------------------------------------------- internals
@@ -298,7 +325,10 @@ class AgentCore:
         count: int,
         slot: int,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Aligned MDS positions of the selected robots (n, 2) and their Monte-Carlo covariance."""
+        """Aligned positions of the selected robots (n, 2) and their covariance (2m', 2m'),
+        ``m'`` the selected robots other than self, by the profile's method."""
+        if self._improved:
+            return self._measure_improved(G, W, selected, count)
         q = self.config.mc_draws
         a = keyed_random.normals(
             (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
@@ -315,6 +345,55 @@ class AgentCore:
         voters[self_sub] = False
         measured, Q = paper_measurement(
             G[np.ix_(idx, idx)], W[np.ix_(idx, idx)], a, tracker.positions[idx], voters, self_sub
+        )
+        full = np.zeros((self.n, 2))
+        full[idx] = measured
+        return full, Q
+
+    def _stale_speed(self) -> float:
+        """Relative speed [m/s] by which old rows and unmeasured robots age (``improved``):
+        the configured one, or the RMS radial rate of this robot's links, with its
+        uncertainty (the team moves as fast as its links change)."""
+        fixed = self.config.stale_speed_m_s
+        if fixed is not None:
+            return fixed
+        links = self.links
+        ok = links.initialised
+        if not ok.any():
+            return self.config.stale_speed_floor_m_s
+        rate2 = links.x[ok, 1] ** 2 + links.P[ok, 1, 1]
+        return max(math.sqrt(float(rate2.mean())), self.config.stale_speed_floor_m_s)
+
+    def _measure_improved(
+        self,
+        G: NDArray[np.float64],
+        W: NDArray[np.float64],
+        selected: NDArray[np.bool_],
+        count: int,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        tracker = self.tracker
+        use = tracker.known.copy()
+        use[self.self_index] = False
+        c = self.config
+        iters, tol, prior = c.smacof_max_iterations, c.smacof_tolerance, c.prior_sd_m**2
+        fold = c.fold_prior
+        if count == self.n:
+            measured, Q, _ = improved_measurement(
+                G, W, tracker.positions, use, self.self_index, iters, tol, prior, fold
+            )
+            return measured, Q
+        idx = self._ids_of(selected)[0]
+        self_sub = int(np.searchsorted(idx, self.self_index))
+        measured, Q, _ = improved_measurement(
+            np.ascontiguousarray(G[np.ix_(idx, idx)]),
+            np.ascontiguousarray(W[np.ix_(idx, idx)]),
+            np.ascontiguousarray(tracker.positions[idx]),
+            use[idx],
+            self_sub,
+            iters,
+            tol,
+            prior,
+            fold,
         )
         full = np.zeros((self.n, 2))
         full[idx] = measured

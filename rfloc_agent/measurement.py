@@ -1,4 +1,6 @@
-"""The slot's position measurement and its covariance (Eq. 5-9 and 16-17), in one kernel.
+"""The slot's position measurement and its covariance, one kernel per profile.
+
+``paper`` (Eq. 5-9 and 16-17):
 
 ``P_bar(k)`` is classical MDS of the symmetric distances ``G`` (Eq. 5), with the flip and rotation
 removed against the tracker's previous state (Eq. 6-9). Its covariance ``Q`` is the sample
@@ -7,17 +9,25 @@ with the same Eq. 6-9 procedure ("adjust the robots positions to minimise the er
 to P_bar(k)"; the paper uses these words for Eq. 6-9).
 
 The measurement and its runs share one batched MDS.
+
+``improved``: weighted SMACOF (weights ``1/W``) started from classical MDS and from the previous
+estimate, keeping the lower stress; least-squares rotation about self onto the previous estimate
+with the mirror image chosen by residual; covariance from the Fisher information of the links at
+the solution (no Monte-Carlo draws).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rfloc_agent._jit import njit
 from rfloc_agent.alignment import _align_paper_batch
-from rfloc_agent.covariance import _perturb, _sample_covariance
+from rfloc_agent.covariance import _fisher_covariance, _perturb, _sample_covariance
 from rfloc_agent.mds import _mds_batch
+from rfloc_agent.smacof import _smacof, _v_pinv
 
 
 @njit
@@ -75,3 +85,254 @@ def paper_measurement(
         M[1:], targets, self_index, everyone, 1, aligned[1:], mirrored[1:], angle[1:]
     )
     return measured, _sample_covariance(aligned[1:], self_index)
+
+
+@njit
+def _alignment_rotation(X, aligned, self_index, mirrored):
+    """The 2x2 map ``A`` (row vectors: ``aligned_i = (x_i - x_self) A``) that
+    :func:`_align_about_self` applied, recovered from one robot away from self."""
+    A = np.eye(2)
+    for i in range(X.shape[0]):
+        dx = X[i, 0] - X[self_index, 0]
+        dy = X[i, 1] - X[self_index, 1]
+        if i != self_index and dx * dx + dy * dy > 1e-12:
+            x = -dx if mirrored else dx
+            # aligned = (x, dy) R(angle): solve for the angle
+            angle = math.atan2(aligned[i, 1], aligned[i, 0]) - math.atan2(dy, x)
+            c = math.cos(angle)
+            s = math.sin(angle)
+            A[0, 0] = c
+            A[0, 1] = s
+            A[1, 0] = -s
+            A[1, 1] = c
+            if mirrored:
+                A[0, 0] = -c
+                A[0, 1] = -s
+            return A
+    return A
+
+
+@njit
+def _align_about_self(X, reference, use, self_index, out, allow_mirror=True):
+    """Translate ``X`` (m, 2) so self is at the origin, then rotate it (or its mirror image,
+    whichever fits better, if allowed) onto ``reference`` in least squares over the robots in
+    ``use``; returns whether the mirror image was taken."""
+    m = X.shape[0]
+    sx = X[self_index, 0]
+    sy = X[self_index, 1]
+    a = 0.0
+    b = 0.0
+    am = 0.0
+    bm = 0.0
+    any_use = False
+    for i in range(m):
+        x = X[i, 0] - sx
+        y = X[i, 1] - sy
+        out[i, 0] = x
+        out[i, 1] = y
+        if use[i] and i != self_index:
+            any_use = True
+            lx = reference[i, 0]
+            ly = reference[i, 1]
+            a += x * lx + y * ly
+            b += x * ly - y * lx
+            am += -x * lx + y * ly  # mirror image: (-x, y)
+            bm += -x * ly - y * lx
+    if not any_use:
+        return False
+    mirrored = allow_mirror and math.hypot(am, bm) > math.hypot(a, b)
+    angle = math.atan2(bm, am) if mirrored else math.atan2(b, a)
+    c = math.cos(angle)
+    s = math.sin(angle)
+    for i in range(m):
+        x = -out[i, 0] if mirrored else out[i, 0]
+        y = out[i, 1]
+        out[i, 0] = x * c - y * s
+        out[i, 1] = x * s + y * c
+    return mirrored
+
+
+FOLD_STRESS_MARGIN = 16.0
+"""Alternative (folded) solutions whose stress exceeds the best by more than this are ignored:
+their weight ``exp(-margin / 2)`` is below 0.04 %."""
+FOLD_POLISH_ITERATIONS = 100
+"""Most SMACOF iterations that settle a folded start into its local minimum."""
+FOLD_SAME_MODE_M = 0.05
+"""A settled fold within this of the chosen solution, or of a fold already counted, is the
+same mode [m]."""
+FOLD_NEIGHBOURS = 3
+"""Each robot is folded across the lines through pairs of its this many nearest robots."""
+
+
+@njit
+def _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, out):
+    """Add to ``out`` (2 (m - 1), 2 (m - 1)) the spread of the folded alternatives of ``X``.
+
+    A robot whose distances to the rest are explained almost as well after reflecting it
+    across the line through two nearby robots (a flip ambiguity: the links cannot tell the two
+    sides apart) has a second likelihood mode. Each such alternative, settled by a few SMACOF
+    iterations and translated so self is at the origin, enters with weight
+    ``exp(-(stress_k - stress) / 2)`` (the likelihood ratio of the two least-squares fits) and
+    adds ``pi_k d_k d_k'`` to the covariance, ``d_k`` its displacement from ``X`` and ``pi_k``
+    its normalised weight: the second moment of the mixture about the chosen mode.
+    """
+    m = X.shape[0]
+    if m < 4:
+        return
+    k_near = min(FOLD_NEIGHBOURS, m - 1)
+    dist = np.empty(m)
+    near = np.empty(k_near, dtype=np.int64)
+    Y = np.empty((m, 2))
+    Z = np.empty((m, 2))
+    Xs = np.empty((m, 2))
+    everyone = np.ones(m, dtype=np.bool_)
+    for i in range(m):
+        Xs[i, 0] = X[i, 0] - X[self_index, 0]
+        Xs[i, 1] = X[i, 1] - X[self_index, 1]
+    deltas = np.zeros((m * k_near * k_near, 2 * (m - 1)))
+    weights = np.zeros(m * k_near * k_near)
+    count = 0
+    total = 1.0
+    for r in range(m):
+        if r == self_index:
+            continue
+        for j in range(m):
+            dist[j] = math.hypot(X[j, 0] - X[r, 0], X[j, 1] - X[r, 1]) if j != r else np.inf
+        order = np.argsort(dist)
+        for c in range(k_near):
+            near[c] = order[c]
+        for p in range(k_near):
+            for q in range(p + 1, k_near):
+                a = near[p]
+                b = near[q]
+                ux = X[b, 0] - X[a, 0]
+                uy = X[b, 1] - X[a, 1]
+                uu = ux * ux + uy * uy
+                if uu <= 1e-12:
+                    continue
+                Y[:, :] = X
+                # reflect robot r across the line through a and b
+                px = X[r, 0] - X[a, 0]
+                py = X[r, 1] - X[a, 1]
+                t = (px * ux + py * uy) / uu
+                Y[r, 0] = X[a, 0] + 2.0 * t * ux - px
+                Y[r, 1] = X[a, 1] + 2.0 * t * uy - py
+                s_k = _smacof(G, w, Vp, Y, FOLD_POLISH_ITERATIONS, 1e-6)
+                excess = s_k - stress
+                if excess > FOLD_STRESS_MARGIN:
+                    continue
+                # the displacement, the fold rotated onto X about self (no mirror)
+                _align_about_self(Y, Xs, everyone, self_index, Z, False)
+                e = 0
+                far = 0.0
+                for i in range(m):
+                    if i == self_index:
+                        continue
+                    dx = Z[i, 0] - Xs[i, 0]
+                    dy = Z[i, 1] - Xs[i, 1]
+                    deltas[count, e] = dx
+                    deltas[count, e + 1] = dy
+                    far = max(far, math.hypot(dx, dy))
+                    e += 2
+                if far < FOLD_SAME_MODE_M:
+                    continue  # it settled back into the chosen mode
+                seen = False
+                for k in range(count):
+                    gap = 0.0
+                    for i in range(0, 2 * (m - 1), 2):
+                        gap = max(
+                            gap,
+                            math.hypot(
+                                deltas[count, i] - deltas[k, i],
+                                deltas[count, i + 1] - deltas[k, i + 1],
+                            ),
+                        )
+                    if gap < FOLD_SAME_MODE_M:
+                        seen = True
+                        break
+                if seen:
+                    continue
+                weights[count] = fold_prior * math.exp(-0.5 * max(excess, 0.0))
+                total += weights[count]
+                count += 1
+    d = 2 * (m - 1)
+    for k in range(count):
+        pi = weights[k] / total
+        for i in range(d):
+            for j in range(d):
+                out[i, j] += pi * deltas[k, i] * deltas[k, j]
+
+
+@njit
+def improved_measurement(
+    G: NDArray[np.float64],
+    W: NDArray[np.float64],
+    reference: NDArray[np.float64],
+    use: NDArray[np.bool_],
+    self_index: int,
+    max_iterations: int,
+    tolerance: float,
+    prior_var: float,
+    fold_prior: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Weighted-least-squares positions of a team and their Cramér-Rao covariance.
+
+    Parameters
+    ----------
+    G, W : ndarray of shape (m, m)
+        Symmetric distances [m] and their variances [m^2], finite, ``W > 0`` off the diagonal.
+    reference : ndarray of shape (m, 2)
+        The previous estimate, self at the origin [m]: start and alignment target.
+    use : ndarray of shape (m,), bool
+        Robots whose reference is valid (self excluded). If every other robot's is, SMACOF
+        also starts from the reference; if none is, the result is only translated.
+    self_index : int
+        Row of the estimating robot.
+    max_iterations : int
+    tolerance : float
+        SMACOF stopping rule (:func:`rfloc_agent.smacof.weighted_smacof`).
+    prior_var : float
+        Weak isotropic prior on each position for the covariance [m^2]
+        (:func:`rfloc_agent.covariance.fisher_covariance`).
+
+    Returns
+    -------
+    measured : ndarray of shape (m, 2)
+        Positions [m], self at the origin, aligned to ``reference``.
+    Q : ndarray of shape (2 (m - 1), 2 (m - 1))
+        Covariance of the stacked positions of the robots other than self [m^2]:
+        ``J^+`` of :func:`rfloc_agent.covariance.fisher_covariance` at ``measured``.
+    stress : float
+        Weighted stress of the solution: a chi-square with ``m (m - 1) / 2 - (2 m - 3)``
+        degrees of freedom when the variances are right.
+    """
+    m = G.shape[0]
+    w = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            if i != j:
+                w[i, j] = 1.0 / W[i, j]
+    Vp = _v_pinv(w)
+    X = _mds_batch(G.reshape(1, m, m), 2)[0]
+    stress = _smacof(G, w, Vp, X, max_iterations, tolerance)
+    warm = True
+    for i in range(m):
+        if i != self_index and not use[i]:
+            warm = False
+    if warm:
+        Y = reference.copy()
+        s_warm = _smacof(G, w, Vp, Y, max_iterations, tolerance)
+        if s_warm < stress:
+            X = Y
+            stress = s_warm
+    measured = np.empty((m, 2))
+    mirrored = _align_about_self(X, reference, use, self_index, measured)
+    Q = _fisher_covariance(measured, W, self_index, prior_var)
+    # the folds are searched in SMACOF's own frame and their spread rotated like X
+    spread = np.zeros_like(Q)
+    _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, spread)
+    R = _alignment_rotation(X, measured, self_index, mirrored)
+    for i in range(0, Q.shape[0], 2):
+        for j in range(0, Q.shape[0], 2):
+            Q[i : i + 2, j : j + 2] += R.T @ np.ascontiguousarray(spread[i : i + 2, j : j + 2]) @ R
+    return measured, Q, stress

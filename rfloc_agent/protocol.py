@@ -134,6 +134,8 @@ def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate |
             "cov_m2": _floats(message.cov_m2),
             "profile": message.profile,
         }
+        if message.link_var_m2 is not None:
+            body["link_var_m2"] = _floats(message.link_var_m2)
     elif isinstance(message, Truth):
         body = {
             "v": v,
@@ -357,8 +359,25 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
     profile = _field(body, "profile")
     if not isinstance(profile, str) or not PROFILE_RE.match(profile):
         raise ProtocolError(f"field 'profile' must be a short lower-case name, got {profile!r}")
+    link_var = None
+    if "link_var_m2" in body:
+        link_var = _array(
+            body,
+            "link_var_m2",
+            (n, n),
+            (0.0, MAX_VARIANCE_M2),
+            f"variances in [0, {MAX_VARIANCE_M2}] m^2 or +inf",
+            allow_posinf=True,
+        )
     return Estimate(
-        src, _int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), ids, pos, cov, profile
+        src,
+        _int(body, "slot", 0, MAX_SLOT),
+        _float(body, "t", 0.0, 1e12),
+        ids,
+        pos,
+        cov,
+        profile,
+        link_var_m2=link_var,
     )
 
 

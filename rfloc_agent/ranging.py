@@ -264,12 +264,20 @@ class LinkFilters:
     def update_rssi(self, link: int, rssi_dbm: float) -> bool:
         """Apply an RSSI reading [dBm] to ``link`` in the RSSI domain.
 
-        Skipped (returns False) while the link is not initialised and for saturated readings.
+        Skipped (returns False) while the link is not initialised and for saturated readings;
+        with ``rssi_censor_margin_db`` set, also whenever the predicted RSSI lies within that
+        margin of a saturation limit (see :class:`RangingConfig`).
         """
         c = self.config
         low, high = c.rssi_saturation_dbm
         if not self.initialised[link] or rssi_dbm <= low or rssi_dbm >= high:
             return False
+        margin = c.rssi_censor_margin_db
+        if margin is not None:
+            x = self.x[link]
+            predicted = x[2] - 10.0 * x[3] * math.log10(x[0])
+            if predicted >= high - margin or predicted <= low + margin:
+                return False
         used = _rssi_update(
             self.x[link], self.P[link], rssi_dbm, self._rssi_var, self._gate, c.min_distance_m
         )

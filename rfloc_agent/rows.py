@@ -1,4 +1,5 @@
-"""The team's distance and variance rows (Eq. 1-2) and their symmetrisation (Eq. 3-4)."""
+"""The team's distance and variance rows (Eq. 1-2) and their symmetrisation: Eq. 3-4 for the
+``paper`` profile, inverse-variance fusion of both directions for ``improved``."""
 
 from __future__ import annotations
 
@@ -23,6 +24,28 @@ def _symmetrise(D, V, G, W):
             else:
                 G[i, j] = G[j, i] = D[j, i]
                 W[i, j] = W[j, i] = V[j, i]
+
+
+@njit
+def _fuse(D, V, age_var, G, W):
+    n = D.shape[0]
+    for i in range(n):
+        G[i, i] = 0.0
+        W[i, i] = 0.0
+        for j in range(i + 1, n):
+            v1 = V[i, j] + age_var[i]
+            v2 = V[j, i] + age_var[j]
+            if not math.isfinite(v1):
+                G[i, j] = G[j, i] = D[j, i]
+                W[i, j] = W[j, i] = v2
+            elif not math.isfinite(v2):
+                G[i, j] = G[j, i] = D[i, j]
+                W[i, j] = W[j, i] = v1
+            else:
+                w = v1 * v2 / (v1 + v2) if v1 + v2 > 0.0 else 0.0
+                g = (D[i, j] * v2 + D[j, i] * v1) / (v1 + v2) if v1 + v2 > 0.0 else D[i, j]
+                G[i, j] = G[j, i] = g
+                W[i, j] = W[j, i] = w
 
 
 @njit
@@ -82,6 +105,44 @@ def symmetrise(
     G = np.empty_like(D)
     W = np.empty_like(V)
     _symmetrise(D, V, G, W)
+    return G, W
+
+
+def fuse(
+    D: NDArray[np.float64], V: NDArray[np.float64], age_var: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Symmetric distances and variances by fusing both directions of each link (``improved``).
+
+    Robots ``i`` and ``j`` estimate their distance with independent measurements (each its own
+    ranging exchanges and the RSSI of the other's frames), so the two directions are combined
+    by inverse-variance weighting instead of keeping only the better one (Eq. 3-4):
+    ``W = v1 v2 / (v1 + v2)``, ``G = (d_ij v2 + d_ji v1) / (v1 + v2)``, with
+    ``v1 = V(i, j) + age_var(i)`` and ``v2 = V(j, i) + age_var(j)``. ``age_var`` grows the
+    variances of rows received some time ago, whose robots have moved since. A direction never
+    measured (``+inf``) leaves the other.
+
+    Parameters
+    ----------
+    D, V : ndarray of shape (n, n)
+        The team's rows of distances [m] and variances [m^2] (Eq. 1-2).
+    age_var : ndarray of shape (n,)
+        Variance added to every entry of row ``i`` for its age [m^2] (0 for a fresh row).
+
+    Returns
+    -------
+    G, W : ndarray of shape (n, n)
+        Symmetric distances [m] and variances [m^2], zero diagonals.
+    """
+    D = np.ascontiguousarray(D, dtype=float)
+    V = np.ascontiguousarray(V, dtype=float)
+    age_var = np.ascontiguousarray(age_var, dtype=float)
+    if D.ndim != 2 or D.shape[0] != D.shape[1] or D.shape != V.shape:
+        raise ValueError(f"D and V must be square and of one shape, got {D.shape} and {V.shape}")
+    if age_var.shape != (D.shape[0],) or not np.all(age_var >= 0):
+        raise ValueError(f"age_var must be (n,) and >= 0, got {age_var}")
+    G = np.empty_like(D)
+    W = np.empty_like(V)
+    _fuse(D, V, age_var, G, W)
     return G, W
 
 

@@ -88,6 +88,43 @@ def paper_process_variance(
 
 
 @njit
+def _motion_variance(unmeasured, step_m, out):
+    for i in range(unmeasured.shape[0]):
+        a = unmeasured[i]
+        v = step_m * step_m * (2 * a - 1) if a > 0 else 0.0
+        out[i, 0] = v
+        out[i, 1] = v
+
+
+def motion_variance(
+    unmeasured: NDArray[np.int64], step_m: float, out: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """Per-slot growth of the position variance of robots not measured lately (``improved``).
+
+    A robot last measured ``a`` slots ago may have moved ``a * step_m`` since (``step_m`` =
+    speed x slot); its variance has grown by ``(a step_m)^2`` per axis in all, i.e. by
+    ``step_m^2 (2 a - 1)`` in slot ``a``.
+
+    Parameters
+    ----------
+    unmeasured : ndarray of shape (n,), int
+        Slots since each robot was last measured, this one included (0: not growing).
+    step_m : float
+        Distance a robot may move in one slot [m].
+    out : ndarray of shape (n, 2), optional
+
+    Returns
+    -------
+    ndarray of shape (n, 2)
+        Variance to add per axis [m^2].
+    """
+    if out is None:
+        out = np.empty((unmeasured.shape[0], 2))
+    _motion_variance(np.ascontiguousarray(unmeasured, dtype=np.int64), float(step_m), out)
+    return out
+
+
+@njit
 def _add_process_noise(P, process_var, known, self_index):
     for i in range(known.shape[0]):
         if known[i] and i != self_index:
@@ -297,6 +334,30 @@ class PositionTracker:
             self.P[:, new] = 0.0
             self.P[np.ix_(new, new)] = measurement_cov[np.ix_(q_new, q_new)]
             self.known[new // 2] = True
+
+    def reset(
+        self,
+        measured: NDArray[np.float64],
+        measurement_cov: NDArray[np.float64],
+        selected: NDArray[np.bool_],
+    ) -> None:
+        """Take the measurement as the state of the selected robots (``improved`` profile).
+
+        Successive measurements share most of their ranging errors (the link filters carry
+        them from slot to slot), so fusing them as independent would shrink the covariance
+        below the error; the measurement already holds the links' whole history, and it
+        replaces the state. Robots not selected keep their state, uncorrelated with the rest.
+
+        Parameters are those of :meth:`update`.
+        """
+        sel = self._others(selected)
+        if sel.size == 0:
+            return
+        self.positions.reshape(-1)[sel] = measured.reshape(-1)[sel]
+        self.P[sel, :] = 0.0
+        self.P[:, sel] = 0.0
+        self.P[np.ix_(sel, sel)] = measurement_cov
+        self.known[sel // 2] = True
 
     def _arange(self, size: int) -> NDArray[np.intp]:
         found = self._index_cache.get(size)

@@ -1,0 +1,137 @@
+"""Weighted SMACOF: positions whose distances fit the measured ones in weighted least squares.
+
+Minimises the weighted stress (DESIGN 4, ``improved`` profile)
+
+    sigma(X) = sum_{i<j} w_ij (||x_i - x_j|| - g_ij)^2,    w_ij = 1 / W_ij,
+
+by the Guttman transform ``X <- V^+ B(X) X`` (de Leeuw's majorisation; every step lowers the
+stress), where ``V = sum_{i<j} w_ij (e_i - e_j)(e_i - e_j)'`` and ``B(X)`` has
+``b_ij = -w_ij g_ij / d_ij(X)`` off the diagonal (0 where ``d_ij = 0``) and ``b_ii = -sum_j b_ij``.
+With weights equal to the inverse link variances, the minimiser is the maximum-likelihood
+configuration under independent Gaussian distance errors, whose covariance reaches the
+Cramér-Rao bound (:func:`rfloc_agent.covariance.fisher_covariance`) to first order; classical MDS
+(Eq. 5) weighs every link alike and lands above it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rfloc_agent._jit import njit
+
+DEFAULT_MAX_ITERATIONS = 100
+DEFAULT_TOLERANCE = 1e-7
+"""Stop when the stress drops by less than this fraction in one iteration."""
+
+
+@njit
+def _stress(G, w, X):
+    m = G.shape[0]
+    s = 0.0
+    for i in range(m):
+        for j in range(i + 1, m):
+            d = math.hypot(X[i, 0] - X[j, 0], X[i, 1] - X[j, 1])
+            s += w[i, j] * (d - G[i, j]) ** 2
+    return s
+
+
+@njit
+def _v_pinv(w):
+    """``V^+`` of the weight Laplacian, ``(V + 11'/m)^-1 - 11'/m`` (the graph is connected)."""
+    m = w.shape[0]
+    V = np.empty((m, m))
+    for i in range(m):
+        acc = 0.0
+        for j in range(m):
+            if j != i:
+                V[i, j] = -w[i, j] + 1.0 / m
+                acc += w[i, j]
+        V[i, i] = acc + 1.0 / m
+    Vi = np.linalg.inv(V)
+    for i in range(m):
+        for j in range(m):
+            Vi[i, j] -= 1.0 / m
+    return Vi
+
+
+@njit
+def _smacof(G, w, Vp, X, max_iterations, tolerance):
+    """Run the Guttman transform from ``X`` (m, 2), in place; returns the final stress."""
+    m = G.shape[0]
+    B = np.empty((m, m))
+    BX = np.empty((m, 2))
+    stress = _stress(G, w, X)
+    for _ in range(max_iterations):
+        for i in range(m):
+            B[i, i] = 0.0
+        for i in range(m):
+            for j in range(i + 1, m):
+                d = math.hypot(X[i, 0] - X[j, 0], X[i, 1] - X[j, 1])
+                b = -w[i, j] * G[i, j] / d if d > 1e-12 else 0.0
+                B[i, j] = B[j, i] = b
+                B[i, i] -= b
+                B[j, j] -= b
+        for i in range(m):
+            for c in range(2):
+                acc = 0.0
+                for j in range(m):
+                    acc += B[i, j] * X[j, c]
+                BX[i, c] = acc
+        for i in range(m):
+            for c in range(2):
+                acc = 0.0
+                for j in range(m):
+                    acc += Vp[i, j] * BX[j, c]
+                X[i, c] = acc
+        new = _stress(G, w, X)
+        done = stress - new <= tolerance * stress
+        stress = new
+        if done:
+            break
+    return stress
+
+
+def weighted_smacof(
+    G: NDArray[np.float64],
+    W: NDArray[np.float64],
+    X0: NDArray[np.float64],
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> tuple[NDArray[np.float64], float]:
+    """Weighted-stress positions from the start ``X0``.
+
+    Parameters
+    ----------
+    G : ndarray of shape (m, m)
+        Symmetric distances [m], zero diagonal.
+    W : ndarray of shape (m, m)
+        Their variances [m^2], finite and > 0 off the diagonal; weights are ``1 / W``.
+    X0 : ndarray of shape (m, 2)
+        Starting positions [m] (e.g. classical MDS, or the previous estimate).
+    max_iterations : int
+    tolerance : float
+        Relative stress decrease below which the iteration stops.
+
+    Returns
+    -------
+    X : ndarray of shape (m, 2)
+        Positions [m], centred on their centroid.
+    stress : float
+        Final weighted stress [-] (a chi-square: sum of squared normalised residuals).
+    """
+    G = np.ascontiguousarray(G, dtype=float)
+    W = np.asarray(W, dtype=float)
+    m = G.shape[0]
+    if G.shape != (m, m) or W.shape != (m, m) or np.shape(X0) != (m, 2):
+        raise ValueError(f"need G, W of shape (m, m) and X0 of shape (m, 2), got {G.shape}")
+    off = ~np.eye(m, dtype=bool)
+    if not (np.all(np.isfinite(W[off])) and np.all(W[off] > 0)):
+        raise ValueError("W must be finite and > 0 off the diagonal")
+    w = np.zeros((m, m))
+    w[off] = 1.0 / W[off]
+    X = np.array(X0, dtype=float)
+    stress = _smacof(G, w, _v_pinv(w), X, int(max_iterations), float(tolerance))
+    return X, float(stress)
