@@ -2,10 +2,13 @@
 
 Prints two tables and exits non-zero when a target is missed:
 
-* ``speed_x`` of the simulator: 5 robots, all estimating, q = 10 Monte-Carlo runs, the paper
-  profile, one generated CyberRescue run; median of ``--repeat`` runs. Target >= 100x real time.
-* the per-slot cost of one agent's estimate (``AgentCore.finish_slot``: rows, Eq. 3-4, MDS and
-  its q Monte-Carlo runs, Eq. 6-9, tracker) at n = 5, 10, 20 robots, median over slots, beside the
+* ``speed_x`` of the simulator: 5 robots, all estimating, one generated CyberRescue run; median
+  of ``--repeat`` runs. Targets: >= 100x real time with the ``paper`` profile (q = 10
+  Monte-Carlo runs), >= 50x with ``improved``.
+* the per-slot cost of one agent's estimate (``AgentCore.finish_slot``; ``paper``: rows, Eq.
+  3-4, MDS and its q Monte-Carlo runs, Eq. 6-9, tracker; ``improved``: fused rows, two weighted
+  SMACOF starts, the fold search and the Fisher covariance) at n = 5, 10, 20 robots, median
+  over slots, beside the
   same MDS step (the measurement and its q runs) done with scikit-learn's SMACOF
   (``sklearn.manifold.MDS``, ``init="classical_mds"``) and ``ClassicalMDS`` -- the library a user
   would reach for. scikit-learn is optional (``pip install -e '.[bench]'``).
@@ -29,25 +32,27 @@ from radio_emulator.simulation import RunSpec, Simulation, run
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.rows import select_connected, symmetrise
 
-SPEED_TARGET_X = 100.0
+SPEED_TARGET_X = {"paper": 100.0, "improved": 50.0}
+PROFILES = tuple(SPEED_TARGET_X)
 
 
-def simulator_speed(duration_s: float, repeat: int) -> list[float]:
+def simulator_speed(duration_s: float, repeat: int, profile: str) -> list[float]:
     trajectory = generate_trajectory(cyberrescue_arena("1"), 5, duration_s, seed=0)
-    run(RunSpec(trajectory, 0, 1.0))  # load the compiled kernels
+    config = AgentConfig(profile=profile, mc_draws=10)
+    run(RunSpec(trajectory, 0, 1.0), config)  # load the compiled kernels
     speeds = []
     for _ in range(repeat):
         start = time.perf_counter()
-        result = run(RunSpec(trajectory, 0, duration_s), AgentConfig(mc_draws=10))
+        result = run(RunSpec(trajectory, 0, duration_s), config)
         assert len(result.samples) > 0
         speeds.append(duration_s / (time.perf_counter() - start))
     return speeds
 
 
-def estimate_cost(n: int, slots: int) -> tuple[float, list[np.ndarray]]:
+def estimate_cost(n: int, slots: int, profile: str) -> tuple[float, list[np.ndarray]]:
     """Median wall time [us] of robot 1's finish_slot, and a sample of its symmetric G matrices."""
     trajectory = generate_trajectory(cyberrescue_arena("2"), n, 60.0 + slots * 0.05, seed=1)
-    sim = Simulation(trajectory, seed=1)
+    sim = Simulation(trajectory, AgentConfig(profile=profile), seed=1)
     agent = sim.agents[1]
     warmup = 40 * n  # every link ranged at least once
     for k in range(warmup):
@@ -104,26 +109,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--slots", type=int, default=1000, help="slots timed per team size")
     args = parser.parse_args(argv)
 
-    speeds = simulator_speed(args.duration, args.repeat)
-    median = statistics.median(speeds)
-    ok = median >= SPEED_TARGET_X
-    print("Simulator, 5 robots all estimating, q = 10, paper profile")
+    ok = True
+    print("Simulator, 5 robots all estimating")
     print(
-        f"{'runs':>6} {'simulated [s]':>14} {'speed_x min':>12} {'median':>8} {'max':>8}"
-        f" {'target':>8}  verdict"
+        f"{'profile':>9} {'runs':>5} {'simulated [s]':>14} {'speed_x min':>12} {'median':>8}"
+        f" {'max':>8} {'target':>8}  verdict"
     )
-    print(
-        f"{len(speeds):>6} {args.duration:>14.0f} {min(speeds):>12.1f} {median:>8.1f}"
-        f" {max(speeds):>8.1f} {SPEED_TARGET_X:>8.0f}  {'ok' if ok else 'MISSED'}"
-    )
+    for profile in PROFILES:
+        speeds = simulator_speed(args.duration, args.repeat, profile)
+        median = statistics.median(speeds)
+        hit = median >= SPEED_TARGET_X[profile]
+        ok &= hit
+        print(
+            f"{profile:>9} {len(speeds):>5} {args.duration:>14.0f} {min(speeds):>12.1f}"
+            f" {median:>8.1f} {max(speeds):>8.1f} {SPEED_TARGET_X[profile]:>8.0f}"
+            f"  {'ok' if hit else 'MISSED'}"
+        )
     print()
-    print("One agent's estimate per slot, median [us] (q = 10)")
-    print(f"{'n':>4} {'rfloc':>10} {'sklearn SMACOF x11':>20} {'sklearn ClassicalMDS x11':>25}")
+    print("One agent's estimate per slot, median [us] (paper: q = 10)")
+    print(
+        f"{'n':>4} {'paper':>8} {'improved':>9} {'sklearn SMACOF x11':>20}"
+        f" {'sklearn ClassicalMDS x11':>25}"
+    )
     for n in (5, 10, 20):
-        ours, matrices = estimate_cost(n, args.slots)
+        ours, matrices = estimate_cost(n, args.slots, "paper")
+        improved, _ = estimate_cost(n, args.slots, "improved")
         sk = sklearn_cost(matrices, 10)
         sk_text = ("(not installed)", "") if sk is None else (f"{sk[0]:.0f}", f"{sk[1]:.0f}")
-        print(f"{n:>4} {ours:>10.0f} {sk_text[0]:>20} {sk_text[1]:>25}")
+        print(f"{n:>4} {ours:>8.0f} {improved:>9.0f} {sk_text[0]:>20} {sk_text[1]:>25}")
     print(
         "\n(sklearn columns: only the MDS of the measurement and its 10 Monte-Carlo runs, "
         "without alignment, covariance or tracking)"

@@ -155,12 +155,14 @@ def _align_about_self(X, reference, use, self_index, out, allow_mirror=True):
 FOLD_STRESS_MARGIN = 16.0
 """Alternative (folded) solutions whose stress exceeds the best by more than this are ignored:
 their weight ``exp(-margin / 2)`` is below 0.04 %."""
-FOLD_POLISH_ITERATIONS = 100
+FOLD_POLISH_ITERATIONS = 30
 """Most SMACOF iterations that settle a folded start into its local minimum."""
-FOLD_SAME_MODE_M = 0.05
+FOLD_POLISH_TOLERANCE = 1e-4
+"""Relative stress decrease at which a folded start counts as settled."""
+FOLD_SAME_MODE_M = 0.25
 """A settled fold within this of the chosen solution, or of a fold already counted, is the
 same mode [m]."""
-FOLD_NEIGHBOURS = 3
+FOLD_NEIGHBOURS = 2
 """Each robot is folded across the lines through pairs of its this many nearest robots."""
 
 
@@ -217,12 +219,13 @@ def _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, out):
                 t = (px * ux + py * uy) / uu
                 Y[r, 0] = X[a, 0] + 2.0 * t * ux - px
                 Y[r, 1] = X[a, 1] + 2.0 * t * uy - py
-                s_k = _smacof(G, w, Vp, Y, FOLD_POLISH_ITERATIONS, 1e-6)
+                s_k = _smacof(G, w, Vp, Y, FOLD_POLISH_ITERATIONS, FOLD_POLISH_TOLERANCE)
                 excess = s_k - stress
                 if excess > FOLD_STRESS_MARGIN:
                     continue
-                # the displacement, the fold rotated onto X about self (no mirror)
-                _align_about_self(Y, Xs, everyone, self_index, Z, False)
+                # the displacement, the fold rotated onto X about self; a fold that settled
+                # into X's mirror image is X itself once aligned to the reference
+                _align_about_self(Y, Xs, everyone, self_index, Z, True)
                 e = 0
                 far = 0.0
                 for i in range(m):

@@ -93,6 +93,7 @@ def running_team(
     listen: bool = True,
     endpoint: str | None = None,
     agent_stats: bool = False,
+    agent_args: tuple[str, ...] = (),
 ):
     """Start the emulator, a listener of estimates and one agent per robot; stop all after."""
     endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
@@ -133,7 +134,7 @@ def running_team(
             session.declare_subscriber(keys.estimate("*"), on_estimate)
         for rid in robots:
             extra = ["--stats-json", str(workdir / f"agent{rid}.json")] if agent_stats else []
-            start_agent(team, rid, seed, extra)
+            start_agent(team, rid, seed, [*extra, *agent_args])
         yield team
     finally:
         stop_all(team.processes)

@@ -22,6 +22,7 @@ from multiproc import ROOT, running_team, start_agent, wait_exit, zenoh_client
 from radio_emulator.scenarios import build_runs
 from radio_emulator.simulation import Simulation
 from rfloc_agent import protocol
+from rfloc_agent.config import AgentConfig
 
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -30,9 +31,9 @@ DURATION_S = 60.0
 ROBOTS = [1, 2, 3, 4, 5]
 
 
-def in_process(duration_s: float, seed: int):
+def in_process(duration_s: float, seed: int, profile: str = "paper"):
     spec = build_runs("paper", 1, duration_s, seed)[0]
-    sim = Simulation(spec.trajectory, seed=seed)
+    sim = Simulation(spec.trajectory, AgentConfig(profile=profile), seed=seed)
     out = {}
     for k in range(round(duration_s / 0.05)):
         for e in sim.step(k)[0]:
@@ -52,6 +53,8 @@ def assert_same_estimates(distributed: dict, reference: dict, slots: int, robots
             assert got.ids == ref.ids, (rid, k)
             np.testing.assert_allclose(got.pos_m, ref.pos_m, rtol=0, atol=SAME)
             np.testing.assert_allclose(got.cov_m2, ref.cov_m2, rtol=0, atol=SAME)
+            assert got.profile == ref.profile
+            np.testing.assert_allclose(got.link_var_m2, ref.link_var_m2, rtol=0, atol=SAME)
 
 
 def emulator_args(duration_s: float, stats) -> list[str]:
@@ -70,6 +73,26 @@ def test_lockstep_reproduces_the_in_process_simulator(tmp_path):
     assert_same_estimates(team.estimates, in_process(DURATION_S, 3), slots)
     s = json.loads(stats.read_text())
     assert s["slots"] == slots and s["missing_rows"] == 0 and not s["late_estimates"]
+
+
+def test_lockstep_reproduces_the_in_process_simulator_with_the_improved_profile(tmp_path):
+    duration_s = 20.0
+    stats = tmp_path / "stats.json"
+    with running_team(
+        tmp_path,
+        emulator_args(duration_s, stats),
+        ROBOTS,
+        seed=5,
+        agent_args=("--profile", "improved"),
+    ) as team:
+        assert wait_exit(team.emulator) == 0
+        for p in team.agents.values():
+            assert wait_exit(p, 30) == 0
+        time.sleep(0.2)
+    slots = round(duration_s / 0.05)
+    reference = in_process(duration_s, 5, "improved")
+    assert all(e.profile == "improved" for e in reference.values())
+    assert_same_estimates(team.estimates, reference, slots)
 
 
 def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):

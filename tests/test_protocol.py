@@ -30,6 +30,14 @@ def estimates(draw):
     n = len(ids)
     pos = draw(st.lists(st.floats(-1e5, 1e5), min_size=2 * n, max_size=2 * n))
     cov = draw(st.lists(st.floats(0, 1e3), min_size=4 * n, max_size=4 * n))
+    link_var = draw(
+        st.one_of(
+            st.none(),
+            st.lists(
+                st.one_of(st.floats(0, 1e3), st.just(math.inf)), min_size=n * n, max_size=n * n
+            ),
+        )
+    )
     return Estimate(
         ids[-1],
         draw(st.integers(0, 2**40)),
@@ -37,7 +45,8 @@ def estimates(draw):
         tuple(ids),
         np.array(pos).reshape(n, 2),
         np.array(cov).reshape(n, 2, 2),
-        "paper",
+        draw(st.sampled_from(["paper", "improved"])),
+        link_var_m2=None if link_var is None else np.array(link_var).reshape(n, n),
     )
 
 
@@ -68,6 +77,10 @@ def test_estimate_round_trip(est):
     )
     np.testing.assert_array_equal(back.pos_m, est.pos_m)
     np.testing.assert_array_equal(back.cov_m2, est.cov_m2)
+    if est.link_var_m2 is None:
+        assert back.link_var_m2 is None
+    else:
+        np.testing.assert_array_equal(back.link_var_m2, est.link_var_m2)
 
 
 @given(st.integers(0, 2**40), ids_st, st.booleans())
@@ -141,6 +154,9 @@ def test_bad_estimates_are_rejected():
         ("cov_m2", [[[-1.0, 0], [0, 1.0]], [[1.0, 0], [0, 1.0]]], "negative variances"),
         ("profile", "Bad Profile!", "short lower-case"),
         ("t", math.nan, "finite number"),
+        ("link_var_m2", [[0.0, -1.0], [1.0, 0.0]], "variances"),
+        ("link_var_m2", [[0.0, math.nan], [1.0, 0.0]], "variances"),
+        ("link_var_m2", [0.0, 1.0], "must have shape"),
     ]:
         bad = dict(body, **{field: value})
         with pytest.raises(p.ProtocolError, match=message):

@@ -3,9 +3,17 @@ import math
 import numpy as np
 import pytest
 
-from radio_emulator.scoring import Scorer, coverage, ideal_coverage, mahalanobis2, summarise
+from radio_emulator.scoring import (
+    Scorer,
+    coverage,
+    crb_stats,
+    ideal_coverage,
+    mahalanobis2,
+    summarise,
+)
 from rfloc_agent.alignment import rotation_matrix
 from rfloc_agent.core import Estimate
+from rfloc_agent.covariance import fisher_covariance
 
 IDS = (1, 2, 3, 4)
 
@@ -71,3 +79,33 @@ def test_coverage_counts():
     assert c["2"] == pytest.approx(3 / 6)
     assert c["3"] == pytest.approx(4 / 6)
     assert c["10"] == pytest.approx(5 / 6)
+
+
+def test_the_bound_is_scored_for_estimates_with_link_variances():
+    truth = np.array([[10.0, 10.0], [13.0, 10.0], [10.0, 14.0], [15.0, 16.0]])
+    W = np.full((4, 4), 0.3)
+    np.fill_diagonal(W, 0.0)
+    pos = truth - truth[0]
+    cov = np.tile(np.eye(2), (4, 1, 1))
+    s = Scorer()
+    with_w = Estimate(1, 0, 0.0, IDS, pos, cov, "improved", link_var_m2=W)
+    s.add(with_w, truth, IDS)
+    s.add(estimate(pos, cov, slot=1), truth, IDS)  # no link variances: no bound
+    unknown = W.copy()
+    unknown[1, 2] = unknown[2, 1] = math.inf
+    s.add(Estimate(1, 2, 0.1, IDS, pos, cov, "improved", link_var_m2=unknown), truth, IDS)
+    out = s.samples()
+    bound = fisher_covariance(truth, W, 0)
+    expected = bound.diagonal().reshape(-1, 2).sum(axis=1)
+    np.testing.assert_allclose(out.crb_m2[out.slot == 0], expected, rtol=1e-12)
+    assert np.all(np.isnan(out.crb_m2[out.slot != 0]))
+
+
+def test_crb_stats_known_answer():
+    error = np.array([1.0, 1.0, 3.0])
+    crb = np.array([0.25, 0.25, math.nan])
+    out = crb_stats(error, crb)
+    assert out["crb_samples"] == 2
+    assert out["crb_rms_m"] == pytest.approx(0.5)
+    assert out["rms_over_crb"] == pytest.approx(2.0)
+    assert math.isnan(crb_stats(error, np.full(3, math.nan))["rms_over_crb"])
