@@ -152,7 +152,7 @@ class AgentConfig:
     smacof_max_iterations: int = DEFAULT_MAX_ITERATIONS
     smacof_tolerance: float = DEFAULT_TOLERANCE
     prior_sd_m: float = 2.0
-    fold_prior: float = 0.003
+    fold_prior: float = 0.1
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:

@@ -6,6 +6,11 @@ matches the key, unique ids, lengths, finite numbers (``+inf`` only as an unknow
 non-negative distances and variances, sane magnitudes -- and raises :class:`ProtocolError`,
 which the runtimes count and drop; a bad message never changes state.
 
+One addition to DESIGN 3: an estimate may carry ``link_var_m2`` (n x n, ``+inf`` for an unknown
+link), the symmetric link variances its measurement used, from which a scorer computes the
+Cramér-Rao bound of the slot. It is optional: decoders that do not know it ignore it, and
+estimates without it are scored without the bound.
+
 This module is an adapter: the estimation core never imports it.
 """
 

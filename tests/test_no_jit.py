@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 SAME_AS_COMPILED = 1e-9  # m; rounding differences only
 
@@ -14,8 +15,9 @@ SCRIPT = """
 import json, sys
 from radio_emulator.arena import cyberrescue_arena, generate_trajectory
 from radio_emulator.simulation import Simulation
+from rfloc_agent.config import AgentConfig
 trajectory = generate_trajectory(cyberrescue_arena("F"), 4, 6.0, seed=2)
-sim = Simulation(trajectory, seed=2)
+sim = Simulation(trajectory, AgentConfig(profile=sys.argv[1]), seed=2)
 out = []
 for k in range(120):
     for e in sim.step(k)[0]:
@@ -24,13 +26,13 @@ json.dump(out, sys.stdout)
 """
 
 
-def _run(no_jit: bool) -> np.ndarray:
+def _run(no_jit: bool, profile: str) -> np.ndarray:
     env = dict(os.environ)
     env.pop("RFLOC_NO_JIT", None)
     if no_jit:
         env["RFLOC_NO_JIT"] = "1"
     done = subprocess.run(
-        [sys.executable, "-c", SCRIPT],
+        [sys.executable, "-c", SCRIPT, profile],
         env=env,
         capture_output=True,
         text=True,
@@ -41,7 +43,8 @@ def _run(no_jit: bool) -> np.ndarray:
     return np.array(json.loads(done.stdout), dtype=float)
 
 
-def test_plain_python_kernels_match_compiled():
-    compiled, plain = _run(False), _run(True)
+@pytest.mark.parametrize("profile", ["paper", "improved"])
+def test_plain_python_kernels_match_compiled(profile):
+    compiled, plain = _run(False, profile), _run(True, profile)
     assert compiled.shape == plain.shape and compiled.size > 0
     np.testing.assert_allclose(plain, compiled, rtol=0, atol=SAME_AS_COMPILED)
