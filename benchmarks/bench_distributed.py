@@ -2,7 +2,8 @@
 
 * **Throughput**: the emulator and 5 agent processes in lockstep over loopback Zenoh for
   ``--duration`` virtual seconds; ``speed_x`` = virtual time / wall time from clock(0) to the
-  final clock. Target >= 20x.
+  final clock; median of ``--repeat`` runs (a shared 2-core VM varies by +-10 % from run to
+  run). Target >= 20x.
 * **Real time**: 5 robots for ``--realtime`` seconds of wall-clock time in realtime mode: slot
   pacing error, latency from clock(k+1) to each agent's estimate(k) (median, p99; target
   p99 <= 10 ms), late estimates (after the next clock) and missed ones, CPU time and peak RSS per
@@ -20,6 +21,7 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -118,19 +120,25 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="lockstep virtual seconds")
     parser.add_argument("--realtime", type=float, default=60.0, help="realtime wall seconds")
+    parser.add_argument("--repeat", type=int, default=3, help="lockstep runs (median counts)")
     args = parser.parse_args(argv)
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        s, usage = run_team("lockstep", args.duration, work)
-        speed = s["speed_x"]
+        speeds = [
+            run_team("lockstep", args.duration, work)[0]["speed_x"] for _ in range(args.repeat)
+        ]
+        speed = statistics.median(speeds)
         hit = speed >= THROUGHPUT_TARGET_X
         ok &= hit
         print("Lockstep throughput, 5 agents + emulator, loopback Zenoh")
-        print(f"{'virtual [s]':>12} {'wall [s]':>9} {'speed_x':>8} {'target':>7}  verdict")
         print(
-            f"{args.duration:>12.0f} {s['run_wall_s']:>9.2f} {speed:>8.1f} "
-            f"{THROUGHPUT_TARGET_X:>7.0f}  {'ok' if hit else 'MISSED'}"
+            f"{'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7} {'max':>6}"
+            f" {'target':>7}  verdict"
+        )
+        print(
+            f"{len(speeds):>5} {args.duration:>12.0f} {min(speeds):>12.1f} {speed:>7.1f}"
+            f" {max(speeds):>6.1f} {THROUGHPUT_TARGET_X:>7.0f}  {'ok' if hit else 'MISSED'}"
         )
         print()
         s, usage = run_team("realtime", args.realtime, work)

@@ -29,6 +29,7 @@ from rfloc_agent.transport import (
     add_team_arguments,
     add_zenoh_arguments,
     configure_logging,
+    use_lean_runtime,
     zenoh_config,
 )
 
@@ -104,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         spec = specs[args.run_index]
         channel = ChannelConfig(delivery=args.delivery)
         keys = protocol.Keys.for_team(args.team, args.prefix)
+        use_lean_runtime()
         zconf = zenoh_config(
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )

@@ -21,6 +21,7 @@ from rfloc_agent.transport import (
     add_zenoh_arguments,
     configure_logging,
     open_session,
+    use_lean_runtime,
     zenoh_config,
 )
 
@@ -120,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+
+    use_lean_runtime()
 
     def make_config():
         return zenoh_config(

@@ -1,0 +1,54 @@
+"""The shared Zenoh edge: configuration from options, the runtime's thread pools."""
+
+import argparse
+import json
+import os
+
+import pytest
+
+from rfloc_agent import transport
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    transport.add_zenoh_arguments(parser, default_mode="client")
+    return parser.parse_args(list(argv))
+
+
+def _get(config, key: str):
+    return json.loads(config.get_json(key))
+
+
+def test_defaults_are_loopback_without_scouting():
+    c = transport.zenoh_config(
+        _args(), default_mode="client", default_listen=[], default_connect=["tcp/127.0.0.1:7447"]
+    )
+    assert _get(c, "mode") == "client"
+    assert _get(c, "scouting/multicast/enabled") is False
+    assert _get(c, "scouting/gossip/enabled") is False
+    assert _get(c, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+
+
+def test_options_override_and_bad_lease_is_refused():
+    c = transport.zenoh_config(
+        _args("--connect", "tcp/10.0.0.1:7447", "--lease-s", "2.5", "--namespace", "lab"),
+        default_mode="client",
+        default_listen=[],
+        default_connect=["tcp/127.0.0.1:7447"],
+    )
+    assert _get(c, "connect/endpoints") == ["tcp/10.0.0.1:7447"]
+    assert _get(c, "transport/link/tx/lease") == 2500
+    assert _get(c, "namespace") == "lab"
+    with pytest.raises(ValueError, match="lease"):
+        transport.zenoh_config(
+            _args("--lease-s", "0"), default_mode="client", default_listen=[], default_connect=[]
+        )
+
+
+def test_lean_runtime_is_the_default_and_the_users_choice_wins(monkeypatch):
+    monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    transport.use_lean_runtime()
+    assert os.environ["ZENOH_RUNTIME"] == transport.LEAN_RUNTIME
+    monkeypatch.setenv("ZENOH_RUNTIME", "(app: (worker_threads: 2))")
+    transport.use_lean_runtime()
+    assert os.environ["ZENOH_RUNTIME"] == "(app: (worker_threads: 2))"
