@@ -25,7 +25,7 @@ def write_plots(results: list[RunResult], report: dict, directory: str | Path) -
     out.mkdir(parents=True, exist_ok=True)
     warmup = report["warmup_s"]
     samples = Samples.concatenate([r.samples.select(r.samples.t_s >= warmup) for r in results])
-    title = f"{report['scenario']} / {report['profile']}"
+    title = f"scenario {report['scenario']}, profile {report['profile']}"
     paths = [
         _error_histogram(samples, results, warmup, title, out / "fig3_error_histogram.png"),
         _coverage(report, title, out / "fig5_coverage.png"),
