@@ -33,6 +33,7 @@ import numpy as np
 from radio_emulator.channel import Channel, ChannelConfig
 from radio_emulator.scoring import Scorer
 from radio_emulator.simulation import RunResult, RunSpec
+from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
 from rfloc_agent.core import Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
@@ -410,7 +411,7 @@ class EmulatorRuntime:
         for rid in self.team:
             if rid == row.src or rid not in self.live:
                 continue
-            d = float(np.hypot(*(p[self._index[rid]] - p[src])))
+            d = separation_m(p, src, self._index[rid])
             rssi = self.channel.broadcast(slot, row.src, rid, d)
             if rssi is not None:
                 self._rx_pub[rid].put(frame.encode(rssi))
@@ -427,7 +428,7 @@ class EmulatorRuntime:
             if dst != self.schedule.ranging_target(slot):
                 raise protocol.ProtocolError(f"robot {src} ranges {dst} out of turn")
             p = self.truth[slot]
-            d = float(np.hypot(*(p[self._index[dst]] - p[self._index[src]])))
+            d = separation_m(p, self._index[src], self._index[dst])
             # a robot without a live agent has no radio to answer
             result = self.channel.ranging(slot, src, dst, d) if dst in self.live else None
             if result is None:

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from radio_emulator.channel import Channel, ChannelConfig
 from radio_emulator.scoring import Samples, Scorer
-from radio_emulator.trajectory import Trajectory
+from radio_emulator.trajectory import Trajectory, separation_m
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore, Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
@@ -104,11 +104,10 @@ class Simulation:
             agent.start_slot(slot, t)
         owner = self.schedule.owner(slot)
         target = self.schedule.ranging_target(slot)
-        p_owner = truth[self._index[owner]]
+        i_owner = self._index[owner]
 
         def distance(rid: int) -> float:
-            dx, dy = truth[self._index[rid]] - p_owner
-            return float(np.hypot(dx, dy))
+            return separation_m(truth, i_owner, self._index[rid])
 
         exchange = self.channel.ranging(slot, owner, target, distance(target))
         if exchange is not None:

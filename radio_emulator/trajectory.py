@@ -91,6 +91,13 @@ class Trajectory:
         return out
 
 
+def separation_m(positions: NDArray[np.float64], i: int, j: int) -> float:
+    """Distance [m] between rows ``i`` and ``j`` of ``positions`` (n, 2) [m]: the true range of
+    a link, which the simulator and the emulator both feed to the channel."""
+    dx, dy = positions[j] - positions[i]
+    return float(np.hypot(dx, dy))
+
+
 def load_csv(path: str | Path) -> Trajectory:
     """Read a trajectory CSV with header ``t,robot,x,y`` (seconds, integer ids, metres).
 
