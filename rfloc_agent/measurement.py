@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rfloc_agent._jit import njit
-from rfloc_agent.alignment import _align_paper_batch
+from rfloc_agent.alignment import _align_about_self, _align_paper_batch, _alignment_rotation
 from rfloc_agent.covariance import _fisher_covariance, _perturb, _sample_covariance
 from rfloc_agent.mds import _mds_batch
 from rfloc_agent.smacof import _smacof, _v_pinv
@@ -85,71 +85,6 @@ def paper_measurement(
         M[1:], targets, self_index, everyone, 1, aligned[1:], mirrored[1:], angle[1:]
     )
     return measured, _sample_covariance(aligned[1:], self_index)
-
-
-@njit
-def _alignment_rotation(X, aligned, self_index, mirrored):
-    """The 2x2 map ``A`` (row vectors: ``aligned_i = (x_i - x_self) A``) that
-    :func:`_align_about_self` applied, recovered from one robot away from self."""
-    A = np.eye(2)
-    for i in range(X.shape[0]):
-        dx = X[i, 0] - X[self_index, 0]
-        dy = X[i, 1] - X[self_index, 1]
-        if i != self_index and dx * dx + dy * dy > 1e-12:
-            x = -dx if mirrored else dx
-            # aligned = (x, dy) R(angle): solve for the angle
-            angle = math.atan2(aligned[i, 1], aligned[i, 0]) - math.atan2(dy, x)
-            c = math.cos(angle)
-            s = math.sin(angle)
-            A[0, 0] = c
-            A[0, 1] = s
-            A[1, 0] = -s
-            A[1, 1] = c
-            if mirrored:
-                A[0, 0] = -c
-                A[0, 1] = -s
-            return A
-    return A
-
-
-@njit
-def _align_about_self(X, reference, use, self_index, out, allow_mirror=True):
-    """Translate ``X`` (m, 2) so self is at the origin, then rotate it (or its mirror image,
-    whichever fits better, if allowed) onto ``reference`` in least squares over the robots in
-    ``use``; returns whether the mirror image was taken."""
-    m = X.shape[0]
-    sx = X[self_index, 0]
-    sy = X[self_index, 1]
-    a = 0.0
-    b = 0.0
-    am = 0.0
-    bm = 0.0
-    any_use = False
-    for i in range(m):
-        x = X[i, 0] - sx
-        y = X[i, 1] - sy
-        out[i, 0] = x
-        out[i, 1] = y
-        if use[i] and i != self_index:
-            any_use = True
-            lx = reference[i, 0]
-            ly = reference[i, 1]
-            a += x * lx + y * ly
-            b += x * ly - y * lx
-            am += -x * lx + y * ly  # mirror image: (-x, y)
-            bm += -x * ly - y * lx
-    if not any_use:
-        return False
-    mirrored = allow_mirror and math.hypot(am, bm) > math.hypot(a, b)
-    angle = math.atan2(bm, am) if mirrored else math.atan2(b, a)
-    c = math.cos(angle)
-    s = math.sin(angle)
-    for i in range(m):
-        x = -out[i, 0] if mirrored else out[i, 0]
-        y = out[i, 1]
-        out[i, 0] = x * c - y * s
-        out[i, 1] = x * s + y * c
-    return mirrored
 
 
 FOLD_STRESS_MARGIN = 16.0
