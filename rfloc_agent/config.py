@@ -134,9 +134,12 @@ class AgentConfig:
         Least estimated relative speed [m/s].
     smacof_max_iterations, smacof_tolerance : int, float
         ``improved``: weighted-SMACOF stopping rule.
-    prior_sd_m : float
-        ``improved``: standard deviation of the weak prior on each position [m] that gives
-        directions the links do not see (collinear or coincident robots) a finite variance.
+    prior_sd_fraction : float
+        ``improved``: standard deviation of the weak prior on each position that gives
+        directions the links do not see (collinear or coincident robots) a finite variance, as
+        a fraction of the RMS distance of the slot's links: a formation's own size sets how far
+        off such a direction can be (a fixed prior in metres is too tight for a large team and
+        too loose for a small one).
     fold_prior : float
         ``improved``: prior weight of a folded alternative solution (a robot reflected across
         the line through two others) against the chosen one; its likelihood ratio
@@ -151,7 +154,7 @@ class AgentConfig:
     stale_speed_floor_m_s: float = 0.05
     smacof_max_iterations: int = DEFAULT_MAX_ITERATIONS
     smacof_tolerance: float = DEFAULT_TOLERANCE
-    prior_sd_m: float = 2.0
+    prior_sd_fraction: float = 0.5
     fold_prior: float = 0.1
 
     def __post_init__(self) -> None:
@@ -167,8 +170,8 @@ class AgentConfig:
             raise ValueError(
                 f"stale_speed_floor_m_s must be >= 0, got {self.stale_speed_floor_m_s}"
             )
-        if not self.prior_sd_m > 0:
-            raise ValueError(f"prior_sd_m must be > 0, got {self.prior_sd_m}")
+        if not self.prior_sd_fraction > 0:
+            raise ValueError(f"prior_sd_fraction must be > 0, got {self.prior_sd_fraction}")
         if self.smacof_max_iterations < 1 or not self.smacof_tolerance >= 0:
             raise ValueError("smacof_max_iterations must be >= 1 and smacof_tolerance >= 0")
         if self.min_robots < 3:

@@ -375,7 +375,7 @@ class AgentCore:
         use = tracker.known.copy()
         use[self.self_index] = False
         c = self.config
-        iters, tol, prior = c.smacof_max_iterations, c.smacof_tolerance, c.prior_sd_m**2
+        iters, tol, prior = c.smacof_max_iterations, c.smacof_tolerance, c.prior_sd_fraction
         fold = c.fold_prior
         if count == self.n:
             measured, Q, _ = improved_measurement(

@@ -210,7 +210,7 @@ def improved_measurement(
     self_index: int,
     max_iterations: int,
     tolerance: float,
-    prior_var: float,
+    prior_fraction: float,
     fold_prior: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """Weighted-least-squares positions of a team and their Cramér-Rao covariance.
@@ -229,9 +229,12 @@ def improved_measurement(
     max_iterations : int
     tolerance : float
         SMACOF stopping rule (:func:`rfloc_agent.smacof.weighted_smacof`).
-    prior_var : float
-        Weak isotropic prior on each position for the covariance [m^2]
+    prior_fraction : float
+        Standard deviation of the weak isotropic prior on each position for the covariance,
+        as a fraction of the RMS of the distances ``G`` [-]
         (:func:`rfloc_agent.covariance.fisher_covariance`).
+    fold_prior : float
+        Prior weight of a folded alternative (:func:`_fold_spread`).
 
     Returns
     -------
@@ -265,6 +268,11 @@ def improved_measurement(
             stress = s_warm
     measured = np.empty((m, 2))
     mirrored = _align_about_self(X, reference, use, self_index, measured)
+    square_sum = 0.0
+    for i in range(m):
+        for j in range(i + 1, m):
+            square_sum += G[i, j] * G[i, j]
+    prior_var = prior_fraction * prior_fraction * square_sum / (m * (m - 1) / 2)
     Q = _fisher_covariance(measured, W, self_index, prior_var)
     # the folds are searched in SMACOF's own frame and their spread rotated like X
     spread = np.zeros_like(Q)

@@ -247,12 +247,13 @@ def test_improved_measurement_aligns_to_the_reference_and_has_a_bound(rng):
     seen = p @ rotation_matrix(angle) * np.array([-1.0, 1.0])  # a rotated mirror image
     use = np.ones(5, dtype=bool)
     use[2] = False
-    measured, Q, stress = improved_measurement(G, W, seen, use, 2, 100, 1e-9, 4.0, 0.0)
+    measured, Q, stress = improved_measurement(G, W, seen, use, 2, 100, 1e-9, 0.5, 0.0)
     np.testing.assert_allclose(measured, seen, atol=1e-6)
     assert stress < 1e-10
+    prior = 0.25 * np.mean(G[np.triu_indices(5, 1)] ** 2)  # (0.5 x RMS distance)^2
     assert Q.shape == (8, 8) and np.all(np.isfinite(Q))
     np.testing.assert_allclose(
-        np.trace(Q), np.trace(fisher_covariance(seen, W, 2, prior_var_m2=4.0)), rtol=1e-9
+        np.trace(Q), np.trace(fisher_covariance(seen, W, 2, prior_var_m2=prior)), rtol=1e-9
     )
 
 
@@ -299,8 +300,8 @@ def test_profile_defaults_and_overrides():
     assert custom.rssi_censor_margin_db == 4.5 and custom.accel_noise_m2_s3 == 1.0
     with pytest.raises(ValueError, match="unknown profile"):
         RangingConfig.for_profile("best")
-    with pytest.raises(ValueError, match="prior_sd_m"):
-        AgentConfig(profile="improved", prior_sd_m=0.0)
+    with pytest.raises(ValueError, match="prior_sd_fraction"):
+        AgentConfig(profile="improved", prior_sd_fraction=0.0)
 
 
 # ---------------------------------------------------------------------------- the whole core
