@@ -3,11 +3,11 @@
 * **Throughput**: the emulator and 5 agent processes in lockstep over loopback Zenoh for
   ``--duration`` virtual seconds; ``speed_x`` = virtual time / wall time from clock(0) to the
   final clock; median of ``--repeat`` runs (a shared 2-core VM varies by +-10 % from run to
-  run). Target >= 20x.
-* **Real time**: 5 robots for ``--realtime`` seconds of wall-clock time in realtime mode: slot
-  pacing error, latency from clock(k+1) to each agent's estimate(k) (median, p99; target
-  p99 <= 10 ms), late estimates (after the next clock) and missed ones, CPU time and peak RSS per
-  process.
+  run), for agents of each profile. Target >= 20x with the paper profile.
+* **Real time** (agents of the default profile): 5 robots for ``--realtime`` seconds of
+  wall-clock time in realtime mode: slot pacing error, latency from clock(k+1) to each agent's
+  estimate(k) (median, p99; target p99 <= 10 ms), late estimates (after the next clock) and
+  missed ones, CPU time and peak RSS per process.
 
 Prints tables and exits non-zero when a target is missed.
 
@@ -29,7 +29,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-THROUGHPUT_TARGET_X = 20.0
+sys.path.insert(0, str(ROOT))
+from rfloc_agent.config import DEFAULT_PROFILE  # noqa: E402
+
+THROUGHPUT_TARGET_X = {"paper": 20.0}
+"""The throughput target holds for the paper profile's agents (issue 3); the improved profile's
+estimate costs about 80 us more per agent and slot, and its throughput is reported beside it."""
+PROFILES = ("paper", "improved")
 LATENCY_P99_TARGET_MS = 10.0
 ROBOTS = (1, 2, 3, 4, 5)
 
@@ -40,7 +46,9 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def run_team(mode: str, duration_s: float, workdir: Path) -> tuple[dict, dict]:
+def run_team(
+    mode: str, duration_s: float, workdir: Path, profile: str = DEFAULT_PROFILE
+) -> tuple[dict, dict]:
     """Run the emulator and 5 agents; returns the emulator's stats and per-process usage."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     stats = workdir / f"{mode}.json"
@@ -81,6 +89,8 @@ def run_team(mode: str, duration_s: float, workdir: Path) -> tuple[dict, dict]:
                     endpoint,
                     "--log-level",
                     "error",
+                    "--profile",
+                    profile,
                     "--range-timeout-s",
                     "0.04" if mode == "realtime" else "2.0",
                 ],
@@ -125,21 +135,25 @@ def main(argv: list[str] | None = None) -> int:
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        speeds = [
-            run_team("lockstep", args.duration, work)[0]["speed_x"] for _ in range(args.repeat)
-        ]
-        speed = statistics.median(speeds)
-        hit = speed >= THROUGHPUT_TARGET_X
-        ok &= hit
         print("Lockstep throughput, 5 agents + emulator, loopback Zenoh")
         print(
-            f"{'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7} {'max':>6}"
-            f" {'target':>7}  verdict"
+            f"{'profile':>9} {'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7}"
+            f" {'max':>6} {'target':>7}  verdict"
         )
-        print(
-            f"{len(speeds):>5} {args.duration:>12.0f} {min(speeds):>12.1f} {speed:>7.1f}"
-            f" {max(speeds):>6.1f} {THROUGHPUT_TARGET_X:>7.0f}  {'ok' if hit else 'MISSED'}"
-        )
+        for profile in PROFILES:
+            speeds = [
+                run_team("lockstep", args.duration, work, profile)[0]["speed_x"]
+                for _ in range(args.repeat)
+            ]
+            speed = statistics.median(speeds)
+            target = THROUGHPUT_TARGET_X.get(profile)
+            hit = target is None or speed >= target
+            ok &= hit
+            verdict = "(no target)" if target is None else ("ok" if hit else "MISSED")
+            print(
+                f"{profile:>9} {len(speeds):>5} {args.duration:>12.0f} {min(speeds):>12.1f}"
+                f" {speed:>7.1f} {max(speeds):>6.1f} {target or '-':>7}  {verdict}"
+            )
         print()
         s, usage = run_team("realtime", args.realtime, work)
         lat = s["latency"]["all"]

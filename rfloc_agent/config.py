@@ -15,7 +15,7 @@ PROFILES = ("paper", "improved")
 """Estimator profiles. ``paper`` is the paper's method exactly; ``improved`` is ours
 (see :class:`AgentConfig`)."""
 
-DEFAULT_PROFILE = "paper"
+DEFAULT_PROFILE = "improved"
 """The profile used when none is named."""
 
 PROFILE_RANGING: dict[str, dict] = {

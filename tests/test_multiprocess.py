@@ -22,7 +22,7 @@ from multiproc import ROOT, running_team, start_agent, wait_exit, zenoh_client
 from radio_emulator.scenarios import build_runs
 from radio_emulator.simulation import Simulation
 from rfloc_agent import protocol
-from rfloc_agent.config import AgentConfig
+from rfloc_agent.config import DEFAULT_PROFILE, AgentConfig
 
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -31,7 +31,7 @@ DURATION_S = 60.0
 ROBOTS = [1, 2, 3, 4, 5]
 
 
-def in_process(duration_s: float, seed: int, profile: str = "paper"):
+def in_process(duration_s: float, seed: int, profile: str = DEFAULT_PROFILE):
     spec = build_runs("paper", 1, duration_s, seed)[0]
     sim = Simulation(spec.trajectory, AgentConfig(profile=profile), seed=seed)
     out = {}
@@ -63,14 +63,20 @@ def emulator_args(duration_s: float, stats) -> list[str]:
 
 def test_lockstep_reproduces_the_in_process_simulator(tmp_path):
     stats = tmp_path / "stats.json"
-    with running_team(tmp_path, emulator_args(DURATION_S, stats), ROBOTS, seed=3) as team:
+    with running_team(
+        tmp_path,
+        emulator_args(DURATION_S, stats),
+        ROBOTS,
+        seed=3,
+        agent_args=("--profile", "paper"),
+    ) as team:
         assert wait_exit(team.emulator) == 0
         for p in team.agents.values():
             assert wait_exit(p, 30) == 0
         time.sleep(0.2)
     assert team.duplicates == 0
     slots = round(DURATION_S / 0.05)
-    assert_same_estimates(team.estimates, in_process(DURATION_S, 3), slots)
+    assert_same_estimates(team.estimates, in_process(DURATION_S, 3, "paper"), slots)
     s = json.loads(stats.read_text())
     assert s["slots"] == slots and s["missing_rows"] == 0 and not s["late_estimates"]
 
