@@ -400,14 +400,14 @@ class AgentCore:
         return full, Q
 
 
-def warm_up() -> None:
-    """Run every compiled kernel once on a made-up 3-robot team.
+def warm_up(config: AgentConfig | None = None) -> None:
+    """Run every compiled kernel of ``config``'s profile once on a made-up 3-robot team.
 
     The first call of each numba kernel in a process loads it from the on-disk cache (or
     compiles it), which takes a few hundred milliseconds; a process that must meet a 50 ms slot
     calls this before it goes live.
     """
-    core = AgentCore(1, (1, 2, 3), seed=0)
+    core = AgentCore(1, (1, 2, 3), config, seed=0)
     bias = core.config.ranging.tof_bias_m
     for slot in range(3):
         core.start_slot(slot, 0.05 * slot)

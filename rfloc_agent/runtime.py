@@ -104,7 +104,9 @@ class AgentRuntime:
     def run(self) -> AgentStats:
         import zenoh
 
-        warm_up()  # load the compiled kernels before listening: no backlog of clocks
+        # load this profile's compiled kernels before listening: no backlog of clocks, and no
+        # compilation in the middle of a slot (which would miss the emulator's deadline)
+        warm_up(self.config)
         s = self.session
         subs = [
             s.declare_subscriber(self.keys.clock, self._enqueue(CLOCK)),
