@@ -327,25 +327,39 @@ class AgentCore:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Aligned positions of the selected robots (n, 2) and their covariance (2m', 2m'),
         ``m'`` the selected robots other than self, by the profile's method."""
-        if self._improved:
-            return self._measure_improved(G, W, selected, count)
-        q = self.config.mc_draws
-        a = keyed_random.normals(
-            (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
-            q * count * (count - 1) // 2,
-        ).reshape(q, -1)
         tracker = self.tracker
         voters = tracker.known.copy()
         if count == self.n:  # the usual case: the whole team
-            voters[self.self_index] = False
-            return paper_measurement(G, W, a, tracker.positions, voters, self.self_index)
-        idx = self._ids_of(selected)[0]
-        self_sub = int(np.searchsorted(idx, self.self_index))
-        voters = voters[idx]
+            idx = None
+            self_sub = self.self_index
+            G_s, W_s, reference = G, W, tracker.positions
+        else:  # the connected sub-team, in team order
+            idx = self._ids_of(selected)[0]
+            self_sub = int(np.searchsorted(idx, self.self_index))
+            G_s, W_s = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
+            reference, voters = tracker.positions[idx], voters[idx]
         voters[self_sub] = False
-        measured, Q = paper_measurement(
-            G[np.ix_(idx, idx)], W[np.ix_(idx, idx)], a, tracker.positions[idx], voters, self_sub
-        )
+        c = self.config
+        if self._improved:
+            measured, Q, _ = improved_measurement(
+                G_s,
+                W_s,
+                reference,
+                voters,
+                self_sub,
+                c.smacof_max_iterations,
+                c.smacof_tolerance,
+                c.prior_sd_fraction,
+                c.fold_prior,
+            )
+        else:
+            a = keyed_random.normals(
+                (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
+                c.mc_draws * count * (count - 1) // 2,
+            ).reshape(c.mc_draws, -1)
+            measured, Q = paper_measurement(G_s, W_s, a, reference, voters, self_sub)
+        if idx is None:
+            return measured, Q
         full = np.zeros((self.n, 2))
         full[idx] = measured
         return full, Q
@@ -363,41 +377,6 @@ class AgentCore:
             return self.config.stale_speed_floor_m_s
         rate2 = links.x[ok, 1] ** 2 + links.P[ok, 1, 1]
         return max(math.sqrt(float(rate2.mean())), self.config.stale_speed_floor_m_s)
-
-    def _measure_improved(
-        self,
-        G: NDArray[np.float64],
-        W: NDArray[np.float64],
-        selected: NDArray[np.bool_],
-        count: int,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        tracker = self.tracker
-        use = tracker.known.copy()
-        use[self.self_index] = False
-        c = self.config
-        iters, tol, prior = c.smacof_max_iterations, c.smacof_tolerance, c.prior_sd_fraction
-        fold = c.fold_prior
-        if count == self.n:
-            measured, Q, _ = improved_measurement(
-                G, W, tracker.positions, use, self.self_index, iters, tol, prior, fold
-            )
-            return measured, Q
-        idx = self._ids_of(selected)[0]
-        self_sub = int(np.searchsorted(idx, self.self_index))
-        measured, Q, _ = improved_measurement(
-            np.ascontiguousarray(G[np.ix_(idx, idx)]),
-            np.ascontiguousarray(W[np.ix_(idx, idx)]),
-            np.ascontiguousarray(tracker.positions[idx]),
-            use[idx],
-            self_sub,
-            iters,
-            tol,
-            prior,
-            fold,
-        )
-        full = np.zeros((self.n, 2))
-        full[idx] = measured
-        return full, Q
 
 
 def warm_up(config: AgentConfig | None = None) -> None:

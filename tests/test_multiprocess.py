@@ -61,44 +61,29 @@ def emulator_args(duration_s: float, stats) -> list[str]:
     return ["--scenario", "paper", "--duration", str(duration_s), "--stats-json", str(stats)]
 
 
-def test_lockstep_reproduces_the_in_process_simulator(tmp_path):
+@pytest.mark.parametrize(
+    "profile, duration_s, seed", [("paper", DURATION_S, 3), ("improved", 20.0, 5)]
+)
+def test_lockstep_reproduces_the_in_process_simulator(tmp_path, profile, duration_s, seed):
     stats = tmp_path / "stats.json"
     with running_team(
         tmp_path,
-        emulator_args(DURATION_S, stats),
+        emulator_args(duration_s, stats),
         ROBOTS,
-        seed=3,
-        agent_args=("--profile", "paper"),
+        seed=seed,
+        agent_args=("--profile", profile),
     ) as team:
         assert wait_exit(team.emulator) == 0
         for p in team.agents.values():
             assert wait_exit(p, 30) == 0
         time.sleep(0.2)
     assert team.duplicates == 0
-    slots = round(DURATION_S / 0.05)
-    assert_same_estimates(team.estimates, in_process(DURATION_S, 3, "paper"), slots)
+    slots = round(duration_s / 0.05)
+    reference = in_process(duration_s, seed, profile)
+    assert all(e.profile == profile for e in reference.values())
+    assert_same_estimates(team.estimates, reference, slots)
     s = json.loads(stats.read_text())
     assert s["slots"] == slots and s["missing_rows"] == 0 and not s["late_estimates"]
-
-
-def test_lockstep_reproduces_the_in_process_simulator_with_the_improved_profile(tmp_path):
-    duration_s = 20.0
-    stats = tmp_path / "stats.json"
-    with running_team(
-        tmp_path,
-        emulator_args(duration_s, stats),
-        ROBOTS,
-        seed=5,
-        agent_args=("--profile", "improved"),
-    ) as team:
-        assert wait_exit(team.emulator) == 0
-        for p in team.agents.values():
-            assert wait_exit(p, 30) == 0
-        time.sleep(0.2)
-    slots = round(duration_s / 0.05)
-    reference = in_process(duration_s, 5, "improved")
-    assert all(e.profile == "improved" for e in reference.values())
-    assert_same_estimates(team.estimates, reference, slots)
 
 
 def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):
