@@ -2,7 +2,8 @@
 
 It opens a Zenoh ``router`` session that the agents connect to, so every frame passes through it:
 
-* publishes ``clock(k)`` at the start of each slot and the ground truth of the slot;
+* publishes ``clock(k)`` at the start of each slot, then the ground truth of the slot (only
+  while someone subscribes to it);
 * answers each ranging query of the slot's owner with ToF and RSSI, or stays silent when the
   emulated exchange is lost;
 * relays the owner's row to every other live agent with probability ``delivery`` and the RSSI
@@ -37,7 +38,7 @@ from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
 from rfloc_agent.core import Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
-from rfloc_agent.transport import DropCounter
+from rfloc_agent.transport import DropCounter, freeze_startup_heap
 
 log = logging.getLogger("rfloc.emulator")
 
@@ -184,6 +185,7 @@ class EmulatorRuntime:
         ]
         token = s.liveliness().declare_token(self.keys.alive("emulator", "0"))
         self.channel.ranging(0, self.team[0], self.team[1], 1.0)  # load the compiled draws
+        freeze_startup_heap()
         start = time.perf_counter()
         try:
             self._wait_for_agents()
@@ -269,11 +271,6 @@ class EmulatorRuntime:
             self.stats.first_clock = time.perf_counter()
         self.slot = k
         self._live_at_clock = set(self.live)
-        self._truth_pub.put(
-            protocol.encode(
-                protocol.Truth(k, k * self.slot_s, self.spec.trajectory.ids, self.truth[k])
-            )
-        )
         self._clock_wall[k] = time.perf_counter()
         self._clock_pub.put(
             protocol.encode(
@@ -281,6 +278,13 @@ class EmulatorRuntime:
             )
         )
         self.stats.slots += 1
+        # after the clock, which is on the slot's critical path; and only if anyone listens
+        if self._truth_pub.matching_status.matching:
+            self._truth_pub.put(
+                protocol.encode(
+                    protocol.Truth(k, k * self.slot_s, self.spec.trajectory.ids, self.truth[k])
+                )
+            )
 
     def _finish(self) -> None:
         self._ended = True

@@ -26,7 +26,7 @@ from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore, Estimate, warm_up
 from rfloc_agent.tdma import Schedule
-from rfloc_agent.transport import DropCounter
+from rfloc_agent.transport import DropCounter, freeze_startup_heap
 
 log = logging.getLogger("rfloc.agent")
 
@@ -107,6 +107,7 @@ class AgentRuntime:
         # load this profile's compiled kernels before listening: no backlog of clocks, and no
         # compilation in the middle of a slot (which would miss the emulator's deadline)
         warm_up(self.config)
+        freeze_startup_heap()
         s = self.session
         subs = [
             s.declare_subscriber(self.keys.clock, self._enqueue(CLOCK)),

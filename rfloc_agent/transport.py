@@ -10,6 +10,7 @@ endpoints. A LAN deployment passes ``--connect tcp/<emulator-ip>:7447`` or a con
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -32,6 +33,19 @@ def use_lean_runtime() -> None:
     """Use :data:`LEAN_RUNTIME` unless ``ZENOH_RUNTIME`` is already set (the user's choice
     wins). Call before the first Zenoh session is opened: Zenoh reads it once."""
     os.environ.setdefault("ZENOH_RUNTIME", LEAN_RUNTIME)
+
+
+def freeze_startup_heap() -> None:
+    """Exempt everything allocated so far from Python's cyclic garbage collector.
+
+    Call once a process is ready to go live (modules imported, compiled kernels loaded). The
+    start-up heap of numpy, scipy and numba is hundreds of thousands of long-lived objects;
+    left in the collector's oldest generation, every full collection walks them again and
+    stalls the process for 40-90 ms, more than a TDMA slot. Frozen, they are never scanned;
+    garbage made afterwards is collected as usual.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def add_zenoh_arguments(

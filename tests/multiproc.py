@@ -30,6 +30,7 @@ class Team:
     emulator: subprocess.Popen | None = None
     agents: dict[int, subprocess.Popen] = field(default_factory=dict)
     estimates: dict[tuple[int, int], protocol.Estimate] = field(default_factory=dict)
+    truth: dict[int, protocol.Truth] = field(default_factory=dict)
     duplicates: int = 0
 
     @property
@@ -95,7 +96,8 @@ def running_team(
     agent_stats: bool = False,
     agent_args: tuple[str, ...] = (),
 ):
-    """Start the emulator, a listener of estimates and one agent per robot; stop all after."""
+    """Start the emulator, a listener of estimates and truth, and one agent per robot; stop all
+    after."""
     endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
     team = Team(endpoint, f"rfloc/test-{uuid.uuid4().hex[:12]}", workdir)
     session = None
@@ -131,7 +133,13 @@ def running_team(
                         team.duplicates += 1
                     team.estimates[(est.src, est.slot)] = est
 
+            def on_truth(sample) -> None:
+                truth = protocol.decode_truth(sample.payload.to_bytes())
+                with lock:
+                    team.truth[truth.slot] = truth
+
             session.declare_subscriber(keys.estimate("*"), on_estimate)
+            session.declare_subscriber(keys.truth, on_truth)
         for rid in robots:
             extra = ["--stats-json", str(workdir / f"agent{rid}.json")] if agent_stats else []
             start_agent(team, rid, seed, [*extra, *agent_args])

@@ -84,6 +84,12 @@ def test_lockstep_reproduces_the_in_process_simulator(tmp_path, profile, duratio
     assert_same_estimates(team.estimates, reference, slots)
     s = json.loads(stats.read_text())
     assert s["slots"] == slots and s["missing_rows"] == 0 and not s["late_estimates"]
+    # the emulator publishes the truth of every slot to whoever subscribes (here the test)
+    truth = build_runs("paper", 1, duration_s, seed)[0].trajectory.at_slots(slots, 0.05)
+    assert sorted(team.truth) == list(range(slots))
+    for k, t in team.truth.items():
+        assert t.ids == tuple(ROBOTS) and t.t == pytest.approx(0.05 * k, abs=1e-12)
+        np.testing.assert_array_equal(t.pos_m, truth[k])
 
 
 def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):

@@ -1,8 +1,11 @@
-"""The shared Zenoh edge: configuration from options, the runtime's thread pools."""
+"""The shared process edge: Zenoh configuration from options, the runtime's thread pools,
+the frozen start-up heap."""
 
 import argparse
+import gc
 import json
 import os
+import weakref
 
 import pytest
 
@@ -52,3 +55,23 @@ def test_lean_runtime_is_the_default_and_the_users_choice_wins(monkeypatch):
     monkeypatch.setenv("ZENOH_RUNTIME", "(app: (worker_threads: 2))")
     transport.use_lean_runtime()
     assert os.environ["ZENOH_RUNTIME"] == "(app: (worker_threads: 2))"
+
+
+def test_frozen_start_up_heap_is_not_scanned_and_new_garbage_is_still_collected():
+    class Node:
+        pass
+
+    kept = [Node() for _ in range(1000)]  # stands in for the start-up heap
+    try:
+        transport.freeze_startup_heap()
+        frozen = gc.get_freeze_count()
+        assert frozen >= len(kept)
+        a, b = Node(), Node()  # a reference cycle made after going live
+        a.other, b.other = b, a
+        probe = weakref.ref(a)
+        del a, b
+        gc.collect()
+        assert probe() is None
+        assert gc.get_freeze_count() == frozen  # a collection leaves the frozen heap alone
+    finally:
+        gc.unfreeze()
