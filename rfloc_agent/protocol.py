@@ -242,16 +242,16 @@ def _ids(body: dict, name: str = "ids") -> tuple[int, ...]:
     return tuple(ids)
 
 
-def _array(
+def _numbers(
     body: dict,
     name: str,
     shape: tuple[int, ...],
     bounds: tuple[float, float],
     what: str,
     allow_posinf: bool = False,
-) -> NDArray[np.float64]:
-    """A float array of exactly ``shape`` from nested lists of numbers, every entry in
-    ``bounds`` (and finite unless ``allow_posinf``), checked in one pass.
+) -> list:
+    """The entries of field ``name``, nested lists of exactly ``shape``, as one flat list of
+    numbers, every entry in ``bounds`` (and finite unless ``allow_posinf``), checked in one pass.
 
     Strings, booleans and ragged lists are refused; ``what`` names the entries in the error
     ("finite distances in [0, 1e5] m").
@@ -278,6 +278,19 @@ def _array(
             raise ProtocolError(f"field {name!r} must hold numbers, got {t.__name__}")
         if not low <= x <= high and not (allow_posinf and x == math.inf):
             raise ProtocolError(f"field {name!r} must be {what}, got {x!r}")
+    return flat
+
+
+def _array(
+    body: dict,
+    name: str,
+    shape: tuple[int, ...],
+    bounds: tuple[float, float],
+    what: str,
+    allow_posinf: bool = False,
+) -> NDArray[np.float64]:
+    """:func:`_numbers` as a float array of ``shape``."""
+    flat = _numbers(body, name, shape, bounds, what, allow_posinf)
     return np.array(flat, dtype=np.float64).reshape(shape)
 
 
@@ -356,8 +369,8 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
     ids = _ids(body)
     n = len(ids)
     pos = _array(body, "pos_m", (n, 2), _POSITION_BOUNDS, "finite positions within 1e6 m")
-    cov = _array(body, "cov_m2", (n, 2, 2), _COVARIANCE_BOUNDS, "finite covariances")
-    if (cov[:, 0, 0] < 0).any() or (cov[:, 1, 1] < 0).any():
+    cov = _numbers(body, "cov_m2", (n, 2, 2), _COVARIANCE_BOUNDS, "finite covariances")
+    if min(cov[0::4]) < 0 or min(cov[3::4]) < 0:  # the diagonals of the 2x2 blocks
         raise ProtocolError("field 'cov_m2' has negative variances")
     if src not in ids:
         raise ProtocolError(f"estimate of robot {src} does not list it in 'ids'")
@@ -380,7 +393,7 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
         _float(body, "t", 0.0, 1e12),
         ids,
         pos,
-        cov,
+        np.array(cov, dtype=np.float64).reshape(n, 2, 2),
         profile,
         link_var_m2=link_var,
     )

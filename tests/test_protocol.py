@@ -163,6 +163,17 @@ def test_bad_estimates_are_rejected():
             p.decode_estimate(msgpack.packb(bad), 1)
 
 
+def test_integer_entries_decode_as_float_arrays():
+    est = Estimate(1, 5, 0.25, (1, 2), np.zeros((2, 2)), np.zeros((2, 2, 2)), "paper")
+    body = dict(msgpack.unpackb(p.encode(est)), pos_m=[[0, 0], [3, 4]])
+    body["cov_m2"] = [[[0, 0], [0, 0]], [[2, 1], [1, 5]]]
+    back = p.decode_estimate(msgpack.packb(body), 1)
+    assert back.pos_m.dtype == back.cov_m2.dtype == np.float64
+    np.testing.assert_array_equal(back.cov_m2[1], [[2.0, 1.0], [1.0, 5.0]])
+    row = p.decode_row(_row_body(d_m=[0, 2, 3]), 1)
+    assert row.d_m.dtype == np.float64 and row.d_m.tolist() == [0.0, 2.0, 3.0]
+
+
 def test_bad_clock_and_reply():
     clock = msgpack.unpackb(p.encode(p.Clock(3, 0.15, 1, (1, 2, 3))))
     with pytest.raises(p.ProtocolError, match="owner 9 is not in the team"):
