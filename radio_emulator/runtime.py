@@ -5,7 +5,8 @@ It opens a Zenoh ``router`` session that the agents connect to, so every frame p
 * publishes ``clock(k)`` at the start of each slot, then the ground truth of the slot (only
   while someone subscribes to it);
 * answers each ranging query of the slot's owner with ToF and RSSI, or stays silent when the
-  emulated exchange is lost;
+  emulated exchange is lost; a query for the next slot (agents send theirs one slot early) is
+  held and answered as that slot starts, so its round trip is off the slot's critical path;
 * relays the owner's row to every other live agent with probability ``delivery`` and the RSSI
   that the receiver measures;
 * tracks agents by liveliness and scores every estimate against the truth of its slot.
@@ -138,6 +139,7 @@ class EmulatorRuntime:
         self.all_links_s: float | None = None
         self._full: dict[int, set[int]] = defaultdict(set)
         self._deferred: deque = deque()
+        self._held_queries: list = []
 
     # ------------------------------------------------------------------------- zenoh callbacks
     def _enqueue(self, kind: str):
@@ -195,6 +197,7 @@ class EmulatorRuntime:
                 self._run_realtime()
             self._drain_estimates()
         finally:
+            self._answer_held_queries(None)  # ends any still held, without a reply
             token.undeclare()
             for d in declared:
                 d.undeclare()
@@ -278,6 +281,8 @@ class EmulatorRuntime:
             )
         )
         self.stats.slots += 1
+        if self._held_queries:
+            self._answer_held_queries(k)
         # after the clock, which is on the slot's critical path; and only if anyone listens
         if self._truth_pub.matching_status.matching:
             self._truth_pub.put(
@@ -422,24 +427,51 @@ class EmulatorRuntime:
                 self.stats.relayed += 1
 
     def _on_range(self, key: str, query) -> None:
-        with query:
+        """A ranging query: answered now if it is for the current slot; held until its slot
+        starts if the slot's owner sent it one slot early (the agents do, so that the query's
+        round trip is not on the slot's critical path); refused otherwise."""
+        try:
             src, dst = self.keys.robot_in(key, self.keys.range("*", "*"))
             if query.payload is None:
                 raise protocol.ProtocolError("ranging query without payload")
             slot = protocol.decode_range_query(query.payload.to_bytes()).slot
-            if slot != self.slot or self.schedule.owner(slot) != src:
+            early = slot == self.slot + 1
+            if (slot != self.slot and not early) or self.schedule.owner(slot) != src:
                 raise protocol.ProtocolError(f"robot {src} may not range in slot {slot}")
             if dst != self.schedule.ranging_target(slot):
                 raise protocol.ProtocolError(f"robot {src} ranges {dst} out of turn")
-            p = self.truth[slot]
-            d = separation_m(p, self._index[src], self._index[dst])
-            # a robot without a live agent has no radio to answer
-            result = self.channel.ranging(slot, src, dst, d) if dst in self.live else None
-            if result is None:
-                self.stats.ranging_lost += 1
-                return
-            query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
-            self.stats.ranging_replies += 1
+        except protocol.ProtocolError:
+            with query:  # ends the query without a reply
+                raise
+        if not early:
+            with query:
+                self._answer_range(slot, src, dst, key, query)
+        elif slot < self.slots and not self._ended:
+            self._held_queries.append((slot, src, dst, key, query))
+        else:
+            with query:  # a well-formed query for the slot after the last: no such slot
+                pass
+
+    def _answer_held_queries(self, slot: int | None) -> None:
+        """Answer the queries held for ``slot`` now that it starts; end the others (stale, or
+        all of them for None) without a reply."""
+        held, self._held_queries = self._held_queries, []
+        for s, src, dst, key, query in held:
+            with query:
+                if s == slot:
+                    self._answer_range(s, src, dst, key, query)
+
+    def _answer_range(self, slot: int, src: int, dst: int, key: str, query) -> None:
+        """Reply with ToF and RSSI, or not at all when the emulated exchange is lost."""
+        p = self.truth[slot]
+        d = separation_m(p, self._index[src], self._index[dst])
+        # a robot without a live agent has no radio to answer
+        result = self.channel.ranging(slot, src, dst, d) if dst in self.live else None
+        if result is None:
+            self.stats.ranging_lost += 1
+            return
+        query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
+        self.stats.ranging_replies += 1
 
     def _on_estimate(self, key: str, payload: bytes, arrived: float) -> None:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))

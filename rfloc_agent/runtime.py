@@ -5,7 +5,12 @@ order, decodes and validates them (bad ones are counted and dropped), and drives
 
 * ``clock(k)``: finish slot ``k - 1`` (publish its estimate), then start slot ``k``; in its own
   slot the robot ranges its round-robin target (a Zenoh query, answered with ToF and RSSI or
-  not at all when the exchange is lost), applies the result and broadcasts its row.
+  not at all when the exchange is lost), applies the result and broadcasts its row. The query
+  goes out one slot early, as soon as ``clock(k - 1)`` shows that the robot owns slot ``k``
+  (and before ``estimate(k - 2)``, so that in lockstep it reaches the emulator before
+  ``clock(k)``); the emulator holds it and answers as slot ``k`` starts. The exchange is still
+  the one of slot ``k`` (its geometry and draws), applied after slot ``k``'s prediction: the
+  estimates are the same, and the query's round trip is off the slot's critical path.
 * ``air/rx/<id>``: a relayed broadcast of another robot, with the RSSI measured here.
 * the final clock (``end``) finishes the last slot; the loop then stops.
 
@@ -79,6 +84,7 @@ class AgentRuntime:
         self.core: AgentCore | None = None
         self._stop = threading.Event()
         self.ended = False
+        self._early_query: tuple[int, queue.SimpleQueue] | None = None
 
     # ------------------------------------------------------------------------- zenoh callbacks
     def _enqueue(self, kind: str):
@@ -164,13 +170,30 @@ class AgentRuntime:
             raise protocol.ProtocolError(f"clock {clock.slot} does not advance ({core.slot})")
         schedule = core.schedule if core is not None else Schedule(clock.team)
         owner = not clock.end and schedule.owner(clock.slot) == self.robot_id
-        # The owner's ranging query goes out first: its round trip overlaps the estimate of the
-        # previous slot. Its result is applied after start_slot, as in the simulator.
-        answers = (
-            self._send_range_query(clock.slot, schedule.ranging_target(clock.slot))
-            if (owner)
-            else None
-        )
+        # The owner's ranging query went out one slot early (below) and the emulator answers
+        # it as this slot starts; without one (a robot that just joined), it goes out now, so
+        # its round trip overlaps the estimate of the previous slot. The result is applied
+        # after start_slot, as in the simulator.
+        early, self._early_query = self._early_query, None
+        answers = None
+        if owner:
+            if early is not None and early[0] == clock.slot:
+                answers = early[1]
+            else:
+                answers = self._send_range_query(
+                    clock.slot, schedule.ranging_target(clock.slot), self.range_timeout_s
+                )
+        following = clock.slot + 1
+        if not clock.end and schedule.owner(following) == self.robot_id:
+            # sent before estimate(k - 1), so that in lockstep it is held before clock(k + 1)
+            self._early_query = (
+                following,
+                self._send_range_query(
+                    following,
+                    schedule.ranging_target(following),
+                    self.range_timeout_s + 2 * schedule.slot_s,
+                ),
+            )
         if core is not None and core.slot is not None:
             self._publish_estimate(core.finish_slot(), core)
         if clock.end:
@@ -183,8 +206,9 @@ class AgentRuntime:
         if answers is not None:
             self._apply_range_and_send_row(clock.slot, schedule.ranging_target(clock.slot), answers)
 
-    def _send_range_query(self, slot: int, target: int) -> queue.SimpleQueue:
-        """Send the owner's ranging query; its replies, then None, arrive on the returned queue.
+    def _send_range_query(self, slot: int, target: int, timeout_s: float) -> queue.SimpleQueue:
+        """Send the owner's ranging query of ``slot``, which may take ``timeout_s`` [s]; its
+        replies, then None, arrive on the returned queue.
 
         The callback runs on Zenoh's receiving thread; ``None`` marks the end of the query (the
         emulator answered, or stayed silent because the exchange was lost, or it timed out).
@@ -202,7 +226,7 @@ class AgentRuntime:
             self.keys.range(self.robot_id, target),
             Callback(on_reply, lambda: answers.put(None), indirect=False),
             payload=protocol.encode(protocol.RangeQuery(slot)),
-            timeout=self.range_timeout_s,
+            timeout=timeout_s,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         return answers
@@ -215,7 +239,8 @@ class AgentRuntime:
         key = self.keys.range(self.robot_id, target)
         result = None
         try:
-            while (payload := answers.get(timeout=self.range_timeout_s + 1.0)) is not None:
+            wait_s = self.range_timeout_s + 2 * core.schedule.slot_s + 1.0
+            while (payload := answers.get(timeout=wait_s)) is not None:
                 try:
                     r = protocol.decode_range_reply(payload, self.robot_id, target)
                 except protocol.ProtocolError as exc:
