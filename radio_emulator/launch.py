@@ -49,6 +49,25 @@ def stop_processes(procs: list[subprocess.Popen], timeout_s: float = 5.0) -> Non
             p.wait(timeout=5)
 
 
+def prepare_kernels(profile: str = DEFAULT_PROFILE, mc_draws: int = 10) -> float:
+    """Load the compiled kernels that the agents of ``profile`` and the emulator use, compiling
+    them first in a fresh checkout; returns the time it took [s].
+
+    numba keeps them in its on-disk cache, so the processes started afterwards only load them
+    (about a second). Without this, the first run of a fresh checkout would have every agent
+    compile the same kernels side by side (about 30 s each, alone on 2 cores) while the
+    emulator waits for them only ``--join-timeout-s`` (30 s).
+    """
+    from radio_emulator.channel import Channel
+    from rfloc_agent.config import AgentConfig
+    from rfloc_agent.core import warm_up
+
+    start = time.perf_counter()
+    warm_up(AgentConfig(profile=profile, mc_draws=mc_draws))
+    Channel(None, seed=0).ranging(0, 1, 2, 1.0)
+    return time.perf_counter() - start
+
+
 def scenario_args(args: argparse.Namespace) -> list[str]:
     out = ["--duration", str(args.duration)] if args.duration else []
     if args.trajectory:
@@ -104,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt  # run the cleanup in the finally blocks below
 
     signal.signal(signal.SIGTERM, on_term)
+    print("loading the compiled kernels (a fresh checkout compiles them first: ~30 s)", flush=True)
+    took = prepare_kernels(args.profile, args.mc_draws)
+    if took > 5.0:
+        print(f"compiled in {took:.0f} s (cached for the next runs)", flush=True)
     results = []
     start = time.perf_counter()
     py = sys.executable

@@ -4,6 +4,7 @@ and key prefix, listen to their estimates, and always stop every process by its 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import signal
@@ -15,8 +16,9 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from radio_emulator.launch import free_port
+from radio_emulator.launch import free_port, prepare_kernels
 from rfloc_agent import protocol
+from rfloc_agent.config import PROFILES
 
 ROOT = Path(__file__).resolve().parents[1]
 PROCESS_TIMEOUT_S = 240.0
@@ -36,6 +38,14 @@ class Team:
     @property
     def processes(self) -> list[subprocess.Popen]:
         return [p for p in [self.emulator, *self.agents.values()] if p is not None]
+
+
+@functools.cache
+def prepare() -> None:
+    """Compile (in a fresh checkout) or load the kernels of every profile once per session, so
+    that agents started side by side only load them and join before the emulator gives up."""
+    for profile in PROFILES:
+        prepare_kernels(profile)
 
 
 def _popen(args: list[str], log: Path, env: dict | None = None) -> subprocess.Popen:
@@ -98,6 +108,7 @@ def running_team(
 ):
     """Start the emulator, a listener of estimates and truth, and one agent per robot; stop all
     after."""
+    prepare()
     endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
     team = Team(endpoint, f"rfloc/test-{uuid.uuid4().hex[:12]}", workdir)
     session = None

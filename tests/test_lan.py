@@ -15,7 +15,7 @@ import uuid
 
 import numpy as np
 import pytest
-from multiproc import ROOT, stop_all
+from multiproc import ROOT, prepare, stop_all
 
 from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
@@ -49,6 +49,7 @@ def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path):
     robots = [1, 2, 3, 4, 5]
     procs: list[subprocess.Popen] = []
     logs = []
+    prepare()
     try:
         subprocess.run(
             ["bash", str(SCRIPT), "up", str(len(robots))],
