@@ -6,11 +6,11 @@ order, decodes and validates them (bad ones are counted and dropped), and drives
 * ``clock(k)``: finish slot ``k - 1`` (publish its estimate), then start slot ``k``; in its own
   slot the robot ranges its round-robin target (a Zenoh query, answered with ToF and RSSI or
   not at all when the exchange is lost), applies the result and broadcasts its row. The query
-  goes out one slot early, as soon as ``clock(k - 1)`` shows that the robot owns slot ``k``
-  (and before ``estimate(k - 2)``, so that in lockstep it reaches the emulator before
-  ``clock(k)``); the emulator holds it and answers as slot ``k`` starts. The exchange is still
-  the one of slot ``k`` (its geometry and draws), applied after slot ``k``'s prediction: the
-  estimates are the same, and the query's round trip is off the slot's critical path.
+  goes out one slot early, right after ``estimate(k - 2)`` when ``clock(k - 1)`` shows that the
+  robot owns slot ``k``; the emulator holds it and answers as slot ``k`` starts (or at once, if
+  it arrives after ``clock(k)``). The exchange is still the one of slot ``k`` (its geometry and
+  draws), applied after slot ``k``'s prediction: the estimates are the same, and the query's
+  round trip is off the slot's critical path.
 * ``air/rx/<id>``: a relayed broadcast of another robot, with the RSSI measured here.
 * the final clock (``end``) finishes the last slot; the loop then stops.
 
@@ -183,9 +183,12 @@ class AgentRuntime:
                 answers = self._send_range_query(
                     clock.slot, schedule.ranging_target(clock.slot), self.range_timeout_s
                 )
+        if core is not None and core.slot is not None:
+            self._publish_estimate(core.finish_slot(), core)
         following = clock.slot + 1
         if not clock.end and schedule.owner(following) == self.robot_id:
-            # sent before estimate(k - 1), so that in lockstep it is held before clock(k + 1)
+            # after estimate(k - 1), which it must not delay; in lockstep the emulator still
+            # waits for this slot's row, so it holds the query before clock(k + 1)
             self._early_query = (
                 following,
                 self._send_range_query(
@@ -194,8 +197,6 @@ class AgentRuntime:
                     self.range_timeout_s + 2 * schedule.slot_s,
                 ),
             )
-        if core is not None and core.slot is not None:
-            self._publish_estimate(core.finish_slot(), core)
         if clock.end:
             self.ended = True
             return
