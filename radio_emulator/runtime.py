@@ -30,14 +30,11 @@ from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from radio_emulator.channel import Channel, ChannelConfig
 from radio_emulator.scoring import Scorer
-from radio_emulator.simulation import RunResult, RunSpec
+from radio_emulator.simulation import Highlights, RunResult, RunSpec
 from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
-from rfloc_agent.core import Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
 from rfloc_agent.transport import DropCounter, freeze_startup_heap
 
@@ -135,9 +132,7 @@ class EmulatorRuntime:
         self._stop = threading.Event()
         self._ended = False
         self._tokens: Counter[int] = Counter()
-        self.snapshot: tuple[Estimate, np.ndarray] | None = None
-        self.all_links_s: float | None = None
-        self._full: dict[int, set[int]] = defaultdict(set)
+        self.highlights = Highlights(spec.trajectory.ids, self.team[0], self.slots // 2, slot_s)
         self._deferred: deque = deque()
         self._held_queries: list = []
 
@@ -211,8 +206,8 @@ class EmulatorRuntime:
             slots=self.slot + 1 if self.slot < self.slots else self.slots,
             estimates=self.scorer.count,
             wall_s=wall,
-            snapshot=self.snapshot,
-            all_links_measured_s=self.all_links_s,
+            snapshot=self.highlights.snapshot,
+            all_links_measured_s=self.highlights.all_links_measured_s,
         )
 
     def _wait_for_agents(self) -> None:
@@ -496,10 +491,4 @@ class EmulatorRuntime:
             return  # the robot could not estimate yet
         truth = self.truth[est.slot]
         self.scorer.add(est, truth, self.spec.trajectory.ids)
-        if len(est.ids) == len(self.team):
-            self._full[est.slot].add(src)
-            if self.all_links_s is None and len(self._full[est.slot]) == len(self.team):
-                self.all_links_s = est.slot * self.slot_s
-        first = self.team[0]
-        if src == first and self.snapshot is None and est.slot >= self.slots // 2:
-            self.snapshot = (est, truth[[self._index[r] for r in est.ids]])
+        self.highlights.add(est, truth)

@@ -54,6 +54,51 @@ class RunResult:
     kept: list[Estimate] = field(default_factory=list)
 
 
+class Highlights:
+    """What a run keeps for its figures besides the scores, from its estimates in any order:
+    the snapshot estimate (Fig. 4) and the first slot in which every agent's estimate held
+    every robot.
+
+    Parameters
+    ----------
+    ids : tuple of int
+        The team, in the order of the truth arrays.
+    first : int
+        The robot whose estimate is the snapshot: its first at or after ``snapshot_slot``.
+    snapshot_slot : int
+    slot_s : float
+        TDMA slot [s].
+    """
+
+    def __init__(
+        self, ids: tuple[int, ...], first: int, snapshot_slot: int, slot_s: float = SLOT_S
+    ) -> None:
+        self.ids = tuple(ids)
+        self.first = first
+        self.snapshot_slot = snapshot_slot
+        self.slot_s = slot_s
+        self._index = {rid: k for k, rid in enumerate(self.ids)}
+        self._full: dict[int, set[int]] = {}
+        self.snapshot: tuple[Estimate, NDArray[np.float64]] | None = None
+        self.all_links_measured_s: float | None = None
+
+    def add(self, estimate: Estimate, truth_m: NDArray[np.float64]) -> None:
+        """Note ``estimate`` with the world-frame truth (n, 2) [m] of its slot."""
+        n = len(self.ids)
+        if self.all_links_measured_s is None and len(estimate.ids) == n:
+            full = self._full.setdefault(estimate.slot, set())
+            full.add(estimate.src)
+            if len(full) == n:
+                self.all_links_measured_s = estimate.slot * self.slot_s
+                self._full.clear()
+        if (
+            self.snapshot is None
+            and estimate.src == self.first
+            and estimate.slot >= self.snapshot_slot
+        ):
+            self.snapshot = (estimate, truth_m[[self._index[r] for r in estimate.ids]])
+
+
 class Simulation:
     """A team of :class:`AgentCore` objects driven by the emulated channel, slot by slot.
 
@@ -156,20 +201,16 @@ def run(
     snapshot_slot = slots // 2 if snapshot_s is None else round(snapshot_s / sim.schedule.slot_s)
     scorer = Scorer()
     kept: list[Estimate] = []
-    snapshot = None
-    all_links = None
-    n = sim.schedule.n
-    first_agent = sim.schedule.team[0]
+    highlights = Highlights(
+        spec.trajectory.ids, sim.schedule.team[0], snapshot_slot, sim.schedule.slot_s
+    )
     start = time.perf_counter()
     truths = sim.truth(slots)
     for slot in range(slots):
         estimates, truth = sim.step(slot, truths[slot])
         for est in estimates:
             scorer.add(est, truth, spec.trajectory.ids)
-            if est.src == first_agent and slot >= snapshot_slot and snapshot is None:
-                snapshot = (est, truth[[sim._index[r] for r in est.ids]])
-        if all_links is None and len(estimates) == n and all(len(e.ids) == n for e in estimates):
-            all_links = sim.schedule.slot_time(slot)
+            highlights.add(est, truth)
         if keep_estimates:
             kept.extend(estimates)
         if progress is not None and (slot % 200 == 199 or slot == slots - 1):
@@ -181,7 +222,7 @@ def run(
         slots=slots,
         estimates=scorer.count,
         wall_s=wall,
-        snapshot=snapshot,
-        all_links_measured_s=all_links,
+        snapshot=highlights.snapshot,
+        all_links_measured_s=highlights.all_links_measured_s,
         kept=kept,
     )
