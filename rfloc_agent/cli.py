@@ -81,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         "--range-timeout-s",
         type=float,
         default=2.0,
-        help="ranging query timeout [s] (use ~0.02 on a real 50 ms TDMA)",
+        help="how long a ranging exchange may take once its slot has started [s] (the query "
+        "goes out a slot early and may wait two slots more); use ~0.02 on a real 50 ms TDMA",
     )
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")

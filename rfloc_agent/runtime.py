@@ -60,7 +60,8 @@ class AgentRuntime:
     seed : int
         Seed of the Monte-Carlo draws (the run's seed, to reproduce a simulation).
     range_timeout_s : float
-        How long a ranging query may take before it counts as lost.
+        How long a ranging exchange may take once its slot has started [s] before it counts
+        as lost (a query sent a slot early may wait two slots more).
     """
 
     def __init__(
