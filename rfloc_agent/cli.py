@@ -15,6 +15,7 @@ from pathlib import Path
 
 from rfloc_agent import protocol
 from rfloc_agent.config import DEFAULT_PROFILE, PROFILES, AgentConfig
+from rfloc_agent.runtime import EARLY_QUERY_WAIT_S, AgentRuntime
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -82,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=2.0,
         help="how long a ranging exchange may take once its slot has started [s] (the query "
-        "goes out a slot early and may wait two slots more); use ~0.02 on a real 50 ms TDMA",
+        f"goes out a slot early and may wait up to {EARLY_QUERY_WAIT_S:g} s more for its slot); "
+        "use ~0.02 on a real 50 ms TDMA",
     )
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
@@ -108,8 +110,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import zenoh
-
-    from rfloc_agent.runtime import AgentRuntime
 
     zenoh.init_log_from_env_or("error")
     stop = threading.Event()

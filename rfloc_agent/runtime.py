@@ -37,6 +37,12 @@ log = logging.getLogger("rfloc.agent")
 
 CLOCK, RX, STOP = "clock", "rx", "stop"
 
+EARLY_QUERY_WAIT_S = 10.0
+"""How much longer than ``range_timeout_s`` a ranging query sent one slot early may wait for
+its slot [s]. In lockstep the emulator may spend two deadlines (1 s each by default) on the
+slot before it; a held query is answered or ended as soon as its slot starts (or the run
+ends), so the bound only matters when the emulator is gone."""
+
 
 @dataclass
 class AgentStats:
@@ -61,7 +67,8 @@ class AgentRuntime:
         Seed of the Monte-Carlo draws (the run's seed, to reproduce a simulation).
     range_timeout_s : float
         How long a ranging exchange may take once its slot has started [s] before it counts
-        as lost (a query sent a slot early may wait two slots more).
+        as lost (a query sent a slot early may wait :data:`EARLY_QUERY_WAIT_S` more for its
+        slot to start).
     """
 
     def __init__(
@@ -195,7 +202,7 @@ class AgentRuntime:
                 self._send_range_query(
                     following,
                     schedule.ranging_target(following),
-                    self.range_timeout_s + 2 * schedule.slot_s,
+                    self.range_timeout_s + EARLY_QUERY_WAIT_S,
                 ),
             )
         if clock.end:
@@ -241,7 +248,7 @@ class AgentRuntime:
         key = self.keys.range(self.robot_id, target)
         result = None
         try:
-            wait_s = self.range_timeout_s + 2 * core.schedule.slot_s + 1.0
+            wait_s = self.range_timeout_s + EARLY_QUERY_WAIT_S + 1.0
             while (payload := answers.get(timeout=wait_s)) is not None:
                 try:
                     r = protocol.decode_range_reply(payload, self.robot_id, target)
