@@ -124,3 +124,10 @@ class Channel:
             self.tof_m(slot, src, dst, d_m),
             self.rssi_dbm(slot, src, dst, d_m, DrawKind.RANGING_RSSI),
         )
+
+
+def warm_up_draws() -> None:
+    """Make one ranging draw, so that this process has loaded (or, in a fresh checkout,
+    compiled) the channel's keyed-draw kernels before it must answer within a slot. The draws
+    are keyed, so this changes no other draw."""
+    Channel(None, seed=0).ranging(0, 1, 2, 1.0)

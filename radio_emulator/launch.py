@@ -58,13 +58,13 @@ def prepare_kernels(profile: str = DEFAULT_PROFILE, mc_draws: int = 10) -> float
     compile the same kernels side by side (about 30 s each, alone on 2 cores) while the
     emulator waits for them only ``--join-timeout-s`` (30 s).
     """
-    from radio_emulator.channel import Channel
+    from radio_emulator.channel import warm_up_draws
     from rfloc_agent.config import AgentConfig
     from rfloc_agent.core import warm_up
 
     start = time.perf_counter()
     warm_up(AgentConfig(profile=profile, mc_draws=mc_draws))
-    Channel(None, seed=0).ranging(0, 1, 2, 1.0)
+    warm_up_draws()
     return time.perf_counter() - start
 
 

@@ -30,7 +30,7 @@ from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from radio_emulator.channel import Channel, ChannelConfig
+from radio_emulator.channel import Channel, ChannelConfig, warm_up_draws
 from radio_emulator.scoring import Scorer
 from radio_emulator.simulation import Highlights, RunResult, RunSpec
 from radio_emulator.trajectory import separation_m
@@ -181,7 +181,7 @@ class EmulatorRuntime:
             ),
         ]
         token = s.liveliness().declare_token(self.keys.alive("emulator", "0"))
-        self.channel.ranging(0, self.team[0], self.team[1], 1.0)  # load the compiled draws
+        warm_up_draws()
         freeze_startup_heap()
         start = time.perf_counter()
         try:
