@@ -13,7 +13,7 @@ import numpy as np
 
 from radio_emulator.scoring import Samples
 from radio_emulator.simulation import RunResult, RunSpec
-from rfloc_agent.core import Estimate
+from rfloc_agent.messages import Estimate
 
 
 def save_run(result: RunResult, path: str | Path) -> Path:

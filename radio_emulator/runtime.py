@@ -35,6 +35,7 @@ from radio_emulator.scoring import Scorer
 from radio_emulator.simulation import Highlights, RunResult, RunSpec
 from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
+from rfloc_agent.messages import Clock, RangeReply, Row, Truth
 from rfloc_agent.tdma import SLOT_S, Schedule
 from rfloc_agent.transport import DropCounter, freeze_startup_heap
 
@@ -126,7 +127,7 @@ class EmulatorRuntime:
         self.scorer = Scorer()
         self.live: set[int] = set()
         self.slot = -1
-        self._rows: dict[int, protocol.Row] = {}
+        self._rows: dict[int, Row] = {}
         self._estimated: dict[int, set[int]] = defaultdict(set)
         self._clock_wall: dict[int, float] = {}
         self._stop = threading.Event()
@@ -271,9 +272,7 @@ class EmulatorRuntime:
         self._live_at_clock = set(self.live)
         self._clock_wall[k] = time.perf_counter()
         self._clock_pub.put(
-            protocol.encode(
-                protocol.Clock(k, k * self.slot_s, self.schedule.owner(k), self.team, False)
-            )
+            protocol.encode(Clock(k, k * self.slot_s, self.schedule.owner(k), self.team, False))
         )
         self.stats.slots += 1
         if self._held_queries:
@@ -281,9 +280,7 @@ class EmulatorRuntime:
         # after the clock, which is on the slot's critical path; and only if anyone listens
         if self._truth_pub.matching_status.matching:
             self._truth_pub.put(
-                protocol.encode(
-                    protocol.Truth(k, k * self.slot_s, self.spec.trajectory.ids, self.truth[k])
-                )
+                protocol.encode(Truth(k, k * self.slot_s, self.spec.trajectory.ids, self.truth[k]))
             )
 
     def _finish(self) -> None:
@@ -294,7 +291,7 @@ class EmulatorRuntime:
         self._live_at_clock = set(self.live)
         self._clock_pub.put(
             protocol.encode(
-                protocol.Clock(end, end * self.slot_s, self.schedule.owner(end), self.team, True)
+                Clock(end, end * self.slot_s, self.schedule.owner(end), self.team, True)
             )
         )
         self._wait_estimates(end - 1, final=True)
@@ -408,7 +405,7 @@ class EmulatorRuntime:
                 self.stats.late_rows += 1
             self._relay(row, row.slot)
 
-    def _relay(self, row: protocol.Row, slot: int) -> None:
+    def _relay(self, row: Row, slot: int) -> None:
         p = self.truth[slot]
         src = self._index[row.src]
         frame = protocol.RxFrameEncoder(row)
@@ -465,7 +462,7 @@ class EmulatorRuntime:
         if result is None:
             self.stats.ranging_lost += 1
             return
-        query.reply(key, protocol.encode(protocol.RangeReply(slot, src, dst, *result)))
+        query.reply(key, protocol.encode(RangeReply(slot, src, dst, *result)))
         self.stats.ranging_replies += 1
 
     def _on_estimate(self, key: str, payload: bytes, arrived: float) -> None:

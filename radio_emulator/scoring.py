@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rfloc_agent.alignment import align_least_squares, align_paper
-from rfloc_agent.core import Estimate
 from rfloc_agent.covariance import fisher_traces
 from rfloc_agent.ellipse import coverage_probability
+from rfloc_agent.messages import Estimate
 
 SIGMAS = tuple(range(1, 11))
 """Scales ``k`` at which coverage is reported."""

@@ -24,7 +24,8 @@ from radio_emulator.channel import Channel, ChannelConfig
 from radio_emulator.scoring import Samples, Scorer
 from radio_emulator.trajectory import Trajectory, separation_m
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore, Estimate
+from rfloc_agent.core import AgentCore
+from rfloc_agent.messages import Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
 
 

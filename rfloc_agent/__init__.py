@@ -9,6 +9,7 @@ Estimation in Mobile Ad-Hoc Networks with Confidence Regions".
 """
 
 from rfloc_agent.config import PROFILES, AgentConfig, RangingConfig
-from rfloc_agent.core import AgentCore, Estimate, Row
+from rfloc_agent.core import AgentCore
+from rfloc_agent.messages import Estimate, Row
 
 __all__ = ["PROFILES", "AgentConfig", "AgentCore", "Estimate", "RangingConfig", "Row"]

@@ -22,7 +22,6 @@ Kalman tracker (Eq. 10-15).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,90 +29,11 @@ from numpy.typing import NDArray
 from rfloc_agent import keyed_random
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.measurement import improved_measurement, paper_measurement
+from rfloc_agent.messages import Estimate, Row
 from rfloc_agent.ranging import LinkFilters
 from rfloc_agent.rows import _fuse, _select_connected, _symmetrise
 from rfloc_agent.tdma import Schedule
 from rfloc_agent.tracker import PositionTracker, _process_variance, motion_variance
-
-
-def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, eq=False)
-class Row:
-    """One robot's row of ``D`` and ``V`` (Eq. 1-2), as broadcast in its slot.
-
-    Attributes
-    ----------
-    src : int
-        Robot that measured the row.
-    slot : int
-        Slot in which it was sent.
-    ids : tuple of int
-        Robot ids of the entries.
-    d_m : ndarray of shape (len(ids),)
-        Distance estimates [m]; 0 for self.
-    var_m2 : ndarray of shape (len(ids),)
-        Their variances [m^2]; 0 for self, ``+inf`` for links never measured.
-    """
-
-    src: int
-    slot: int
-    ids: tuple[int, ...]
-    d_m: NDArray[np.float64]
-    var_m2: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "d_m", _frozen(self.d_m))
-        object.__setattr__(self, "var_m2", _frozen(self.var_m2))
-        object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
-
-
-@dataclass(frozen=True, eq=False)
-class Estimate:
-    """The team's relative positions as one robot estimates them in one slot.
-
-    Attributes
-    ----------
-    src : int
-        Estimating robot; it is at the origin with zero covariance.
-    slot : int
-        Slot whose measurements the estimate uses.
-    t : float
-        Virtual time of the slot [s].
-    ids : tuple of int
-        Robots in the estimate, ascending; includes ``src``.
-    pos_m : ndarray of shape (len(ids), 2)
-        Positions in ``src``'s frame [m].
-    cov_m2 : ndarray of shape (len(ids), 2, 2)
-        Position covariances [m^2].
-    profile : str
-        Estimator profile that made it.
-    measured : tuple of int
-        Robots that entered this slot's MDS measurement (the rest were only predicted).
-    link_var_m2 : ndarray of shape (len(ids), len(ids)), optional
-        The symmetric link variances ``W`` [m^2] the slot's measurement used (``+inf`` for an
-        unknown link), for the Cramér-Rao bound in scoring; None if not given.
-    """
-
-    src: int
-    slot: int
-    t: float
-    ids: tuple[int, ...]
-    pos_m: NDArray[np.float64]
-    cov_m2: NDArray[np.float64]
-    profile: str
-    measured: tuple[int, ...] = ()
-    link_var_m2: NDArray[np.float64] | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "pos_m", _frozen(self.pos_m))
-        object.__setattr__(self, "cov_m2", _frozen(self.cov_m2))
-        if self.link_var_m2 is not None:
-            object.__setattr__(self, "link_var_m2", _frozen(self.link_var_m2))
 
 
 class AgentCore:

@@ -1,4 +1,5 @@
-"""Wire protocol (DESIGN 3): messages, msgpack codec with full validation, and key expressions.
+"""Wire protocol (DESIGN 3): the msgpack codec of the messages (:mod:`rfloc_agent.messages`),
+with full validation, and the key expressions.
 
 Every payload is a msgpack map with a schema version ``v`` and a ``type``. Units are in the field
 names (metres, m^2, dBm, seconds). Decoding validates everything -- version, type, that ``src``
@@ -25,7 +26,16 @@ import msgpack
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent.core import Estimate, Row
+from rfloc_agent.messages import (
+    Clock,
+    Estimate,
+    MessageError,
+    RangeQuery,
+    RangeReply,
+    Row,
+    RxFrame,
+    Truth,
+)
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 64 * 1024
@@ -42,55 +52,8 @@ _COVARIANCE_BOUNDS = (-MAX_VARIANCE_M2, MAX_VARIANCE_M2)
 PROFILE_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}$")
 
 
-class ProtocolError(ValueError):
+class ProtocolError(MessageError):
     """A payload that is not a valid message of the expected type."""
-
-
-@dataclass(frozen=True)
-class Clock:
-    """Start of TDMA slot ``slot`` at virtual time ``t`` [s]; ``end`` marks the final clock."""
-
-    slot: int
-    t: float
-    owner: int
-    team: tuple[int, ...]
-    end: bool = False
-
-
-@dataclass(frozen=True)
-class RangeQuery:
-    """A ranging request of the slot's owner; source and target are in the key."""
-
-    slot: int
-
-
-@dataclass(frozen=True)
-class RangeReply:
-    """The result of a ranging exchange: ToF distance [m] and RSSI [dBm]."""
-
-    slot: int
-    src: int
-    dst: int
-    tof_m: float
-    rssi_dbm: float
-
-
-@dataclass(frozen=True, eq=False)
-class RxFrame:
-    """A broadcast row as received by one robot, with the RSSI it measured [dBm]."""
-
-    row: Row
-    rssi_dbm: float
-
-
-@dataclass(frozen=True, eq=False)
-class Truth:
-    """World-frame ground truth of slot ``slot`` (for scoring and viewers)."""
-
-    slot: int
-    t: float
-    ids: tuple[int, ...]
-    pos_m: NDArray[np.float64]
 
 
 # ------------------------------------------------------------------------------------ encode

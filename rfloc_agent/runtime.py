@@ -29,7 +29,8 @@ import numpy as np
 
 from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore, Estimate, warm_up
+from rfloc_agent.core import AgentCore, warm_up
+from rfloc_agent.messages import Clock, Estimate, RangeQuery
 from rfloc_agent.tdma import Schedule
 from rfloc_agent.transport import DropCounter, freeze_startup_heap
 
@@ -167,7 +168,7 @@ class AgentRuntime:
         except protocol.ProtocolError as exc:
             self.drops.drop(key, str(exc))
 
-    def _on_clock(self, clock: protocol.Clock) -> None:
+    def _on_clock(self, clock: Clock) -> None:
         if self.robot_id not in clock.team:
             raise protocol.ProtocolError(f"robot {self.robot_id} is not in the clock's team")
         core = self.core
@@ -234,7 +235,7 @@ class AgentRuntime:
         self.session.get(
             self.keys.range(self.robot_id, target),
             Callback(on_reply, lambda: answers.put(None), indirect=False),
-            payload=protocol.encode(protocol.RangeQuery(slot)),
+            payload=protocol.encode(RangeQuery(slot)),
             timeout=timeout_s,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )

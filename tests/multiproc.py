@@ -19,6 +19,7 @@ from pathlib import Path
 from radio_emulator.launch import free_port, prepare_kernels
 from rfloc_agent import protocol
 from rfloc_agent.config import PROFILES
+from rfloc_agent.messages import Estimate, Truth
 
 ROOT = Path(__file__).resolve().parents[1]
 PROCESS_TIMEOUT_S = 240.0
@@ -31,8 +32,8 @@ class Team:
     workdir: Path
     emulator: subprocess.Popen | None = None
     agents: dict[int, subprocess.Popen] = field(default_factory=dict)
-    estimates: dict[tuple[int, int], protocol.Estimate] = field(default_factory=dict)
-    truth: dict[int, protocol.Truth] = field(default_factory=dict)
+    estimates: dict[tuple[int, int], Estimate] = field(default_factory=dict)
+    truth: dict[int, Truth] = field(default_factory=dict)
     duplicates: int = 0
 
     @property

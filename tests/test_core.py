@@ -6,7 +6,8 @@ import pytest
 from radio_emulator.arena import cyberrescue_arena, generate_trajectory
 from radio_emulator.simulation import Simulation
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore, Row
+from rfloc_agent.core import AgentCore
+from rfloc_agent.messages import Row
 
 
 def test_no_estimate_before_links_are_known():

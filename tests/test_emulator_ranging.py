@@ -12,6 +12,7 @@ from radio_emulator.runtime import QUERY, EmulatorRuntime
 from radio_emulator.scenarios import build_runs
 from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
+from rfloc_agent.messages import RangeQuery, RangeReply
 
 
 class FakeQuery:
@@ -25,7 +26,7 @@ class FakeQuery:
             return self._data
 
     def __init__(self, slot: int) -> None:
-        self.payload = self._Bytes(protocol.encode(protocol.RangeQuery(slot)))
+        self.payload = self._Bytes(protocol.encode(RangeQuery(slot)))
         self.replies: list[bytes] = []
         self.ended = False
 
@@ -54,14 +55,14 @@ def ask(rt: EmulatorRuntime, slot: int, src: int | None = None) -> FakeQuery:
     return q
 
 
-def expected_reply(rt: EmulatorRuntime, slot: int) -> list[protocol.RangeReply]:
+def expected_reply(rt: EmulatorRuntime, slot: int) -> list[RangeReply]:
     src, dst = rt.schedule.owner(slot), rt.schedule.ranging_target(slot)
     d = separation_m(rt.truth[slot], rt._index[src], rt._index[dst])
     result = rt.channel.ranging(slot, src, dst, d)
-    return [] if result is None else [protocol.RangeReply(slot, src, dst, *result)]
+    return [] if result is None else [RangeReply(slot, src, dst, *result)]
 
 
-def replies(rt: EmulatorRuntime, q: FakeQuery, slot: int) -> list[protocol.RangeReply]:
+def replies(rt: EmulatorRuntime, q: FakeQuery, slot: int) -> list[RangeReply]:
     src, dst = rt.schedule.owner(slot), rt.schedule.ranging_target(slot)
     return [protocol.decode_range_reply(p, src, dst) for p in q.replies]
 

@@ -8,7 +8,7 @@ import random
 import numpy as np
 
 from radio_emulator.simulation import Highlights
-from rfloc_agent.core import Estimate
+from rfloc_agent.messages import Estimate
 
 IDS = (3, 1, 2)  # the truth arrays' order, deliberately not sorted
 SLOT_S = 0.05

@@ -12,10 +12,11 @@ from radio_emulator.scenarios import build_runs
 from radio_emulator.simulation import Simulation
 from rfloc_agent.alignment import align_least_squares, rotation_matrix
 from rfloc_agent.config import AgentConfig, RangingConfig
-from rfloc_agent.core import AgentCore, Row
+from rfloc_agent.core import AgentCore
 from rfloc_agent.covariance import fisher_covariance, fisher_traces
 from rfloc_agent.mds import classical_mds
 from rfloc_agent.measurement import _fold_spread, improved_measurement
+from rfloc_agent.messages import Row
 from rfloc_agent.ranging import LinkFilters
 from rfloc_agent.rows import fuse
 from rfloc_agent.smacof import _smacof, _stress, _v_pinv, weighted_smacof

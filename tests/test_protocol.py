@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rfloc_agent import protocol as p
-from rfloc_agent.core import Estimate, Row
+from rfloc_agent.messages import Clock, Estimate, RangeQuery, RangeReply, Row, RxFrame, Truth
 
 ids_st = st.lists(st.integers(0, 2**31 - 1), min_size=2, max_size=12, unique=True)
 finite = st.floats(0.0, 1e4, allow_nan=False)
@@ -60,7 +60,7 @@ def test_row_round_trip(row):
 
 @given(rows(), st.floats(-97, -35))
 def test_rx_frame_round_trip(row, rssi):
-    back = p.decode_rx_frame(p.encode(p.RxFrame(row, rssi)))
+    back = p.decode_rx_frame(p.encode(RxFrame(row, rssi)))
     assert back.rssi_dbm == rssi and back.row.ids == row.ids
     np.testing.assert_array_equal(back.row.var_m2, row.var_m2)
 
@@ -85,15 +85,15 @@ def test_estimate_round_trip(est):
 
 @given(st.integers(0, 2**40), ids_st, st.booleans())
 def test_clock_round_trip(slot, team, end):
-    clock = p.Clock(slot, slot * 0.05, team[0], tuple(team), end)
+    clock = Clock(slot, slot * 0.05, team[0], tuple(team), end)
     assert p.decode_clock(p.encode(clock)) == clock
 
 
 def test_range_and_truth_round_trip():
-    reply = p.RangeReply(7, 1, 2, 3.5, -61.0)
+    reply = RangeReply(7, 1, 2, 3.5, -61.0)
     assert p.decode_range_reply(p.encode(reply), 1, 2) == reply
-    assert p.decode_range_query(p.encode(p.RangeQuery(9))) == p.RangeQuery(9)
-    truth = p.Truth(3, 0.15, (1, 2), np.array([[0.0, 1.0], [2.0, 3.0]]))
+    assert p.decode_range_query(p.encode(RangeQuery(9))) == RangeQuery(9)
+    truth = Truth(3, 0.15, (1, 2), np.array([[0.0, 1.0], [2.0, 3.0]]))
     back = p.decode_truth(p.encode(truth))
     np.testing.assert_array_equal(back.pos_m, truth.pos_m)
 
@@ -175,12 +175,12 @@ def test_integer_entries_decode_as_float_arrays():
 
 
 def test_bad_clock_and_reply():
-    clock = msgpack.unpackb(p.encode(p.Clock(3, 0.15, 1, (1, 2, 3))))
+    clock = msgpack.unpackb(p.encode(Clock(3, 0.15, 1, (1, 2, 3))))
     with pytest.raises(p.ProtocolError, match="owner 9 is not in the team"):
         p.decode_clock(msgpack.packb(dict(clock, owner=9)))
     with pytest.raises(p.ProtocolError, match="'end' must be a boolean"):
         p.decode_clock(msgpack.packb(dict(clock, end=1)))
-    reply = p.encode(p.RangeReply(7, 1, 2, 3.5, -61.0))
+    reply = p.encode(RangeReply(7, 1, 2, 3.5, -61.0))
     with pytest.raises(p.ProtocolError, match="dst 2 does not match"):
         p.decode_range_reply(reply, 1, 3)
     with pytest.raises(p.ProtocolError, match="rssi_dbm"):
@@ -223,4 +223,4 @@ def test_keys():
 
 @given(rows(), st.floats(-97, -35))
 def test_rx_frame_encoder_equals_encode(row, rssi):
-    assert p.RxFrameEncoder(row).encode(rssi) == p.encode(p.RxFrame(row, rssi))
+    assert p.RxFrameEncoder(row).encode(rssi) == p.encode(RxFrame(row, rssi))

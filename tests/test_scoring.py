@@ -12,8 +12,8 @@ from radio_emulator.scoring import (
     summarise,
 )
 from rfloc_agent.alignment import rotation_matrix
-from rfloc_agent.core import Estimate
 from rfloc_agent.covariance import fisher_covariance
+from rfloc_agent.messages import Estimate
 
 IDS = (1, 2, 3, 4)
 
