@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 TWO_PI = 2.0 * np.pi
 
@@ -53,7 +53,9 @@ class Alignment:
 
 
 @njit
-def _spread(phi: NDArray[np.float64], m: int, ddof: int, wrapped: NDArray[np.float64]) -> float:
+def _angle_spread_kernel(
+    phi: NDArray[np.float64], m: int, ddof: int, wrapped: NDArray[np.float64]
+) -> float:
     """Wrap ``phi[:m]`` into ``wrapped`` as ``[-pi, pi)`` or ``[0, 2 pi)``, whichever has the
     smaller standard deviation (the note under Eq. 9), and return that standard deviation."""
     if m - ddof < 1:
@@ -84,7 +86,7 @@ def _spread(phi: NDArray[np.float64], m: int, ddof: int, wrapped: NDArray[np.flo
 
 
 @njit
-def _align_paper_batch(
+def align_paper_kernel(
     M: NDArray[np.float64],
     L: NDArray[np.float64],
     self_index: int,
@@ -117,8 +119,8 @@ def _align_paper_batch(
                 phi[e] = theta_l - math.atan2(y, x)
                 phi_m[e] = theta_l - math.atan2(y, -x)  # Eq. 6: mirror image along y
                 e += 1
-        std = _spread(phi, m, ddof, w)
-        std_m = _spread(phi_m, m, ddof, w_m)
+        std = _angle_spread_kernel(phi, m, ddof, w)
+        std_m = _angle_spread_kernel(phi_m, m, ddof, w_m)
         keep_direct = std < std_m  # Eq. 7
         mean = 0.0
         mean_m = 0.0
@@ -215,7 +217,7 @@ def align_paper(
     out = np.empty_like(Mb)
     mirrored = np.empty(Mb.shape[0], dtype=bool)
     angle = np.empty(Mb.shape[0])
-    _align_paper_batch(Mb, Lb, self_index, voters, ddof, out, mirrored, angle)
+    align_paper_kernel(Mb, Lb, self_index, voters, ddof, out, mirrored, angle)
     return Alignment(out.reshape(*batch, n, 2), mirrored.reshape(batch), angle.reshape(batch))
 
 
@@ -276,9 +278,9 @@ def align_least_squares(
 
 
 @njit
-def _alignment_rotation(X, aligned, self_index, mirrored):
+def alignment_rotation_kernel(X, aligned, self_index, mirrored):
     """The 2x2 map ``A`` (row vectors: ``aligned_i = (x_i - x_self) A``) that
-    :func:`_align_about_self` applied, recovered from one robot away from self."""
+    :func:`align_about_self_kernel` applied, recovered from one robot away from self."""
     A = np.eye(2)
     for i in range(X.shape[0]):
         dx = X[i, 0] - X[self_index, 0]
@@ -301,7 +303,7 @@ def _alignment_rotation(X, aligned, self_index, mirrored):
 
 
 @njit
-def _align_about_self(X, reference, use, self_index, out, allow_mirror=True):
+def align_about_self_kernel(X, reference, use, self_index, out, allow_mirror=True):
     """Translate ``X`` (m, 2) so self is at the origin, then rotate it (or its mirror image,
     whichever fits better, if allowed) onto ``reference`` in least squares over the robots in
     ``use``; returns whether the mirror image was taken."""

@@ -28,12 +28,12 @@ from numpy.typing import NDArray
 
 from rfloc_agent import keyed_random
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.measurement import improved_measurement, paper_measurement
+from rfloc_agent.measurement import improved_measurement_kernel, paper_measurement_kernel
 from rfloc_agent.messages import Estimate, Row
 from rfloc_agent.ranging import LinkFilters
-from rfloc_agent.rows import _fuse, _select_connected, _symmetrise
+from rfloc_agent.rows import fuse_kernel, select_connected_kernel, symmetrise_kernel
 from rfloc_agent.tdma import Schedule
-from rfloc_agent.tracker import PositionTracker, _process_variance, motion_variance
+from rfloc_agent.tracker import PositionTracker, motion_variance, paper_process_variance_kernel
 
 
 class AgentCore:
@@ -176,13 +176,15 @@ class AgentCore:
             speed = self._stale_speed()
             np.multiply(slot - self.row_slot, speed * self._slot_s, out=self._age_var)
             np.square(self._age_var, out=self._age_var)
-            _fuse(self.D, self.V, self._age_var, G, W)
+            fuse_kernel(self.D, self.V, self._age_var, G, W)
             self._unmeasured += 1
             motion_variance(self._unmeasured, speed * self._slot_s, self._process_var)
         else:
-            _symmetrise(self.D, self.V, G, W)
-            _process_variance(tracker.positions, tracker.known, W, self.n, self._process_var)
-        _select_connected(W, self.self_index, selected)
+            symmetrise_kernel(self.D, self.V, G, W)
+            paper_process_variance_kernel(
+                tracker.positions, tracker.known, W, self.n, self._process_var
+            )
+        select_connected_kernel(W, self.self_index, selected)
         count = int(np.count_nonzero(selected))
         tracker.predict(self._process_var)
         if count >= self.config.min_robots:
@@ -261,7 +263,7 @@ class AgentCore:
         voters[self_sub] = False
         c = self.config
         if self._improved:
-            measured, Q, _ = improved_measurement(
+            measured, Q, _ = improved_measurement_kernel(
                 G_s,
                 W_s,
                 reference,
@@ -277,7 +279,7 @@ class AgentCore:
                 (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
                 c.mc_draws * count * (count - 1) // 2,
             ).reshape(c.mc_draws, -1)
-            measured, Q = paper_measurement(G_s, W_s, a, reference, voters, self_sub)
+            measured, Q = paper_measurement_kernel(G_s, W_s, a, reference, voters, self_sub)
         if idx is None:
             return measured, Q
         full = np.zeros((self.n, 2))

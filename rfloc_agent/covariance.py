@@ -7,11 +7,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 
 @njit
-def _perturb(G, W, a, out):
+def perturb_kernel(G, W, a, out):
     q = a.shape[0]
     n = G.shape[0]
     for z in range(q):
@@ -59,12 +59,12 @@ def perturbed_distances(
     if a.ndim != 2 or a.shape[1] != pairs:
         raise ValueError(f"a must have shape (q, {pairs}), got {a.shape}")
     out = np.empty((a.shape[0], n, n))
-    _perturb(G, W, a, out)
+    perturb_kernel(G, W, a, out)
     return out
 
 
 @njit
-def _sample_covariance(aligned, self_index):
+def sample_covariance_kernel(aligned, self_index):
     q = aligned.shape[0]
     n = aligned.shape[1]
     d = 2 * (n - 1)
@@ -103,11 +103,11 @@ def sample_covariance(aligned: NDArray[np.float64], self_index: int) -> NDArray[
     aligned = np.ascontiguousarray(aligned, dtype=float)
     if aligned.ndim != 3 or aligned.shape[0] < 2 or aligned.shape[2] != 2:
         raise ValueError(f"aligned must have shape (q >= 2, n, 2), got {aligned.shape}")
-    return _sample_covariance(aligned, int(self_index))
+    return sample_covariance_kernel(aligned, int(self_index))
 
 
 @njit
-def _fisher_information(X, W, self_index):
+def _fisher_information_kernel(X, W, self_index):
     """Fisher information of the positions of every robot but self (self fixed at the origin)
     from independent Gaussian distance errors of variances ``W`` (``+inf``: no link)."""
     m = X.shape[0]
@@ -157,8 +157,8 @@ def _fisher_information(X, W, self_index):
 
 
 @njit
-def _fisher_covariance(X, W, self_index, prior_var):
-    J = _fisher_information(X, W, self_index)
+def fisher_covariance_kernel(X, W, self_index, prior_var):
+    J = _fisher_information_kernel(X, W, self_index)
     d = J.shape[0]
     # the rotation about self, r_j = (-y_j, x_j): no distance sees it
     r = np.zeros(d)
@@ -220,14 +220,14 @@ def fisher_covariance(
     m = X.shape[0]
     if X.shape != (m, 2) or W.shape != (m, m) or not 0 <= self_index < m:
         raise ValueError(f"need X (m, 2), W (m, m) and 0 <= self_index < m; got {X.shape}")
-    return _fisher_covariance(X, W, int(self_index), float(prior_var_m2))
+    return fisher_covariance_kernel(X, W, int(self_index), float(prior_var_m2))
 
 
 @njit
-def _fisher_traces(X, W, self_index, out):
+def _fisher_traces_kernel(X, W, self_index, out):
     """Per-robot trace of the bound for a batch: X (b, m, 2), W (b, m, m) -> out (b, m - 1)."""
     for k in range(X.shape[0]):
-        C = _fisher_covariance(X[k], W[k], self_index, 0.0)
+        C = fisher_covariance_kernel(X[k], W[k], self_index, 0.0)
         for r in range(out.shape[1]):
             out[k, r] = C[2 * r, 2 * r] + C[2 * r + 1, 2 * r + 1]
 
@@ -253,5 +253,5 @@ def fisher_traces(
     X = np.ascontiguousarray(X, dtype=float)
     W = np.ascontiguousarray(W, dtype=float)
     out = np.empty((X.shape[0], X.shape[1] - 1))
-    _fisher_traces(X, W, int(self_index), out)
+    _fisher_traces_kernel(X, W, int(self_index), out)
     return out

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 _GOLDEN = 0x9E3779B97F4A7C15
 _M1 = 0xBF58476D1CE4E5B9
@@ -42,39 +42,39 @@ class DrawKind(enum.IntEnum):
 
 
 @njit
-def _mix64(z: np.uint64) -> np.uint64:
+def _mix64_kernel(z: np.uint64) -> np.uint64:
     z = (z ^ (z >> np.uint64(30))) * np.uint64(_M1)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(_M2)
     return z ^ (z >> np.uint64(31))
 
 
 @njit
-def _stream_id(key) -> np.uint64:  # key: tuple of int64
+def _stream_id_kernel(key) -> np.uint64:  # key: tuple of int64
     h = np.uint64(0x243F6A8885A308D3)
     position = 0
     for k in key:
         if k < 0:
             raise ValueError("key elements must be non-negative integers")
         position += 1
-        h = _mix64((h ^ np.uint64(k)) + np.uint64(_GOLDEN) * np.uint64(position))
+        h = _mix64_kernel((h ^ np.uint64(k)) + np.uint64(_GOLDEN) * np.uint64(position))
     return h
 
 
 @njit
-def _to_unit(v: np.uint64) -> float:
+def _to_unit_kernel(v: np.uint64) -> float:
     return np.float64(v >> np.uint64(11)) * _INV_2_53
 
 
 @njit
-def _uniform(key) -> float:
-    return _to_unit(_mix64(_stream_id(key) + np.uint64(_GOLDEN)))
+def _uniform_kernel(key) -> float:
+    return _to_unit_kernel(_mix64_kernel(_stream_id_kernel(key) + np.uint64(_GOLDEN)))
 
 
 @njit
-def _normal(key) -> float:
-    h = _stream_id(key)
-    u0 = _to_unit(_mix64(h + np.uint64(_GOLDEN)))
-    u1 = _to_unit(_mix64(h + np.uint64(2) * np.uint64(_GOLDEN)))
+def _normal_kernel(key) -> float:
+    h = _stream_id_kernel(key)
+    u0 = _to_unit_kernel(_mix64_kernel(h + np.uint64(_GOLDEN)))
+    u1 = _to_unit_kernel(_mix64_kernel(h + np.uint64(2) * np.uint64(_GOLDEN)))
     return math.sqrt(-2.0 * math.log1p(-u0)) * math.cos(_TWO_PI * u1)
 
 
@@ -91,33 +91,33 @@ def stream_id(*key: int) -> int:
     int
         The stream id in ``[0, 2**64)``.
     """
-    return int(_stream_id(tuple(map(int, key))))
+    return int(_stream_id_kernel(tuple(map(int, key))))
 
 
 def uniform(*key: int) -> float:
     """The first uniform value in ``[0, 1)`` of the stream ``key`` (scalar path)."""
-    return float(_uniform(tuple(map(int, key))))
+    return float(_uniform_kernel(tuple(map(int, key))))
 
 
 def normal(*key: int) -> float:
     """The first standard-normal value of the stream ``key`` (scalar path, Box-Muller)."""
-    return float(_normal(tuple(map(int, key))))
+    return float(_normal_kernel(tuple(map(int, key))))
 
 
 @njit
-def _fill_uniforms(h: np.uint64, out: NDArray[np.float64]) -> None:
+def _fill_uniforms_kernel(h: np.uint64, out: NDArray[np.float64]) -> None:
     z = h
     for i in range(out.shape[0]):
         z = z + np.uint64(_GOLDEN)
-        out[i] = _to_unit(_mix64(z))
+        out[i] = _to_unit_kernel(_mix64_kernel(z))
 
 
 @njit
-def _fill_normals(h: np.uint64, out: NDArray[np.float64]) -> None:
+def _fill_normals_kernel(h: np.uint64, out: NDArray[np.float64]) -> None:
     size = out.shape[0]
     pairs = (size + 1) // 2
     u = np.empty(2 * pairs)
-    _fill_uniforms(h, u)
+    _fill_uniforms_kernel(h, u)
     for m in range(pairs):
         r = math.sqrt(-2.0 * math.log1p(-u[2 * m]))
         angle = _TWO_PI * u[2 * m + 1]
@@ -134,7 +134,7 @@ def uniforms(key: tuple[int, ...], size: int) -> NDArray[np.float64]:
     ndarray of shape (size,)
     """
     out = np.empty(size)
-    _fill_uniforms(np.uint64(_stream_id(tuple(map(int, key)))), out)
+    _fill_uniforms_kernel(np.uint64(_stream_id_kernel(tuple(map(int, key)))), out)
     return out
 
 
@@ -149,5 +149,5 @@ def normals(key: tuple[int, ...], size: int) -> NDArray[np.float64]:
     ndarray of shape (size,)
     """
     out = np.empty(size)
-    _fill_normals(np.uint64(_stream_id(tuple(map(int, key)))), out)
+    _fill_normals_kernel(np.uint64(_stream_id_kernel(tuple(map(int, key)))), out)
     return out

@@ -16,14 +16,14 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 JACOBI_MAX_N = 8
 """Largest matrix size decomposed with cyclic Jacobi; larger ones use LAPACK."""
 
 
 @njit
-def _jacobi_eigh(A: NDArray[np.float64], V: NDArray[np.float64]) -> None:
+def _jacobi_eigh_kernel(A: NDArray[np.float64], V: NDArray[np.float64]) -> None:
     """Cyclic Jacobi: on return ``A`` is diagonal (the eigenvalues), ``V`` the eigenvectors.
 
     ``A`` (n, n) must be symmetric and is overwritten. ``V`` holds the identity on entry and the
@@ -76,7 +76,7 @@ def _jacobi_eigh(A: NDArray[np.float64], V: NDArray[np.float64]) -> None:
 
 
 @njit
-def _centring_basis(n: int) -> NDArray[np.float64]:
+def _centring_basis_kernel(n: int) -> NDArray[np.float64]:
     """An orthonormal basis (n, n - 1) of the vectors orthogonal to ``1``: columns 1..n-1 of the
     Householder reflection that swaps ``e_0`` and ``1 / sqrt(n)``."""
     u = np.full(n, 1.0 / math.sqrt(n))
@@ -92,7 +92,7 @@ def _centring_basis(n: int) -> NDArray[np.float64]:
 
 
 @njit
-def _mds_batch(G: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
+def mds_kernel(G: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
     """Classical MDS of each symmetric (n, n) matrix of ``G`` (b, n, n); returns (b, n, dim).
 
     ``B = -1/2 J (G o G) J`` has the null vector ``1``; with ``U`` an orthonormal basis of its
@@ -105,7 +105,7 @@ def _mds_batch(G: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
     out = np.zeros((b, n, dim))
     small = n <= JACOBI_MAX_N
     r = n - 1 if small else n
-    U = _centring_basis(n)
+    U = _centring_basis_kernel(n)
     D2 = np.empty((n, n))
     T = np.empty((n, r))
     C = np.empty((r, r))
@@ -134,7 +134,7 @@ def _mds_batch(G: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
             for i in range(r):
                 for j in range(r):
                     W[i, j] = 1.0 if i == j else 0.0
-            _jacobi_eigh(C, W)
+            _jacobi_eigh_kernel(C, W)
             for i in range(r):
                 lam[i] = C[i, i]
             for i in range(n):
@@ -203,4 +203,4 @@ def classical_mds(G: NDArray[np.float64], dim: int = 2) -> NDArray[np.float64]:
     if not np.allclose(G, np.swapaxes(G, -1, -2), rtol=0.0, atol=1e-9):
         raise ValueError("G must be symmetric")
     flat = np.ascontiguousarray(G.reshape(-1, n, n))
-    return _mds_batch(flat, dim).reshape(*G.shape[:-2], n, dim)
+    return mds_kernel(flat, dim).reshape(*G.shape[:-2], n, dim)

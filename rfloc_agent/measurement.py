@@ -23,15 +23,23 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
-from rfloc_agent.alignment import _align_about_self, _align_paper_batch, _alignment_rotation
-from rfloc_agent.covariance import _fisher_covariance, _perturb, _sample_covariance
-from rfloc_agent.mds import _mds_batch
-from rfloc_agent.smacof import _smacof, _v_pinv
+from rfloc_agent.alignment import (
+    align_about_self_kernel,
+    align_paper_kernel,
+    alignment_rotation_kernel,
+)
+from rfloc_agent.covariance import (
+    fisher_covariance_kernel,
+    perturb_kernel,
+    sample_covariance_kernel,
+)
+from rfloc_agent.jit import njit
+from rfloc_agent.mds import mds_kernel
+from rfloc_agent.smacof import smacof_kernel, v_pinv_kernel
 
 
 @njit
-def paper_measurement(
+def paper_measurement_kernel(
     G: NDArray[np.float64],
     W: NDArray[np.float64],
     a: NDArray[np.float64],
@@ -67,12 +75,12 @@ def paper_measurement(
     m = G.shape[0]
     batch = np.empty((q + 1, m, m))
     batch[0] = G
-    _perturb(G, W, a, batch[1:])
-    M = _mds_batch(batch, 2)
+    perturb_kernel(G, W, a, batch[1:])
+    M = mds_kernel(batch, 2)
     aligned = np.empty((q + 1, m, 2))
     mirrored = np.empty(q + 1, dtype=np.bool_)
     angle = np.empty(q + 1)
-    _align_paper_batch(
+    align_paper_kernel(
         M[:1], reference.reshape(1, m, 2), self_index, voters, 1, aligned[:1], mirrored, angle
     )
     measured = aligned[0].copy()
@@ -81,10 +89,10 @@ def paper_measurement(
     targets = np.empty((q, m, 2))
     for z in range(q):
         targets[z] = measured
-    _align_paper_batch(
+    align_paper_kernel(
         M[1:], targets, self_index, everyone, 1, aligned[1:], mirrored[1:], angle[1:]
     )
-    return measured, _sample_covariance(aligned[1:], self_index)
+    return measured, sample_covariance_kernel(aligned[1:], self_index)
 
 
 FOLD_STRESS_MARGIN = 16.0
@@ -102,7 +110,7 @@ FOLD_NEIGHBOURS = 2
 
 
 @njit
-def _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, out):
+def fold_spread_kernel(G, w, Vp, X, stress, self_index, fold_prior, out):
     """Add to ``out`` (2 (m - 1), 2 (m - 1)) the spread of the folded alternatives of ``X``.
 
     A robot whose distances to the rest are explained almost as well after reflecting it
@@ -154,13 +162,13 @@ def _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, out):
                 t = (px * ux + py * uy) / uu
                 Y[r, 0] = X[a, 0] + 2.0 * t * ux - px
                 Y[r, 1] = X[a, 1] + 2.0 * t * uy - py
-                s_k = _smacof(G, w, Vp, Y, FOLD_POLISH_ITERATIONS, FOLD_POLISH_TOLERANCE)
+                s_k = smacof_kernel(G, w, Vp, Y, FOLD_POLISH_ITERATIONS, FOLD_POLISH_TOLERANCE)
                 excess = s_k - stress
                 if excess > FOLD_STRESS_MARGIN:
                     continue
                 # the displacement, the fold rotated onto X about self; a fold that settled
                 # into X's mirror image is X itself once aligned to the reference
-                _align_about_self(Y, Xs, everyone, self_index, Z, True)
+                align_about_self_kernel(Y, Xs, everyone, self_index, Z, True)
                 e = 0
                 far = 0.0
                 for i in range(m):
@@ -202,7 +210,7 @@ def _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, out):
 
 
 @njit
-def improved_measurement(
+def improved_measurement_kernel(
     G: NDArray[np.float64],
     W: NDArray[np.float64],
     reference: NDArray[np.float64],
@@ -234,7 +242,7 @@ def improved_measurement(
         as a fraction of the RMS of the distances ``G`` [-]
         (:func:`rfloc_agent.covariance.fisher_covariance`).
     fold_prior : float
-        Prior weight of a folded alternative (:func:`_fold_spread`).
+        Prior weight of a folded alternative (:func:`fold_spread_kernel`).
 
     Returns
     -------
@@ -253,31 +261,31 @@ def improved_measurement(
         for j in range(m):
             if i != j:
                 w[i, j] = 1.0 / W[i, j]
-    Vp = _v_pinv(w)
-    X = _mds_batch(G.reshape(1, m, m), 2)[0]
-    stress = _smacof(G, w, Vp, X, max_iterations, tolerance)
+    Vp = v_pinv_kernel(w)
+    X = mds_kernel(G.reshape(1, m, m), 2)[0]
+    stress = smacof_kernel(G, w, Vp, X, max_iterations, tolerance)
     warm = True
     for i in range(m):
         if i != self_index and not use[i]:
             warm = False
     if warm:
         Y = reference.copy()
-        s_warm = _smacof(G, w, Vp, Y, max_iterations, tolerance)
+        s_warm = smacof_kernel(G, w, Vp, Y, max_iterations, tolerance)
         if s_warm < stress:
             X = Y
             stress = s_warm
     measured = np.empty((m, 2))
-    mirrored = _align_about_self(X, reference, use, self_index, measured)
+    mirrored = align_about_self_kernel(X, reference, use, self_index, measured)
     square_sum = 0.0
     for i in range(m):
         for j in range(i + 1, m):
             square_sum += G[i, j] * G[i, j]
     prior_var = prior_fraction * prior_fraction * square_sum / (m * (m - 1) / 2)
-    Q = _fisher_covariance(measured, W, self_index, prior_var)
+    Q = fisher_covariance_kernel(measured, W, self_index, prior_var)
     # the folds are searched in SMACOF's own frame and their spread rotated like X
     spread = np.zeros_like(Q)
-    _fold_spread(G, w, Vp, X, stress, self_index, fold_prior, spread)
-    R = _alignment_rotation(X, measured, self_index, mirrored)
+    fold_spread_kernel(G, w, Vp, X, stress, self_index, fold_prior, spread)
+    R = alignment_rotation_kernel(X, measured, self_index, mirrored)
     for i in range(0, Q.shape[0], 2):
         for j in range(0, Q.shape[0], 2):
             Q[i : i + 2, j : j + 2] += R.T @ np.ascontiguousarray(spread[i : i + 2, j : j + 2]) @ R

@@ -26,8 +26,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
 from rfloc_agent.config import RangingConfig
+from rfloc_agent.jit import njit
 
 _LN10 = math.log(10.0)
 _H_TOF = np.array([1.0, 0.0, 0.0, 0.0])
@@ -53,7 +53,7 @@ def process_noise(dt: float, config: RangingConfig) -> NDArray[np.float64]:
 
 
 @njit
-def _scalar_update(
+def _scalar_update_kernel(
     x: NDArray[np.float64],
     P: NDArray[np.float64],
     y: float,
@@ -121,20 +121,20 @@ def scalar_update(
         Whether the measurement was applied.
     """
     return bool(
-        _scalar_update(x, P, float(y), H, float(R), 0.0 if gate_chi2 is None else gate_chi2)
+        _scalar_update_kernel(x, P, float(y), H, float(R), 0.0 if gate_chi2 is None else gate_chi2)
     )
 
 
 @njit
-def _tof_update(x, P, tof_m, bias_m, var_m2, gate_chi2, min_distance):
+def _tof_update_kernel(x, P, tof_m, bias_m, var_m2, gate_chi2, min_distance):
     """ToF update ``z = d + b + v``, ``H = [1, 0, 0, 0]``; clamps ``d``. Returns whether used."""
-    used = _scalar_update(x, P, tof_m - (x[0] + bias_m), _H_TOF, var_m2, gate_chi2)
+    used = _scalar_update_kernel(x, P, tof_m - (x[0] + bias_m), _H_TOF, var_m2, gate_chi2)
     x[0] = max(x[0], min_distance)
     return used
 
 
 @njit
-def _rssi_update(x, P, rssi_dbm, var_dbm2, gate_chi2, min_distance):
+def _rssi_update_kernel(x, P, rssi_dbm, var_dbm2, gate_chi2, min_distance):
     """RSSI update ``z = rho0 - 10 alpha log10(d) + v`` in the RSSI domain; clamps ``d``."""
     d = x[0]
     alpha = x[3]
@@ -145,13 +145,13 @@ def _rssi_update(x, P, rssi_dbm, var_dbm2, gate_chi2, min_distance):
     H[1] = 0.0
     H[2] = 1.0
     H[3] = -10.0 * log_d
-    used = _scalar_update(x, P, y, H, var_dbm2, gate_chi2)
+    used = _scalar_update_kernel(x, P, y, H, var_dbm2, gate_chi2)
     x[0] = max(x[0], min_distance)
     return used
 
 
 @njit
-def _write_row(x, P, initialised, skip, d_row, var_row):
+def _write_row_kernel(x, P, initialised, skip, d_row, var_row):
     d_row[skip] = 0.0
     var_row[skip] = 0.0
     for k in range(x.shape[0]):
@@ -165,7 +165,7 @@ def _write_row(x, P, initialised, skip, d_row, var_row):
 
 
 @njit
-def _predict_links(x, P, dt, Q, min_distance):
+def _predict_links_kernel(x, P, dt, Q, min_distance):
     """Constant-velocity prediction of every link, in place: ``x = F x``, ``P = F P F' + Q``
     with ``F = [[1, dt, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]``."""
     for k in range(x.shape[0]):
@@ -226,7 +226,7 @@ class LinkFilters:
         if dt != self._cached_dt:
             self._Q = process_noise(dt, self.config)
             self._cached_dt = dt
-        _predict_links(self.x, self.P, dt, self._Q, self.config.min_distance_m)
+        _predict_links_kernel(self.x, self.P, dt, self._Q, self.config.min_distance_m)
 
     def update_tof(self, link: int, tof_m: float) -> bool:
         """Apply a ToF measurement ``z = d + b + v`` [m] to ``link``; initialises it the first time.
@@ -249,7 +249,7 @@ class LinkFilters:
             )
             self.initialised[link] = True
             return True
-        used = _tof_update(
+        used = _tof_update_kernel(
             self.x[link],
             self.P[link],
             tof_m,
@@ -278,7 +278,7 @@ class LinkFilters:
             predicted = x[2] - 10.0 * x[3] * math.log10(x[0])
             if predicted >= high - margin or predicted <= low + margin:
                 return False
-        used = _rssi_update(
+        used = _rssi_update_kernel(
             self.x[link], self.P[link], rssi_dbm, self._rssi_var, self._gate, c.min_distance_m
         )
         self.rejected += not used
@@ -292,7 +292,7 @@ class LinkFilters:
         Link ``k`` goes to row entry ``k`` if ``k < skip``, else ``k + 1`` (the row has one more
         entry, self's, at ``skip``, which is set to zero).
         """
-        _write_row(self.x, self.P, self.initialised, skip, d_row, var_row)
+        _write_row_kernel(self.x, self.P, self.initialised, skip, d_row, var_row)
 
     def distances(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Distance estimates and their variances.

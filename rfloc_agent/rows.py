@@ -8,11 +8,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 
 @njit
-def _symmetrise(D, V, G, W):
+def symmetrise_kernel(D, V, G, W):
     n = D.shape[0]
     for i in range(n):
         G[i, i] = 0.0
@@ -27,7 +27,7 @@ def _symmetrise(D, V, G, W):
 
 
 @njit
-def _fuse(D, V, age_var, G, W):
+def fuse_kernel(D, V, age_var, G, W):
     n = D.shape[0]
     for i in range(n):
         G[i, i] = 0.0
@@ -49,7 +49,7 @@ def _fuse(D, V, age_var, G, W):
 
 
 @njit
-def _select_connected(W, self_index, selected):
+def select_connected_kernel(W, self_index, selected):
     n = W.shape[0]
     for i in range(n):
         selected[i] = True
@@ -104,7 +104,7 @@ def symmetrise(
         raise ValueError(f"D and V must be square and of one shape, got {D.shape} and {V.shape}")
     G = np.empty_like(D)
     W = np.empty_like(V)
-    _symmetrise(D, V, G, W)
+    symmetrise_kernel(D, V, G, W)
     return G, W
 
 
@@ -142,7 +142,7 @@ def fuse(
         raise ValueError(f"age_var must be (n,) and >= 0, got {age_var}")
     G = np.empty_like(D)
     W = np.empty_like(V)
-    _fuse(D, V, age_var, G, W)
+    fuse_kernel(D, V, age_var, G, W)
     return G, W
 
 
@@ -166,5 +166,5 @@ def select_connected(W: NDArray[np.float64], self_index: int) -> NDArray[np.bool
     """
     W = np.ascontiguousarray(W, dtype=float)
     selected = np.empty(W.shape[0], dtype=bool)
-    _select_connected(W, int(self_index), selected)
+    select_connected_kernel(W, int(self_index), selected)
     return selected

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 DEFAULT_MAX_ITERATIONS = 100
 DEFAULT_TOLERANCE = 1e-7
@@ -28,7 +28,7 @@ DEFAULT_TOLERANCE = 1e-7
 
 
 @njit
-def _stress(G, w, X):
+def stress_kernel(G, w, X):
     m = G.shape[0]
     s = 0.0
     for i in range(m):
@@ -39,7 +39,7 @@ def _stress(G, w, X):
 
 
 @njit
-def _v_pinv(w):
+def v_pinv_kernel(w):
     """``V^+`` of the weight Laplacian, ``(V + 11'/m)^-1 - 11'/m`` (the graph is connected)."""
     m = w.shape[0]
     V = np.empty((m, m))
@@ -58,12 +58,12 @@ def _v_pinv(w):
 
 
 @njit
-def _smacof(G, w, Vp, X, max_iterations, tolerance):
+def smacof_kernel(G, w, Vp, X, max_iterations, tolerance):
     """Run the Guttman transform from ``X`` (m, 2), in place; returns the final stress."""
     m = G.shape[0]
     B = np.empty((m, m))
     BX = np.empty((m, 2))
-    stress = _stress(G, w, X)
+    stress = stress_kernel(G, w, X)
     for _ in range(max_iterations):
         for i in range(m):
             B[i, i] = 0.0
@@ -86,7 +86,7 @@ def _smacof(G, w, Vp, X, max_iterations, tolerance):
                 for j in range(m):
                     acc += Vp[i, j] * BX[j, c]
                 X[i, c] = acc
-        new = _stress(G, w, X)
+        new = stress_kernel(G, w, X)
         done = stress - new <= tolerance * stress
         stress = new
         if done:
@@ -133,5 +133,5 @@ def weighted_smacof(
     w = np.zeros((m, m))
     w[off] = 1.0 / W[off]
     X = np.array(X0, dtype=float)
-    stress = _smacof(G, w, _v_pinv(w), X, int(max_iterations), float(tolerance))
+    stress = smacof_kernel(G, w, v_pinv_kernel(w), X, int(max_iterations), float(tolerance))
     return X, float(stress)

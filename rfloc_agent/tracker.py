@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent._jit import njit
+from rfloc_agent.jit import njit
 
 _S_FLOOR_M2 = 1e-9
 """Added to the innovation covariance's diagonal so that it is always invertible [m^2]: the
@@ -29,7 +29,7 @@ too (collinear robots give ``R = 0`` across their line)."""
 
 
 @njit
-def _process_variance(positions, known, W, n_team, out):
+def paper_process_variance_kernel(positions, known, W, n_team, out):
     n = positions.shape[0]
     for i in range(n):
         rx = 0.0
@@ -77,7 +77,7 @@ def paper_process_variance(
         ``(r_i^x, r_i^y)`` [m^2]; the diagonal of ``R`` (Eq. 15) is its flattening.
     """
     out = np.empty((positions.shape[0], 2))
-    _process_variance(
+    paper_process_variance_kernel(
         np.ascontiguousarray(positions, dtype=float),
         np.ascontiguousarray(known, dtype=np.bool_),
         np.ascontiguousarray(W, dtype=float),
@@ -88,7 +88,7 @@ def paper_process_variance(
 
 
 @njit
-def _motion_variance(unmeasured, step_m, out):
+def _motion_variance_kernel(unmeasured, step_m, out):
     for i in range(unmeasured.shape[0]):
         a = unmeasured[i]
         v = step_m * step_m * (2 * a - 1) if a > 0 else 0.0
@@ -120,12 +120,12 @@ def motion_variance(
     """
     if out is None:
         out = np.empty((unmeasured.shape[0], 2))
-    _motion_variance(np.ascontiguousarray(unmeasured, dtype=np.int64), float(step_m), out)
+    _motion_variance_kernel(np.ascontiguousarray(unmeasured, dtype=np.int64), float(step_m), out)
     return out
 
 
 @njit
-def _add_process_noise(P, process_var, known, self_index):
+def _add_process_noise_kernel(P, process_var, known, self_index):
     for i in range(known.shape[0]):
         if known[i] and i != self_index:
             P[2 * i, 2 * i] += process_var[i, 0]
@@ -133,7 +133,7 @@ def _add_process_noise(P, process_var, known, self_index):
 
 
 @njit
-def _diagonal_blocks(P, out):
+def _diagonal_blocks_kernel(P, out):
     for i in range(out.shape[0]):
         for a in range(2):
             for b in range(2):
@@ -141,7 +141,7 @@ def _diagonal_blocks(P, out):
 
 
 @njit
-def _cholesky_solve(S, B):
+def _cholesky_solve_kernel(S, B):
     """Solve ``S X = B`` for symmetric positive-definite ``S`` (u, u) and ``B`` (u, m)."""
     u = S.shape[0]
     Lc = np.zeros((u, u))
@@ -171,7 +171,7 @@ def _cholesky_solve(S, B):
 
 
 @njit
-def _kalman_update(pos, P, k_idx, h_cols, z, Q, floor):
+def _kalman_update_kernel(pos, P, k_idx, h_cols, z, Q, floor):
     """Joseph-form KF update of the states ``k_idx`` measured at ``h_cols`` (in place)."""
     m = k_idx.shape[0]
     u = h_cols.shape[0]
@@ -189,7 +189,7 @@ def _kalman_update(pos, P, k_idx, h_cols, z, Q, floor):
         for a in range(m):
             HP[c, a] = P_kk[h_cols[c], a]
     # K = P H' S^-1, i.e. K' = S^-1 H P (S and P symmetric)
-    Kt = _cholesky_solve(S, HP)
+    Kt = _cholesky_solve_kernel(S, HP)
     y = np.empty(u)
     for c in range(u):
         y[c] = z[c] - pos[k_idx[h_cols[c]]]
@@ -282,7 +282,7 @@ class PositionTracker:
         process_var : ndarray of shape (n, 2)
             Per-robot ``(r^x, r^y)`` [m^2], e.g. from :func:`paper_process_variance`.
         """
-        _add_process_noise(self.P, process_var, self.known, self.self_index)
+        _add_process_noise_kernel(self.P, process_var, self.known, self.self_index)
 
     def update(
         self,
@@ -313,7 +313,7 @@ class PositionTracker:
         k_idx = self._others(self.known)
         if sel is k_idx:  # cached index arrays: the same mask gives the same object
             # The steady state: every known robot measured, and no new one.
-            _kalman_update(
+            _kalman_update_kernel(
                 pos, self.P, k_idx, self._arange(k_idx.size), z[sel], measurement_cov, _S_FLOOR_M2
             )
             return
@@ -326,7 +326,7 @@ class PositionTracker:
                 q_upd = np.flatnonzero(old)
                 Q = np.ascontiguousarray(measurement_cov[np.ix_(q_upd, q_upd)])
             h_cols = np.searchsorted(k_idx, upd)
-            _kalman_update(pos, self.P, k_idx, h_cols, z[upd], Q, _S_FLOOR_M2)
+            _kalman_update_kernel(pos, self.P, k_idx, h_cols, z[upd], Q, _S_FLOOR_M2)
         if new.size:
             q_new = np.flatnonzero(~old)
             pos[new] = z[new]
@@ -368,5 +368,5 @@ class PositionTracker:
     def covariances(self) -> NDArray[np.float64]:
         """Per-robot 2x2 position covariances [m^2], shape (n, 2, 2); zero for self."""
         out = np.empty((self.n, 2, 2))
-        _diagonal_blocks(self.P, out)
+        _diagonal_blocks_kernel(self.P, out)
         return out

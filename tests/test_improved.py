@@ -15,11 +15,11 @@ from rfloc_agent.config import AgentConfig, RangingConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.covariance import fisher_covariance, fisher_traces
 from rfloc_agent.mds import classical_mds
-from rfloc_agent.measurement import _fold_spread, improved_measurement
+from rfloc_agent.measurement import fold_spread_kernel, improved_measurement_kernel
 from rfloc_agent.messages import Row
 from rfloc_agent.ranging import LinkFilters
 from rfloc_agent.rows import fuse
-from rfloc_agent.smacof import _smacof, _stress, _v_pinv, weighted_smacof
+from rfloc_agent.smacof import smacof_kernel, stress_kernel, v_pinv_kernel, weighted_smacof
 from rfloc_agent.tracker import PositionTracker, motion_variance
 
 INF = math.inf
@@ -91,11 +91,11 @@ def test_smacof_never_raises_the_stress(seed):
     G = np.abs(np.triu(G, 1) + np.triu(G, 1).T)
     W = np.where(np.eye(n, dtype=bool), 0.0, 0.3)
     w = _weights(W)
-    Vp = _v_pinv(w)
+    Vp = v_pinv_kernel(w)
     X = rng.normal(0, 5, (n, 2))
-    last = _stress(G, w, X)
+    last = stress_kernel(G, w, X)
     for _ in range(30):
-        now = _smacof(G, w, Vp, X, 1, 0.0)
+        now = smacof_kernel(G, w, Vp, X, 1, 0.0)
         assert now <= last * (1 + 1e-12)
         last = now
 
@@ -222,7 +222,7 @@ def _fold_case(w_self_r):
     W[0, 3] = W[3, 0] = w_self_r
     w = _weights(W)
     out = np.zeros((6, 6))
-    _fold_spread(G, w, _v_pinv(w), X - X.mean(0), 0.0, 0, 1.0, out)
+    fold_spread_kernel(G, w, v_pinv_kernel(w), X - X.mean(0), 0.0, 0, 1.0, out)
     return out
 
 
@@ -248,7 +248,7 @@ def test_improved_measurement_aligns_to_the_reference_and_has_a_bound(rng):
     seen = p @ rotation_matrix(angle) * np.array([-1.0, 1.0])  # a rotated mirror image
     use = np.ones(5, dtype=bool)
     use[2] = False
-    measured, Q, stress = improved_measurement(G, W, seen, use, 2, 100, 1e-9, 0.5, 0.0)
+    measured, Q, stress = improved_measurement_kernel(G, W, seen, use, 2, 100, 1e-9, 0.5, 0.0)
     np.testing.assert_allclose(measured, seen, atol=1e-6)
     assert stress < 1e-10
     prior = 0.25 * np.mean(G[np.triu_indices(5, 1)] ** 2)  # (0.5 x RMS distance)^2

@@ -6,6 +6,14 @@ them to machine code once and caches the result next to the source (``__pycache_
 
 Set ``RFLOC_NO_JIT=1`` to run the same kernels as plain Python (slow, but steppable in a
 debugger); results agree to rounding.
+
+**The rule for kernels** (``docs/design.md`` §9): a function compiled with :func:`njit` is a
+*kernel* and its name ends in ``_kernel``. A kernel checks nothing: shapes, dtypes, contiguity
+and finiteness are its caller's job, and many write their results into output arrays they are
+given. A kernel that other modules call is public (``mds_kernel``); one used only inside its
+module has a leading underscore (``_jacobi_eigh_kernel``), which there means private and
+nothing else. Where callers outside the hot path need one, a checked front-end with the plain
+name stands beside the kernel (:func:`rfloc_agent.mds.classical_mds` over ``mds_kernel``).
 """
 
 from __future__ import annotations
