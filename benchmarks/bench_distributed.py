@@ -30,7 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from rfloc_agent.config import DEFAULT_PROFILE  # noqa: E402
+from rfloc_agent.profiles import DEFAULT_PROFILE  # noqa: E402
 
 THROUGHPUT_TARGET_X = {"paper": 20.0}
 """The throughput target holds for the paper profile's agents (issue 3); the improved profile's

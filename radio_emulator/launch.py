@@ -25,7 +25,7 @@ from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
 from radio_emulator.sim_cli import add_scenario_arguments
 from radio_emulator.trajectory import TrajectoryError
-from rfloc_agent.config import DEFAULT_PROFILE, PROFILES
+from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
 
 
 def free_port() -> int:

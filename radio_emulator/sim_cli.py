@@ -22,7 +22,8 @@ from radio_emulator.report import build_report, present
 from radio_emulator.scenarios import SCENARIOS, build_runs
 from radio_emulator.simulation import RunResult, RunSpec, run
 from radio_emulator.trajectory import TrajectoryError
-from rfloc_agent.config import DEFAULT_PROFILE, PROFILES, AgentConfig
+from rfloc_agent.config import AgentConfig
+from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
 
 
 def _positive_float(text: str) -> float:

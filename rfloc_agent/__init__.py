@@ -8,8 +8,9 @@ Equation numbers ``(Eq. N)`` refer to L. Oliveira and L. Almeida, "RF-based Rela
 Estimation in Mobile Ad-Hoc Networks with Confidence Regions".
 """
 
-from rfloc_agent.config import PROFILES, AgentConfig, RangingConfig
+from rfloc_agent.config import AgentConfig, RangingConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.messages import Estimate, Row
+from rfloc_agent.profiles import PROFILES
 
 __all__ = ["PROFILES", "AgentConfig", "AgentCore", "Estimate", "RangingConfig", "Row"]

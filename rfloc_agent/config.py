@@ -9,22 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rfloc_agent.profiles import DEFAULT_PROFILE, profile_class
 from rfloc_agent.smacof import DEFAULT_MAX_ITERATIONS, DEFAULT_TOLERANCE
-
-PROFILES = ("paper", "improved")
-"""Estimator profiles. ``paper`` is the paper's method exactly; ``improved`` is ours
-(see :class:`AgentConfig`)."""
-
-DEFAULT_PROFILE = "improved"
-"""The profile used when none is named."""
-
-PROFILE_RANGING: dict[str, dict] = {
-    "paper": {},
-    "improved": {"rssi_censor_margin_db": 4.5},
-}
-"""Ranging-EKF settings that differ from :class:`RangingConfig`'s defaults, per profile.
-``improved`` skips RSSI readings predicted within one noise standard deviation (4.5 dB) of
-saturation, which removes the heavy error tail of close robots (see the field)."""
 
 EMULATED_TOF_BIAS_M = 0.3842 * math.sqrt(0.4)
 """ToF bias of the emulated radio [m]: ``E[a_d] * sigma_d`` from Eq. 20 (about 0.243 m)."""
@@ -99,10 +85,8 @@ class RangingConfig:
 
     @classmethod
     def for_profile(cls, profile: str, **overrides) -> RangingConfig:
-        """The ranging defaults of ``profile`` (:data:`PROFILE_RANGING`) with ``overrides``."""
-        if profile not in PROFILES:
-            raise ValueError(f"unknown profile {profile!r}; expected one of {PROFILES}")
-        return cls(**{**PROFILE_RANGING[profile], **overrides})
+        """The ranging defaults of ``profile`` (its ``ranging_defaults``) with ``overrides``."""
+        return cls(**{**profile_class(profile).ranging_defaults, **overrides})
 
     @property
     def rssi_total_var_dbm2(self) -> float:
@@ -117,7 +101,7 @@ class AgentConfig:
     Parameters
     ----------
     profile : str
-        Estimator profile, one of :data:`PROFILES`.
+        Estimator profile, one of :data:`rfloc_agent.profiles.PROFILES`.
     mc_draws : int
         Number ``q`` of Monte-Carlo MDS runs for the measurement covariance (Eq. 16-17).
     min_robots : int
@@ -158,8 +142,7 @@ class AgentConfig:
     fold_prior: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.profile not in PROFILES:
-            raise ValueError(f"unknown profile {self.profile!r}; expected one of {PROFILES}")
+        profile_class(self.profile)  # raises for an unknown name
         if self.ranging is None:
             object.__setattr__(self, "ranging", RangingConfig.for_profile(self.profile))
         if self.mc_draws < 2:

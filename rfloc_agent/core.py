@@ -14,26 +14,26 @@ runtime drive the same object::
             core.on_row(row_from_owner, rssi_dbm)      # a received broadcast (if not lost)
         estimate = core.finish_slot()                  # positions + covariances, or None
 
-Per slot (DESIGN 4): rows (Eq. 1-2) -> symmetrise (Eq. 3-4) -> classical MDS (Eq. 5) ->
-flip/rotation removal against the tracker (Eq. 6-9) -> Monte-Carlo covariance (Eq. 16-17) ->
-Kalman tracker (Eq. 10-15).
+Per slot (DESIGN 4): rows (Eq. 1-2) -> link matrices -> process variance -> the connected
+sub-team -> tracker prediction -> measurement -> tracker step. The profile
+(:mod:`rfloc_agent.profiles`, chosen once from ``config.profile``) supplies the link matrices,
+the process variance, the measurement and the tracker step: for ``paper``, Eq. 3-4, Eq. 13-15,
+classical MDS (Eq. 5) with Eq. 6-9 and the Monte-Carlo covariance (Eq. 16-17), and the Kalman
+update (Eq. 10-12).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
-from rfloc_agent import keyed_random
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.measurement import improved_measurement_kernel, paper_measurement_kernel
 from rfloc_agent.messages import Estimate, Row
+from rfloc_agent.profiles import Profile, profile_class
 from rfloc_agent.ranging import LinkFilters
-from rfloc_agent.rows import fuse_kernel, select_connected_kernel, symmetrise_kernel
-from rfloc_agent.tdma import Schedule
-from rfloc_agent.tracker import PositionTracker, motion_variance, paper_process_variance_kernel
+from rfloc_agent.rows import select_connected_kernel
+from rfloc_agent.tdma import SLOT_S, Schedule
+from rfloc_agent.tracker import PositionTracker
 
 
 class AgentCore:
@@ -51,6 +51,11 @@ class AgentCore:
         Seed of the keyed Monte-Carlo draws, keyed by ``(seed, robot_id, slot)``.
     slot_s : float
         TDMA slot length [s].
+
+    Attributes
+    ----------
+    profile : Profile
+        The estimator profile's steps (:mod:`rfloc_agent.profiles`).
     """
 
     def __init__(
@@ -59,7 +64,7 @@ class AgentCore:
         team: tuple[int, ...] | list[int],
         config: AgentConfig | None = None,
         seed: int = 0,
-        slot_s: float = 0.05,
+        slot_s: float = SLOT_S,
     ) -> None:
         self.schedule = Schedule(tuple(team), slot_s)
         self.team = self.schedule.team
@@ -83,11 +88,9 @@ class AgentCore:
         self.row_slot = np.full(self.n, -1, dtype=np.int64)
         self.tracker = PositionTracker(self.n, self.self_index)
         self._process_var = np.zeros((self.n, 2))
-        self._improved = self.config.profile == "improved"
-        self._slot_s = float(slot_s)
-        self._age_var = np.zeros(self.n)
-        self._unmeasured = np.zeros(self.n, dtype=np.int64)
-        """Slots since each robot last entered a measurement (``improved``)."""
+        self.profile: Profile = profile_class(self.config.profile)(
+            self.config, self.robot_id, self.seed, self.n, self.self_index, float(slot_s)
+        )
 
         # Work buffers of finish_slot, overwritten every slot.
         self._G = np.zeros((self.n, self.n))
@@ -171,29 +174,15 @@ class AgentCore:
         self._finished = True
         self._refresh_own_row()
         G, W, selected = self._G, self._W, self._selected
-        tracker = self.tracker
-        if self._improved:
-            speed = self._stale_speed()
-            np.multiply(slot - self.row_slot, speed * self._slot_s, out=self._age_var)
-            np.square(self._age_var, out=self._age_var)
-            fuse_kernel(self.D, self.V, self._age_var, G, W)
-            self._unmeasured += 1
-            motion_variance(self._unmeasured, speed * self._slot_s, self._process_var)
-        else:
-            symmetrise_kernel(self.D, self.V, G, W)
-            paper_process_variance_kernel(
-                tracker.positions, tracker.known, W, self.n, self._process_var
-            )
+        tracker, profile = self.tracker, self.profile
+        profile.link_matrices(self.D, self.V, self.row_slot, slot, self.links, G, W)
+        profile.process_variance(tracker, W, self._process_var)
         select_connected_kernel(W, self.self_index, selected)
         count = int(np.count_nonzero(selected))
         tracker.predict(self._process_var)
         if count >= self.config.min_robots:
             measured, Q = self._measure(G, W, selected, count, slot)
-            if self._improved:
-                tracker.reset(measured, Q, selected)
-                self._unmeasured[selected] = 0
-            else:
-                tracker.update(measured, Q, selected)
+            profile.track(tracker, measured, Q, selected)
             measured_ids = self.team if count == self.n else self._ids_of(selected)[1]
         elif not tracker.initialised:
             return None
@@ -248,7 +237,8 @@ class AgentCore:
         slot: int,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Aligned positions of the selected robots (n, 2) and their covariance (2m', 2m'),
-        ``m'`` the selected robots other than self, by the profile's method."""
+        ``m'`` the selected robots other than self, by the profile's method: the connected
+        sub-team is cut out for :meth:`Profile.measure` and its result scattered back."""
         tracker = self.tracker
         voters = tracker.known.copy()
         if count == self.n:  # the usual case: the whole team
@@ -261,44 +251,12 @@ class AgentCore:
             G_s, W_s = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
             reference, voters = tracker.positions[idx], voters[idx]
         voters[self_sub] = False
-        c = self.config
-        if self._improved:
-            measured, Q, _ = improved_measurement_kernel(
-                G_s,
-                W_s,
-                reference,
-                voters,
-                self_sub,
-                c.smacof_max_iterations,
-                c.smacof_tolerance,
-                c.prior_sd_fraction,
-                c.fold_prior,
-            )
-        else:
-            a = keyed_random.normals(
-                (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
-                c.mc_draws * count * (count - 1) // 2,
-            ).reshape(c.mc_draws, -1)
-            measured, Q = paper_measurement_kernel(G_s, W_s, a, reference, voters, self_sub)
+        measured, Q = self.profile.measure(G_s, W_s, reference, voters, self_sub, slot)
         if idx is None:
             return measured, Q
         full = np.zeros((self.n, 2))
         full[idx] = measured
         return full, Q
-
-    def _stale_speed(self) -> float:
-        """Relative speed [m/s] by which old rows and unmeasured robots age (``improved``):
-        the configured one, or the RMS radial rate of this robot's links, with its
-        uncertainty (the team moves as fast as its links change)."""
-        fixed = self.config.stale_speed_m_s
-        if fixed is not None:
-            return fixed
-        links = self.links
-        ok = links.initialised
-        if not ok.any():
-            return self.config.stale_speed_floor_m_s
-        rate2 = links.x[ok, 1] ** 2 + links.P[ok, 1, 1]
-        return max(math.sqrt(float(rate2.mean())), self.config.stale_speed_floor_m_s)
 
 
 def warm_up(config: AgentConfig | None = None) -> None:
@@ -311,7 +269,7 @@ def warm_up(config: AgentConfig | None = None) -> None:
     core = AgentCore(1, (1, 2, 3), config, seed=0)
     bias = core.config.ranging.tof_bias_m
     for slot in range(3):
-        core.start_slot(slot, 0.05 * slot)
+        core.start_slot(slot, SLOT_S * slot)
         core.on_range(2 + slot % 2, 3.0 + bias, -50.0)
         core.on_row(Row(2, slot, (1, 2, 3), [3.0, 0.0, 5.0], [0.4, 0.0, 0.4]), -50.0)
         core.on_row(Row(3, slot, (1, 2, 3), [4.0, 5.0, 0.0], [0.4, 0.4, 0.0]), -50.0)

@@ -18,8 +18,8 @@ from pathlib import Path
 
 from radio_emulator.launch import free_port, prepare_kernels
 from rfloc_agent import protocol
-from rfloc_agent.config import PROFILES
 from rfloc_agent.messages import Estimate, Truth
+from rfloc_agent.profiles import PROFILES
 
 ROOT = Path(__file__).resolve().parents[1]
 PROCESS_TIMEOUT_S = 240.0

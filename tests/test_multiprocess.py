@@ -22,7 +22,8 @@ from multiproc import ROOT, running_team, start_agent, wait_exit, zenoh_client
 from radio_emulator.scenarios import build_runs
 from radio_emulator.simulation import Simulation
 from rfloc_agent import protocol
-from rfloc_agent.config import DEFAULT_PROFILE, AgentConfig
+from rfloc_agent.config import AgentConfig
+from rfloc_agent.profiles import DEFAULT_PROFILE
 
 BLOCK = zenoh.CongestionControl.BLOCK
 

@@ -1,0 +1,265 @@
+"""Estimator profiles: the steps of a slot's estimate in which the methods differ.
+
+:class:`rfloc_agent.core.AgentCore` runs the same pipeline for every profile
+(``docs/design.md`` §4): rows -> **link matrices** -> **process variance** -> connected
+sub-team -> tracker prediction -> **measurement** -> **tracker step**. A profile supplies the
+four steps in bold; it is chosen once, when the core is made, from ``AgentConfig.profile``.
+
+* :class:`PaperProfile` (``paper``): the paper's method exactly: Eq. 3-4, the process noise of
+  Eq. 13-15, classical MDS with Eq. 6-9 and the Monte-Carlo covariance of Eq. 16-17, and a Kalman
+  update (Eq. 10-12).
+* :class:`ImprovedProfile` (``improved``, the default): both directions of a link fused and
+  stale rows aged, weighted SMACOF with least-squares alignment, the Fisher-information
+  covariance with fold ambiguities, and each slot's measurement taken as the state.
+
+A new profile is one new class here: subclass :class:`Profile`, give it a ``name`` (and, if it
+needs them, ``ranging_defaults``) and implement the four steps; defining it registers it, and
+every tool's ``--profile`` option offers it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rfloc_agent import keyed_random
+from rfloc_agent.measurement import improved_measurement_kernel, paper_measurement_kernel
+from rfloc_agent.rows import fuse_kernel, symmetrise_kernel
+from rfloc_agent.tracker import PositionTracker, motion_variance, paper_process_variance_kernel
+
+if TYPE_CHECKING:
+    from rfloc_agent.config import AgentConfig
+    from rfloc_agent.ranging import LinkFilters
+
+_REGISTRY: dict[str, type[Profile]] = {}
+
+
+class Profile:
+    """The profile-specific steps of one robot's estimator.
+
+    Parameters
+    ----------
+    config : AgentConfig
+    robot_id : int
+    seed : int
+        Seed of the robot's keyed draws.
+    n : int
+        Team size.
+    self_index : int
+        The robot's index in the (sorted) team.
+    slot_s : float
+        TDMA slot [s].
+    """
+
+    name: ClassVar[str]
+    """The profile's name on the command line, in configs and on the wire."""
+    ranging_defaults: ClassVar[Mapping[str, Any]] = {}
+    """:class:`rfloc_agent.config.RangingConfig` fields that differ from its defaults."""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.name in _REGISTRY:
+            raise TypeError(f"a profile named {cls.name!r} exists already")
+        _REGISTRY[cls.name] = cls
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        robot_id: int,
+        seed: int,
+        n: int,
+        self_index: int,
+        slot_s: float,
+    ) -> None:
+        self.config = config
+        self.robot_id = robot_id
+        self.seed = seed
+        self.n = n
+        self.self_index = self_index
+        self.slot_s = slot_s
+
+    def link_matrices(
+        self,
+        D: NDArray[np.float64],
+        V: NDArray[np.float64],
+        row_slot: NDArray[np.int64],
+        slot: int,
+        links: LinkFilters,
+        G: NDArray[np.float64],
+        W: NDArray[np.float64],
+    ) -> None:
+        """Write the symmetric distances ``G`` and variances ``W`` (n, n) of the slot.
+
+        Parameters
+        ----------
+        D, V : ndarray of shape (n, n)
+            The team's rows of distances [m] and variances [m^2] (Eq. 1-2).
+        row_slot : ndarray of shape (n,), int
+            Slot in which each row was sent (-1: never received).
+        slot : int
+            The slot being finished.
+        links : LinkFilters
+            The robot's own ranging filters.
+        G, W : ndarray of shape (n, n)
+            Outputs [m], [m^2]; ``W = +inf`` for an unknown link.
+        """
+        raise NotImplementedError
+
+    def process_variance(
+        self, tracker: PositionTracker, W: NDArray[np.float64], out: NDArray[np.float64]
+    ) -> None:
+        """Write the per-robot random-walk variance (n, 2) [m^2] of the tracker's prediction,
+        after :meth:`link_matrices` of the same slot."""
+        raise NotImplementedError
+
+    def measure(
+        self,
+        G: NDArray[np.float64],
+        W: NDArray[np.float64],
+        reference: NDArray[np.float64],
+        voters: NDArray[np.bool_],
+        self_index: int,
+        slot: int,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The aligned positions of a connected sub-team and their covariance.
+
+        Parameters
+        ----------
+        G, W : ndarray of shape (m, m)
+            The sub-team's link matrices, every link known.
+        reference : ndarray of shape (m, 2)
+            The tracker's previous positions, self at the origin [m].
+        voters : ndarray of shape (m,), bool
+            Robots whose reference is valid (self excluded).
+        self_index : int
+            Self's row in the sub-team.
+        slot : int
+
+        Returns
+        -------
+        measured : ndarray of shape (m, 2)
+            Positions [m], self at the origin.
+        Q : ndarray of shape (2 (m - 1), 2 (m - 1))
+            Covariance of the stacked positions of the robots other than self [m^2].
+        """
+        raise NotImplementedError
+
+    def track(
+        self,
+        tracker: PositionTracker,
+        measured: NDArray[np.float64],
+        Q: NDArray[np.float64],
+        selected: NDArray[np.bool_],
+    ) -> None:
+        """Bring the measurement of the robots in ``selected`` (n,) into the tracker
+        (:meth:`PositionTracker.update` for its arguments)."""
+        raise NotImplementedError
+
+
+class PaperProfile(Profile):
+    """The paper's method (Eq. 3-17), the reproduction target."""
+
+    name = "paper"
+
+    def link_matrices(self, D, V, row_slot, slot, links, G, W) -> None:
+        # Eq. 3-4: each link takes the direction measured with the smaller variance
+        symmetrise_kernel(D, V, G, W)
+
+    def process_variance(self, tracker, W, out) -> None:
+        # Eq. 13-15
+        paper_process_variance_kernel(tracker.positions, tracker.known, W, self.n, out)
+
+    def measure(self, G, W, reference, voters, self_index, slot):
+        # Eq. 5-9 and the q Monte-Carlo runs of Eq. 16-17, keyed by (seed, robot, slot)
+        m = G.shape[0]
+        q = self.config.mc_draws
+        a = keyed_random.normals(
+            (self.seed, self.robot_id, slot, keyed_random.DrawKind.MONTE_CARLO),
+            q * m * (m - 1) // 2,
+        ).reshape(q, -1)
+        return paper_measurement_kernel(G, W, a, reference, voters, self_index)
+
+    def track(self, tracker, measured, Q, selected) -> None:
+        # Eq. 10-12
+        tracker.update(measured, Q, selected)
+
+
+class ImprovedProfile(Profile):
+    """Ours, chosen by measurement (``docs/design.md`` §4 and §10)."""
+
+    name = "improved"
+    ranging_defaults: ClassVar[Mapping[str, Any]] = {"rssi_censor_margin_db": 4.5}
+    """Skip RSSI readings predicted within one noise standard deviation (4.5 dB) of
+    saturation: removes the heavy error tail of close robots
+    (:attr:`rfloc_agent.config.RangingConfig.rssi_censor_margin_db`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._speed_m_s = 0.0
+        self._age_var = np.zeros(self.n)
+        self._unmeasured = np.zeros(self.n, dtype=np.int64)
+        """Slots since each robot last entered a measurement."""
+
+    def link_matrices(self, D, V, row_slot, slot, links, G, W) -> None:
+        # both directions fused by inverse variance, a row of age a grown by (v a)^2
+        self._speed_m_s = self._stale_speed(links)
+        np.multiply(slot - row_slot, self._speed_m_s * self.slot_s, out=self._age_var)
+        np.square(self._age_var, out=self._age_var)
+        fuse_kernel(D, V, self._age_var, G, W)
+
+    def process_variance(self, tracker, W, out) -> None:
+        # robots not measured for a slots have moved up to a v slot_s since
+        self._unmeasured += 1
+        motion_variance(self._unmeasured, self._speed_m_s * self.slot_s, out)
+
+    def measure(self, G, W, reference, voters, self_index, slot):
+        c = self.config
+        measured, Q, _ = improved_measurement_kernel(
+            G,
+            W,
+            reference,
+            voters,
+            self_index,
+            c.smacof_max_iterations,
+            c.smacof_tolerance,
+            c.prior_sd_fraction,
+            c.fold_prior,
+        )
+        return measured, Q
+
+    def track(self, tracker, measured, Q, selected) -> None:
+        # successive measurements share their ranging errors: the measurement is the state
+        tracker.reset(measured, Q, selected)
+        self._unmeasured[selected] = 0
+
+    def _stale_speed(self, links: LinkFilters) -> float:
+        """Relative speed [m/s] by which old rows and unmeasured robots age: the configured
+        one, or the RMS radial rate of this robot's links with its uncertainty (the team
+        moves as fast as its links change)."""
+        fixed = self.config.stale_speed_m_s
+        if fixed is not None:
+            return fixed
+        ok = links.initialised
+        if not ok.any():
+            return self.config.stale_speed_floor_m_s
+        rate2 = links.x[ok, 1] ** 2 + links.P[ok, 1, 1]
+        return max(math.sqrt(float(rate2.mean())), self.config.stale_speed_floor_m_s)
+
+
+PROFILES: tuple[str, ...] = tuple(_REGISTRY)
+"""Names of the estimator profiles: ``paper`` is the paper's method exactly, ``improved`` ours."""
+
+DEFAULT_PROFILE = ImprovedProfile.name
+"""The profile used when none is named."""
+
+
+def profile_class(name: str) -> type[Profile]:
+    """The profile named ``name``; raises ValueError naming the known ones."""
+    found = _REGISTRY.get(name)
+    if found is None:
+        raise ValueError(f"unknown profile {name!r}; expected one of {PROFILES}")
+    return found

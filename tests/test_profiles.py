@@ -1,0 +1,71 @@
+"""Profiles as objects: chosen once by name, each supplying its own steps of the estimate."""
+
+import numpy as np
+import pytest
+
+from radio_emulator.scenarios import build_runs
+from radio_emulator.simulation import Simulation
+from rfloc_agent import profiles
+from rfloc_agent.config import AgentConfig, RangingConfig
+from rfloc_agent.core import AgentCore
+from rfloc_agent.profiles import (
+    DEFAULT_PROFILE,
+    PROFILES,
+    ImprovedProfile,
+    PaperProfile,
+    profile_class,
+)
+
+
+def test_the_two_profiles_are_registered_by_name():
+    assert PROFILES == ("paper", "improved")
+    assert DEFAULT_PROFILE == "improved"
+    assert profile_class("paper") is PaperProfile
+    assert profile_class("improved") is ImprovedProfile
+    with pytest.raises(ValueError, match=r"unknown profile 'magic'; expected one of"):
+        profile_class("magic")
+
+
+def test_the_core_runs_the_profile_its_config_names():
+    for name, cls in (("paper", PaperProfile), ("improved", ImprovedProfile)):
+        core = AgentCore(1, (1, 2, 3), AgentConfig(profile=name))
+        assert type(core.profile) is cls
+
+
+def test_ranging_defaults_come_from_the_profile():
+    assert RangingConfig.for_profile("paper") == RangingConfig()
+    assert RangingConfig.for_profile("improved").rssi_censor_margin_db == 4.5
+    assert AgentConfig(profile="improved").ranging.rssi_censor_margin_db == 4.5
+
+
+def test_a_second_profile_of_one_name_is_refused():
+    with pytest.raises(TypeError, match="exists already"):
+
+        class Twin(PaperProfile):
+            name = "paper"
+
+    assert profile_class("paper") is PaperProfile
+
+
+def test_a_new_profile_is_one_class():
+    """A profile defined outside this package drives the core unchanged: here the paper's
+    method under another name, which must then give the paper's estimates exactly."""
+
+    class PaperAgain(PaperProfile):
+        name = "paper-again"
+
+    try:
+        spec = build_runs("paper", 1, 6.0, seed=2)[0]
+        runs = {}
+        for name in ("paper", "paper-again"):
+            sim = Simulation(spec.trajectory, AgentConfig(profile=name), seed=2)
+            runs[name] = [e for k in range(120) for e in sim.step(k)[0]]
+        assert type(sim.agents[1].profile) is PaperAgain
+        assert len(runs["paper"]) == len(runs["paper-again"]) > 0
+        for a, b in zip(runs["paper"], runs["paper-again"], strict=True):
+            assert (a.src, a.slot, a.ids) == (b.src, b.slot, b.ids)
+            np.testing.assert_array_equal(a.pos_m, b.pos_m)
+            np.testing.assert_array_equal(a.cov_m2, b.cov_m2)
+        assert {e.profile for e in runs["paper-again"]} == {"paper-again"}
+    finally:
+        profiles._REGISTRY.pop("paper-again", None)
