@@ -27,9 +27,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from radio_emulator.channel import ChannelConfig
+from radio_emulator.runs import RunSpec
 from radio_emulator.scenarios import build_runs
 from radio_emulator.scoring import Samples, ideal_coverage, summarise
-from radio_emulator.simulation import RunSpec, run
+from radio_emulator.simulation import run
 from rfloc_agent.config import AgentConfig
 
 PROFILES = ("paper", "improved")

@@ -28,7 +28,8 @@ import time
 import numpy as np
 
 from radio_emulator.arena import cyberrescue_arena, generate_trajectory
-from radio_emulator.simulation import RunSpec, Simulation, run
+from radio_emulator.runs import RunSpec
+from radio_emulator.simulation import Simulation, run
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.rows import select_connected, symmetrise
 

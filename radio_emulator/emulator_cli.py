@@ -123,9 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with (
             zenoh.open(zconf) as session,
-            tqdm(
-                total=round(spec.duration_s / 0.05), unit="slot", disable=not show, desc="emulating"
-            ) as bar,
+            tqdm(total=spec.slots, unit="slot", disable=not show, desc="emulating") as bar,
         ):
             runtime = EmulatorRuntime(
                 session,
@@ -171,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
                     "slots": stats.slots,
                     "wall_s": wall,
                     "run_wall_s": stats.run_wall_s,
-                    "speed_x": stats.slots * 0.05 / stats.run_wall_s if stats.run_wall_s else None,
+                    "speed_x": stats.slots * spec.slot_s / stats.run_wall_s
+                    if stats.run_wall_s
+                    else None,
                     "relayed": stats.relayed,
                     "ranging_replies": stats.ranging_replies,
                     "ranging_lost": stats.ranging_lost,
@@ -198,7 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         report = build_report(
             [result],
             scenario=scenario,
-            profile=runtime.profiles.most_common(1)[0][0] if runtime.profiles else "unknown",
+            profile=runtime.recorder.profiles.most_common(1)[0][0]
+            if runtime.recorder.profiles
+            else "unknown",
             warmup_s=args.warmup,
             wall_s=wall,
             config={

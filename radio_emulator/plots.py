@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse as EllipsePatch
 
+from radio_emulator.runs import RunResult
 from radio_emulator.scoring import SIGMAS, Samples
-from radio_emulator.simulation import RunResult
 from rfloc_agent.alignment import align_least_squares
 from rfloc_agent.ellipse import confidence_ellipse, coverage_probability
 

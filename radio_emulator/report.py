@@ -32,8 +32,8 @@ import json
 import math
 from pathlib import Path
 
+from radio_emulator.runs import RunResult
 from radio_emulator.scoring import Samples, ideal_coverage, summarise
-from radio_emulator.simulation import RunResult
 
 SCHEMA_VERSION = 1
 
@@ -59,7 +59,7 @@ def build_report(
     if not results:
         raise ValueError("no runs to report")
     robots = len(results[0].spec.trajectory.ids)
-    simulated = sum(r.slots * 0.05 for r in results)
+    simulated = sum(r.simulated_s for r in results)
     merged = Samples.concatenate([r.samples.select(r.samples.t_s >= warmup_s) for r in results])
     summary = summarise(merged, 0.0)
     per_run = []
@@ -69,7 +69,7 @@ def build_report(
             {
                 "label": r.spec.label,
                 "seed": r.spec.seed,
-                "duration_s": r.slots * 0.05,
+                "duration_s": r.simulated_s,
                 "wall_s": r.wall_s,
                 "all_links_measured_s": r.all_links_measured_s,
                 **s,

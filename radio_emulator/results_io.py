@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from radio_emulator.runs import RunResult, RunSpec
 from radio_emulator.scoring import Samples
-from radio_emulator.simulation import RunResult, RunSpec
 from rfloc_agent.messages import Estimate
 
 

@@ -31,12 +31,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from radio_emulator.channel import Channel, ChannelConfig, warm_up_draws
-from radio_emulator.scoring import Scorer
-from radio_emulator.simulation import Highlights, RunResult, RunSpec
+from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
-from rfloc_agent.messages import Clock, RangeReply, Row, Truth
-from rfloc_agent.tdma import SLOT_S, Schedule
+from rfloc_agent.messages import Clock, MessageError, RangeReply, Row, Truth
+from rfloc_agent.tdma import Schedule
 from rfloc_agent.transport import DropCounter, freeze_startup_heap
 
 log = logging.getLogger("rfloc.emulator")
@@ -78,12 +77,10 @@ class EmulatorRuntime:
     ----------
     session : zenoh.Session
     spec : RunSpec
-        Trajectory, seed and duration.
+        Trajectory, seed, duration and slot length.
     keys : protocol.Keys
     channel_config : ChannelConfig
     mode : {"lockstep", "realtime"}
-    slot_s : float
-        TDMA slot [s].
     deadline_s : float
         Lockstep wall-clock deadline for each wait (row, estimates) [s].
     join_timeout_s : float
@@ -99,7 +96,6 @@ class EmulatorRuntime:
         keys: protocol.Keys,
         channel_config: ChannelConfig | None = None,
         mode: str = "lockstep",
-        slot_s: float = SLOT_S,
         deadline_s: float = 1.0,
         join_timeout_s: float = 30.0,
         progress: Callable[[int], None] | None = None,
@@ -110,30 +106,27 @@ class EmulatorRuntime:
         self.spec = spec
         self.keys = keys
         self.mode = mode
-        self.slot_s = slot_s
+        self.slot_s = slot_s = spec.slot_s
         self.deadline_s = deadline_s
         self.join_timeout_s = join_timeout_s
         self.progress = progress
         self.schedule = Schedule(spec.trajectory.ids, slot_s)
         self.team = self.schedule.team
         self.channel = Channel(channel_config, seed=spec.seed)
-        self.slots = round(spec.duration_s / slot_s)
+        self.slots = spec.slots
         self.truth = spec.trajectory.at_slots(self.slots, slot_s)
         self._index = {rid: k for k, rid in enumerate(spec.trajectory.ids)}
         self.events: queue.SimpleQueue = queue.SimpleQueue()
-        self.profiles: Counter[str] = Counter()
         self.drops = DropCounter(log)
         self.stats = EmulatorStats()
-        self.scorer = Scorer()
+        self.recorder = RunRecorder(spec, self.truth)
         self.live: set[int] = set()
         self.slot = -1
         self._rows: dict[int, Row] = {}
-        self._estimated: dict[int, set[int]] = defaultdict(set)
         self._clock_wall: dict[int, float] = {}
         self._stop = threading.Event()
         self._ended = False
         self._tokens: Counter[int] = Counter()
-        self.highlights = Highlights(spec.trajectory.ids, self.team[0], self.slots // 2, slot_s)
         self._deferred: deque = deque()
         self._held_queries: list = []
 
@@ -201,15 +194,7 @@ class EmulatorRuntime:
                 p.undeclare()
         wall = time.perf_counter() - start
         self.stats.drops = dict(self.drops.by_key)
-        return RunResult(
-            spec=self.spec,
-            samples=self.scorer.samples(),
-            slots=self.slot + 1 if self.slot < self.slots else self.slots,
-            estimates=self.scorer.count,
-            wall_s=wall,
-            snapshot=self.highlights.snapshot,
-            all_links_measured_s=self.highlights.all_links_measured_s,
-        )
+        return self.recorder.result(min(self.slot + 1, self.slots), wall)
 
     def _wait_for_agents(self) -> None:
         deadline = time.monotonic() + self.join_timeout_s
@@ -317,14 +302,14 @@ class EmulatorRuntime:
 
         def missing() -> set[int]:
             alive = self._live_at_clock if final else self._live_at_clock & self.live
-            return alive - self._estimated[slot]
+            return alive - self.recorder.estimated(slot)
 
         self._wait(
             lambda: not missing(), what=lambda: f"estimate {slot} of robot(s) {sorted(missing())}"
         )
         for rid in missing():
             self.stats.late_estimates[rid] += 1
-        self._estimated.pop(slot - 2, None)
+        self.recorder.forget(slot - 2)
 
     # ------------------------------------------------------------------------------ events
     def _process(self, timeout: float) -> None:
@@ -364,7 +349,7 @@ class EmulatorRuntime:
                 self._on_range(key, extra)
             elif kind == ALIVE:
                 self._on_liveliness(key, extra)
-        except protocol.ProtocolError as exc:
+        except MessageError as exc:
             self.drops.drop(key, str(exc))
 
     def _on_liveliness(self, key: str, kind) -> None:
@@ -468,24 +453,10 @@ class EmulatorRuntime:
     def _on_estimate(self, key: str, payload: bytes, arrived: float) -> None:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))
         est = protocol.decode_estimate(payload, src)
-        if src not in self._index or not 0 <= est.slot < self.slots:
-            raise protocol.ProtocolError(
-                f"estimate of robot {src} for slot {est.slot} out of place"
-            )
-        if est.slot in self._estimated and src in self._estimated[est.slot]:
-            raise protocol.ProtocolError(f"second estimate of robot {src} for slot {est.slot}")
-        if any(rid not in self._index for rid in est.ids):
-            raise protocol.ProtocolError(f"estimate of robot {src} names unknown robots")
-        self._estimated[est.slot].add(src)
-        self.profiles[est.profile] += 1
+        self.recorder.add(est)
         sent = self._clock_wall.get(est.slot + 1)
         if sent is not None:
             self.stats.latency_s[src].append(arrived - sent)
         next_clock = self._clock_wall.get(est.slot + 2)
         if next_clock is not None and arrived > next_clock:
             self.stats.late_after_next_clock += 1  # realtime: it missed its slot
-        if len(est.ids) < 2:
-            return  # the robot could not estimate yet
-        truth = self.truth[est.slot]
-        self.scorer.add(est, truth, self.spec.trajectory.ids)
-        self.highlights.add(est, truth)

@@ -15,8 +15,9 @@ from importlib import resources
 from pathlib import Path
 
 from radio_emulator.arena import ARENA_NAMES, MotionConfig, cyberrescue_arena, generate_trajectory
-from radio_emulator.simulation import RunSpec
+from radio_emulator.runs import RunSpec
 from radio_emulator.trajectory import Trajectory, load_csv
+from rfloc_agent.tdma import SLOT_S
 
 SCENARIOS = ("paper", "mrclam6", "trajectory")
 
@@ -54,6 +55,7 @@ def build_runs(
     trajectory_path: str | Path | None = None,
     robots: int = 5,
     motion: MotionConfig | None = None,
+    slot_s: float = SLOT_S,
 ) -> list[RunSpec]:
     """The runs of a scenario.
 
@@ -73,6 +75,8 @@ def build_runs(
         Team size of generated trajectories (``paper`` only).
     motion : MotionConfig, optional
         Motion of generated robots.
+    slot_s : float
+        TDMA slot of every run [s].
     """
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; expected one of {SCENARIOS}")
@@ -91,7 +95,8 @@ def build_runs(
         for r in range(runs):
             arena = cyberrescue_arena(ARENA_NAMES[r % len(ARENA_NAMES)])
             traj = generate_trajectory(arena, robots, duration, seed + r, motion)
-            specs.append(RunSpec(traj, seed + r, duration, f"{arena.name} seed {seed + r}"))
+            label = f"{arena.name} seed {seed + r}"
+            specs.append(RunSpec(traj, seed + r, duration, label, slot_s))
         return specs
     if scenario == "mrclam6":
         traj = mrclam6()
@@ -102,4 +107,6 @@ def build_runs(
     length = traj.duration_s
     duration = length if duration is None else min(duration, length)
     name = Path(traj.source).stem
-    return [RunSpec(traj, seed + r, duration, f"{name} seed {seed + r}") for r in range(runs)]
+    return [
+        RunSpec(traj, seed + r, duration, f"{name} seed {seed + r}", slot_s) for r in range(runs)
+    ]

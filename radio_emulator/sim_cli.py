@@ -19,8 +19,9 @@ from tqdm import tqdm
 from radio_emulator.arena import ArenaError
 from radio_emulator.channel import ChannelConfig
 from radio_emulator.report import build_report, present
+from radio_emulator.runs import RunResult, RunSpec
 from radio_emulator.scenarios import SCENARIOS, build_runs
-from radio_emulator.simulation import RunResult, RunSpec, run
+from radio_emulator.simulation import run
 from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     except (TrajectoryError, ArenaError, ValueError) as exc:
         print(f"rfloc-sim: error: {exc}", file=sys.stderr)
         return 2
-    total_slots = sum(round(s.duration_s / 0.05) for s in specs)
+    total_slots = sum(s.slots for s in specs)
     show = not args.no_progress and sys.stderr.isatty()
     start = time.perf_counter()
     with tqdm(total=total_slots, unit="slot", disable=not show, desc="simulating") as bar:

@@ -15,89 +15,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from radio_emulator.channel import Channel, ChannelConfig
-from radio_emulator.scoring import Samples, Scorer
+from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from radio_emulator.trajectory import Trajectory, separation_m
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.messages import Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One simulation run: a trajectory, its seed and duration."""
-
-    trajectory: Trajectory
-    seed: int
-    duration_s: float
-    label: str = ""
-
-
-@dataclass
-class RunResult:
-    """What one run produced."""
-
-    spec: RunSpec
-    samples: Samples
-    slots: int
-    estimates: int
-    wall_s: float
-    snapshot: tuple[Estimate, NDArray[np.float64]] | None = None
-    """One estimate of the first agent and the world-frame truth of its robots (for Fig. 4)."""
-    all_links_measured_s: float | None = None
-    """Time of the first slot in which every agent's estimate held every robot [s]."""
-    kept: list[Estimate] = field(default_factory=list)
-
-
-class Highlights:
-    """What a run keeps for its figures besides the scores, from its estimates in any order:
-    the snapshot estimate (Fig. 4) and the first slot in which every agent's estimate held
-    every robot.
-
-    Parameters
-    ----------
-    ids : tuple of int
-        The team, in the order of the truth arrays.
-    first : int
-        The robot whose estimate is the snapshot: its first at or after ``snapshot_slot``.
-    snapshot_slot : int
-    slot_s : float
-        TDMA slot [s].
-    """
-
-    def __init__(
-        self, ids: tuple[int, ...], first: int, snapshot_slot: int, slot_s: float = SLOT_S
-    ) -> None:
-        self.ids = tuple(ids)
-        self.first = first
-        self.snapshot_slot = snapshot_slot
-        self.slot_s = slot_s
-        self._index = {rid: k for k, rid in enumerate(self.ids)}
-        self._full: dict[int, set[int]] = {}
-        self.snapshot: tuple[Estimate, NDArray[np.float64]] | None = None
-        self.all_links_measured_s: float | None = None
-
-    def add(self, estimate: Estimate, truth_m: NDArray[np.float64]) -> None:
-        """Note ``estimate`` with the world-frame truth (n, 2) [m] of its slot."""
-        n = len(self.ids)
-        if self.all_links_measured_s is None and len(estimate.ids) == n:
-            full = self._full.setdefault(estimate.slot, set())
-            full.add(estimate.src)
-            if len(full) == n:
-                self.all_links_measured_s = estimate.slot * self.slot_s
-                self._full.clear()
-        if (
-            self.snapshot is None
-            and estimate.src == self.first
-            and estimate.slot >= self.snapshot_slot
-        ):
-            self.snapshot = (estimate, truth_m[[self._index[r] for r in estimate.ids]])
 
 
 class Simulation:
@@ -195,35 +123,21 @@ def run(
     -------
     RunResult
     """
-    sim = Simulation(spec.trajectory, agent_config, channel_config, seed=spec.seed)
-    slots = round(spec.duration_s / sim.schedule.slot_s)
+    sim = Simulation(
+        spec.trajectory, agent_config, channel_config, seed=spec.seed, slot_s=spec.slot_s
+    )
+    slots = spec.slots
     if slots < 1:
         raise ValueError(f"duration {spec.duration_s} s is shorter than one slot")
-    snapshot_slot = slots // 2 if snapshot_s is None else round(snapshot_s / sim.schedule.slot_s)
-    scorer = Scorer()
-    kept: list[Estimate] = []
-    highlights = Highlights(
-        spec.trajectory.ids, sim.schedule.team[0], snapshot_slot, sim.schedule.slot_s
-    )
+    snapshot_slot = None if snapshot_s is None else round(snapshot_s / spec.slot_s)
     start = time.perf_counter()
     truths = sim.truth(slots)
+    recorder = RunRecorder(spec, truths, snapshot_slot, keep_estimates)
     for slot in range(slots):
-        estimates, truth = sim.step(slot, truths[slot])
+        estimates, _ = sim.step(slot, truths[slot])
         for est in estimates:
-            scorer.add(est, truth, spec.trajectory.ids)
-            highlights.add(est, truth)
-        if keep_estimates:
-            kept.extend(estimates)
+            recorder.add(est)
+        recorder.forget(slot)
         if progress is not None and (slot % 200 == 199 or slot == slots - 1):
             progress(200 if slot % 200 == 199 else slot % 200 + 1)
-    wall = time.perf_counter() - start
-    return RunResult(
-        spec=spec,
-        samples=scorer.samples(),
-        slots=slots,
-        estimates=scorer.count,
-        wall_s=wall,
-        snapshot=highlights.snapshot,
-        all_links_measured_s=highlights.all_links_measured_s,
-        kept=kept,
-    )
+    return recorder.result(slots, time.perf_counter() - start)
