@@ -32,6 +32,7 @@ from radio_emulator.runs import RunSpec
 from radio_emulator.simulation import Simulation, run
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.rows import select_connected, symmetrise
+from rfloc_agent.tdma import SLOT_S
 
 SPEED_TARGET_X = {"paper": 100.0, "improved": 50.0}
 PROFILES = tuple(SPEED_TARGET_X)
@@ -52,8 +53,9 @@ def simulator_speed(duration_s: float, repeat: int, profile: str) -> list[float]
 
 def estimate_cost(n: int, slots: int, profile: str) -> tuple[float, list[np.ndarray]]:
     """Median wall time [us] of robot 1's finish_slot, and a sample of its symmetric G matrices."""
-    trajectory = generate_trajectory(cyberrescue_arena("2"), n, 60.0 + slots * 0.05, seed=1)
-    sim = Simulation(trajectory, AgentConfig(profile=profile), seed=1)
+    duration_s = 60.0 + slots * SLOT_S
+    trajectory = generate_trajectory(cyberrescue_arena("2"), n, duration_s, seed=1)
+    sim = Simulation(RunSpec(trajectory, 1, duration_s), AgentConfig(profile=profile))
     agent = sim.agents[1]
     warmup = 40 * n  # every link ranged at least once
     for k in range(warmup):

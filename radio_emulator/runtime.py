@@ -1,23 +1,20 @@
-"""The ``radio-emulator`` process: the radio medium, the TDMA clock and the scorer, over Zenoh.
+"""The ``radio-emulator`` process's Zenoh shell: pacing, deadlines and transport around the
+sans-I/O :class:`~radio_emulator.medium.Medium` and :class:`~radio_emulator.runs.RunRecorder`.
 
-It opens a Zenoh ``router`` session that the agents connect to, so every frame passes through it:
-
-* publishes ``clock(k)`` at the start of each slot, then the ground truth of the slot (only
-  while someone subscribes to it);
-* answers each ranging query of the slot's owner with ToF and RSSI, or stays silent when the
-  emulated exchange is lost; a query for the next slot (agents send theirs one slot early) is
-  held and answered as that slot starts, so its round trip is off the slot's critical path;
-* relays the owner's row to every other live agent with probability ``delivery`` and the RSSI
-  that the receiver measures;
-* tracks agents by liveliness and scores every estimate against the truth of its slot.
+It opens a Zenoh ``router`` session that the agents connect to, so every frame passes through it
+(DESIGN 1). Each slot it publishes the medium's ``clock(k)``, then the slot's truth (only while
+someone subscribes to it); it answers ranging queries as the medium decides (a query sent one
+slot early is held and answered as its slot starts, DESIGN 2); it relays the owner's row to the
+receivers the medium names, each with its RSSI; it tracks agents by liveliness; and it records
+every estimate.
 
 Lockstep (default): slot ``k + 1`` starts only when the owner's row of slot ``k`` has been relayed
 and every live agent has published ``estimate(k - 1)``, each wait bounded by a wall-clock
 deadline after which the late agent is logged. The run is then deterministic and reproduces the
-in-process simulator exactly. Realtime: slots are paced at ``slot_s`` of wall-clock time and late
-frames are relayed late.
+in-process simulator exactly (DESIGN 7). Realtime: slots are paced at ``slot_s`` of wall-clock
+time and late rows are relayed late.
 
-All the randomness comes from the same keyed draws as the simulator (:class:`Channel`).
+Zenoh callbacks only queue events; one loop handles them in order.
 """
 
 from __future__ import annotations
@@ -26,17 +23,16 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter, defaultdict, deque
+from collections import defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from radio_emulator.channel import Channel, ChannelConfig, warm_up_draws
+from radio_emulator.channel import ChannelConfig, warm_up_draws
+from radio_emulator.medium import Exchange, Medium, Ranging
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
-from radio_emulator.trajectory import separation_m
 from rfloc_agent import protocol
-from rfloc_agent.messages import Clock, MessageError, RangeReply, Row, Truth
-from rfloc_agent.tdma import Schedule
-from rfloc_agent.transport import DropCounter, freeze_startup_heap
+from rfloc_agent.messages import Clock, MessageError, Row
+from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
 
 log = logging.getLogger("rfloc.emulator")
 
@@ -62,14 +58,6 @@ class EmulatorStats:
     """Wall time from clock(0) to the final clock [s]."""
 
 
-def direct(callback):
-    """Run ``callback`` on Zenoh's receiving thread (it only queues): no extra thread hop, and
-    the link's order is kept across keys."""
-    from zenoh.handlers import Callback
-
-    return Callback(callback, indirect=False)
-
-
 class EmulatorRuntime:
     """One emulated run on an open Zenoh (router) session.
 
@@ -87,6 +75,12 @@ class EmulatorRuntime:
         How long to wait for every robot's agent before slot 0 [s].
     progress : callable, optional
         Called with the number of slots done since the last call.
+
+    Attributes
+    ----------
+    medium : Medium
+    recorder : RunRecorder
+    stats : EmulatorStats
     """
 
     def __init__(
@@ -106,29 +100,19 @@ class EmulatorRuntime:
         self.spec = spec
         self.keys = keys
         self.mode = mode
-        self.slot_s = slot_s = spec.slot_s
         self.deadline_s = deadline_s
         self.join_timeout_s = join_timeout_s
         self.progress = progress
-        self.schedule = Schedule(spec.trajectory.ids, slot_s)
-        self.team = self.schedule.team
-        self.channel = Channel(channel_config, seed=spec.seed)
-        self.slots = spec.slots
-        self.truth = spec.trajectory.at_slots(self.slots, slot_s)
-        self._index = {rid: k for k, rid in enumerate(spec.trajectory.ids)}
+        self.medium = Medium(spec, channel_config)
+        self.recorder = RunRecorder(spec, self.medium.truth_m)
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
         self.stats = EmulatorStats()
-        self.recorder = RunRecorder(spec, self.truth)
-        self.live: set[int] = set()
-        self.slot = -1
         self._rows: dict[int, Row] = {}
         self._clock_wall: dict[int, float] = {}
+        self._live_at_clock: set[int] = set()
         self._stop = threading.Event()
-        self._ended = False
-        self._tokens: Counter[int] = Counter()
         self._deferred: deque = deque()
-        self._held_queries: list = []
 
     # ------------------------------------------------------------------------- zenoh callbacks
     def _enqueue(self, kind: str):
@@ -164,7 +148,7 @@ class EmulatorRuntime:
         self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=block)
         self._rx_pub = {
             rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block)
-            for rid in self.team
+            for rid in self.medium.team
         }
         declared = [
             s.declare_subscriber(self.keys.tx("*"), direct(self._enqueue(ROW))),
@@ -186,7 +170,7 @@ class EmulatorRuntime:
                 self._run_realtime()
             self._drain_estimates()
         finally:
-            self._answer_held_queries(None)  # ends any still held, without a reply
+            self._send_ranging(self.medium.release_all())  # ends any still held
             token.undeclare()
             for d in declared:
                 d.undeclare()
@@ -194,40 +178,41 @@ class EmulatorRuntime:
                 p.undeclare()
         wall = time.perf_counter() - start
         self.stats.drops = dict(self.drops.by_key)
-        return self.recorder.result(min(self.slot + 1, self.slots), wall)
+        return self.recorder.result(min(self.medium.slot + 1, self.medium.slots), wall)
 
     def _wait_for_agents(self) -> None:
+        team = set(self.medium.team)
         deadline = time.monotonic() + self.join_timeout_s
-        while not self._stop.is_set() and set(self.team) - self.live:
+        while not self._stop.is_set() and team - self.medium.live:
             if time.monotonic() > deadline:
                 log.warning(
                     "no agent for robot(s) %s after %.0f s; starting without them",
-                    sorted(set(self.team) - self.live),
+                    sorted(team - self.medium.live),
                     self.join_timeout_s,
                 )
                 return
             self._process(timeout=0.1)
         log.info(
             "agents %s live; %d slots of %.0f ms, %s",
-            sorted(self.live),
-            self.slots,
-            1e3 * self.slot_s,
+            sorted(self.medium.live),
+            self.medium.slots,
+            1e3 * self.spec.slot_s,
             self.mode,
         )
 
     def _run_lockstep(self) -> None:
-        for k in range(self.slots):
+        medium = self.medium
+        for k in range(medium.slots):
             if self._stop.is_set():
                 return
-            self._start_slot(k)
-            owner = self.schedule.owner(k)
+            owner = self._start_slot(k).owner
             self._wait(
-                lambda k=k, owner=owner: k in self._rows or owner not in self.live,
+                lambda k=k, owner=owner: k in self._rows or owner not in medium.live,
                 what=lambda k=k, owner=owner: f"the row of robot {owner} in slot {k}",
             )
             if k in self._rows:
-                self._relay(self._rows.pop(k), k)
-            elif owner in self.live:
+                self._relay(self._rows.pop(k))
+            elif owner in medium.live:
                 self.stats.missing_rows += 1
             if k > 0:
                 self._wait_estimates(k - 1)
@@ -235,51 +220,44 @@ class EmulatorRuntime:
         self._finish()
 
     def _run_realtime(self) -> None:
+        slot_s = self.spec.slot_s
         t0 = time.monotonic() + 0.2
-        for k in range(self.slots):
+        for k in range(self.medium.slots):
             if self._stop.is_set():
                 return
-            due = t0 + k * self.slot_s
+            due = t0 + k * slot_s
             while (now := time.monotonic()) < due:
                 self._process(timeout=due - now)
             self.stats.pacing_error_s.append(time.monotonic() - due)
             self._start_slot(k)
             self._tick()
-        due = t0 + self.slots * self.slot_s
+        due = t0 + self.medium.slots * slot_s
         while (now := time.monotonic()) < due:
             self._process(timeout=due - now)
         self._finish()
 
-    def _start_slot(self, k: int) -> None:
+    def _start_slot(self, k: int) -> Clock:
         if k == 0:
             self.stats.first_clock = time.perf_counter()
-        self.slot = k
-        self._live_at_clock = set(self.live)
+        clock, released = self.medium.start_slot(k)
+        self._live_at_clock = set(self.medium.live)
         self._clock_wall[k] = time.perf_counter()
-        self._clock_pub.put(
-            protocol.encode(Clock(k, k * self.slot_s, self.schedule.owner(k), self.team, False))
-        )
+        self._clock_pub.put(protocol.encode(clock))
         self.stats.slots += 1
-        if self._held_queries:
-            self._answer_held_queries(k)
+        self._send_ranging(released)  # after the clock: the replies are of this slot
         # after the clock, which is on the slot's critical path; and only if anyone listens
         if self._truth_pub.matching_status.matching:
-            self._truth_pub.put(
-                protocol.encode(Truth(k, k * self.slot_s, self.spec.trajectory.ids, self.truth[k]))
-            )
+            self._truth_pub.put(protocol.encode(self.medium.truth(k)))
+        return clock
 
     def _finish(self) -> None:
-        self._ended = True
         self.stats.run_wall_s = time.perf_counter() - self.stats.first_clock
-        end = self.slots
-        self._clock_wall[end] = time.perf_counter()
-        self._live_at_clock = set(self.live)
-        self._clock_pub.put(
-            protocol.encode(
-                Clock(end, end * self.slot_s, self.schedule.owner(end), self.team, True)
-            )
-        )
-        self._wait_estimates(end - 1, final=True)
+        clock, released = self.medium.finish()
+        self._clock_wall[clock.slot] = time.perf_counter()
+        self._live_at_clock = set(self.medium.live)
+        self._clock_pub.put(protocol.encode(clock))
+        self._send_ranging(released)
+        self._wait_estimates(clock.slot - 1, final=True)
 
     def _tick(self) -> None:
         if self.progress is not None:
@@ -301,7 +279,7 @@ class EmulatorRuntime:
         there every agent live at the clock is waited for."""
 
         def missing() -> set[int]:
-            alive = self._live_at_clock if final else self._live_at_clock & self.live
+            alive = self._live_at_clock if final else self._live_at_clock & self.medium.live
             return alive - self.recorder.estimated(slot)
 
         self._wait(
@@ -356,99 +334,61 @@ class EmulatorRuntime:
         import zenoh
 
         (rid,) = self.keys.robot_in(key, self.keys.alive("agent", "*"))
-        if rid not in self._index:
-            raise protocol.ProtocolError(f"robot {rid} is not in the team {self.team}")
-        # Tokens are counted, not flagged: a restarted agent's new token can appear before the
-        # old session's token is reported gone (when the router notices the loss only at the
-        # lease's end).
         if kind == zenoh.SampleKind.PUT:
-            self._tokens[rid] += 1
-            if rid not in self.live:
+            if self.medium.agent_up(rid):
                 log.info("robot %d joined", rid)
-            self.live.add(rid)
-        else:
-            self._tokens[rid] = max(self._tokens[rid] - 1, 0)
-            if self._tokens[rid] == 0:
-                # after the final clock, agents leaving is the normal end of the run
-                (log.info if self._ended else log.warning)("robot %d left", rid)
-                self.live.discard(rid)
+        elif self.medium.agent_down(rid):
+            # after the final clock, agents leaving is the normal end of the run
+            (log.info if self.medium.ended else log.warning)("robot %d left", rid)
 
     def _on_row(self, key: str, payload: bytes) -> None:
         (src,) = self.keys.robot_in(key, self.keys.tx("*"))
         row = protocol.decode_row(payload, src)
-        if src not in self._index or row.slot > self.slot or row.slot < 0:
-            raise protocol.ProtocolError(f"row of robot {src} for slot {row.slot} out of place")
-        if self.schedule.owner(row.slot) != src:
-            raise protocol.ProtocolError(f"robot {src} does not own slot {row.slot}")
+        on_time = self.medium.check_row(src, row)
         if self.mode == "lockstep":
-            if row.slot == self.slot:
+            if on_time:
                 self._rows.setdefault(row.slot, row)
             else:
                 self.stats.late_rows += 1
         else:
-            if row.slot != self.slot:
+            if not on_time:
                 self.stats.late_rows += 1
-            self._relay(row, row.slot)
+            self._relay(row)
 
-    def _relay(self, row: Row, slot: int) -> None:
-        p = self.truth[slot]
-        src = self._index[row.src]
+    def _relay(self, row: Row) -> None:
         frame = protocol.RxFrameEncoder(row)
-        for rid in self.team:
-            if rid == row.src or rid not in self.live:
-                continue
-            d = separation_m(p, src, self._index[rid])
-            rssi = self.channel.broadcast(slot, row.src, rid, d)
-            if rssi is not None:
-                self._rx_pub[rid].put(frame.encode(rssi))
-                self.stats.relayed += 1
+        for rid, rssi in self.medium.deliveries(row):
+            self._rx_pub[rid].put(frame.encode(rssi))
+            self.stats.relayed += 1
 
     def _on_range(self, key: str, query) -> None:
-        """A ranging query: answered now if it is for the current slot; held until its slot
-        starts if the slot's owner sent it one slot early (the agents do, so that the query's
-        round trip is not on the slot's critical path); refused otherwise."""
+        """A ranging query, answered, held or refused as the medium decides."""
         try:
             src, dst = self.keys.robot_in(key, self.keys.range("*", "*"))
             if query.payload is None:
                 raise protocol.ProtocolError("ranging query without payload")
             slot = protocol.decode_range_query(query.payload.to_bytes()).slot
-            early = slot == self.slot + 1
-            if (slot != self.slot and not early) or self.schedule.owner(slot) != src:
-                raise protocol.ProtocolError(f"robot {src} may not range in slot {slot}")
-            if dst != self.schedule.ranging_target(slot):
-                raise protocol.ProtocolError(f"robot {src} ranges {dst} out of turn")
-        except protocol.ProtocolError:
+            outcome = self.medium.range_query(src, dst, slot, handle=query)
+        except MessageError:
             with query:  # ends the query without a reply
                 raise
-        if not early:
-            with query:
-                self._answer_range(slot, src, dst, key, query)
-        elif slot < self.slots and not self._ended:
-            self._held_queries.append((slot, src, dst, key, query))
-        else:
-            with query:  # a well-formed query for the slot after the last: no such slot
-                pass
+        self._send_ranging([outcome])
 
-    def _answer_held_queries(self, slot: int | None) -> None:
-        """Answer the queries held for ``slot`` now that it starts; end the others (stale, or
-        all of them for None) without a reply."""
-        held, self._held_queries = self._held_queries, []
-        for s, src, dst, key, query in held:
+    def _send_ranging(self, outcomes: list[Ranging]) -> None:
+        """Reply to the queries of ``outcomes`` that have an answer and end every one that is
+        not held."""
+        for outcome in outcomes:
+            if outcome.exchange is Exchange.HELD:
+                continue
+            query = outcome.handle
             with query:
-                if s == slot:
-                    self._answer_range(s, src, dst, key, query)
-
-    def _answer_range(self, slot: int, src: int, dst: int, key: str, query) -> None:
-        """Reply with ToF and RSSI, or not at all when the emulated exchange is lost."""
-        p = self.truth[slot]
-        d = separation_m(p, self._index[src], self._index[dst])
-        # a robot without a live agent has no radio to answer
-        result = self.channel.ranging(slot, src, dst, d) if dst in self.live else None
-        if result is None:
-            self.stats.ranging_lost += 1
-            return
-        query.reply(key, protocol.encode(RangeReply(slot, src, dst, *result)))
-        self.stats.ranging_replies += 1
+                if outcome.exchange is Exchange.ANSWERED:
+                    reply = outcome.reply
+                    key = self.keys.range(reply.src, reply.dst)
+                    query.reply(key, protocol.encode(reply))
+                    self.stats.ranging_replies += 1
+                elif outcome.exchange is Exchange.LOST:
+                    self.stats.ranging_lost += 1
 
     def _on_estimate(self, key: str, payload: bytes, arrived: float) -> None:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))

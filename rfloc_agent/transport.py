@@ -48,6 +48,19 @@ def freeze_startup_heap() -> None:
     gc.freeze()
 
 
+def direct(callback):
+    """A Zenoh callback that runs ``callback`` on Zenoh's receiving thread.
+
+    By default zenoh-python runs each subscriber's callback on a thread of its own, so a
+    message could overtake one received just before it on another key; run on the receiving
+    thread (``indirect=False``), callbacks that only queue keep the link's FIFO order across
+    keys (DESIGN 2). Keep ``callback`` tiny: it holds up the link.
+    """
+    from zenoh.handlers import Callback
+
+    return Callback(callback, indirect=False)
+
+
 def add_zenoh_arguments(
     parser: argparse.ArgumentParser, *, default_mode: str, mode_flag: str = "--mode"
 ) -> None:

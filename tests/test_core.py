@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 
 from radio_emulator.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.runs import RunSpec
 from radio_emulator.simulation import Simulation
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.messages import Row
+from rfloc_agent.tdma import SLOT_S
 
 
 def test_no_estimate_before_links_are_known():
@@ -85,9 +87,9 @@ def test_unknown_profile_is_rejected():
 
 
 def _run(seed, slots=300):
-    tr = generate_trajectory(cyberrescue_arena("2"), 5, slots * 0.05, seed=seed)
-    sim = Simulation(tr, seed=seed)
-    return [sim.step(k)[0] for k in range(slots)]
+    tr = generate_trajectory(cyberrescue_arena("2"), 5, slots * SLOT_S, seed=seed)
+    sim = Simulation(RunSpec(tr, seed, slots * SLOT_S))
+    return [sim.step(k) for k in range(slots)]
 
 
 def test_simulation_is_deterministic_and_seed_dependent():

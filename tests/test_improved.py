@@ -329,10 +329,10 @@ def test_improved_simulation_is_finite_and_deterministic():
     spec = build_runs("paper", 1, 20.0, seed=4)[0]
 
     def estimates():
-        sim = Simulation(spec.trajectory, AgentConfig(profile="improved"), seed=4)
+        sim = Simulation(spec, AgentConfig(profile="improved"))
         out = []
         for k in range(400):
-            out.extend(sim.step(k)[0])
+            out.extend(sim.step(k))
         return out
 
     a, b = estimates(), estimates()

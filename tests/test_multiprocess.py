@@ -34,10 +34,10 @@ ROBOTS = [1, 2, 3, 4, 5]
 
 def in_process(duration_s: float, seed: int, profile: str = DEFAULT_PROFILE):
     spec = build_runs("paper", 1, duration_s, seed)[0]
-    sim = Simulation(spec.trajectory, AgentConfig(profile=profile), seed=seed)
+    sim = Simulation(spec, AgentConfig(profile=profile))
     out = {}
-    for k in range(round(duration_s / 0.05)):
-        for e in sim.step(k)[0]:
+    for k in range(spec.slots):
+        for e in sim.step(k):
             out[(e.src, e.slot)] = e
     return out
 

@@ -14,13 +14,14 @@ SAME_AS_COMPILED = 1e-9  # m; rounding differences only
 SCRIPT = """
 import json, sys
 from radio_emulator.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.runs import RunSpec
 from radio_emulator.simulation import Simulation
 from rfloc_agent.config import AgentConfig
 trajectory = generate_trajectory(cyberrescue_arena("F"), 4, 6.0, seed=2)
-sim = Simulation(trajectory, AgentConfig(profile=sys.argv[1]), seed=2)
+sim = Simulation(RunSpec(trajectory, 2, 6.0), AgentConfig(profile=sys.argv[1]))
 out = []
 for k in range(120):
-    for e in sim.step(k)[0]:
+    for e in sim.step(k):
         out.extend(e.pos_m.ravel().tolist() + e.cov_m2.ravel().tolist())
 json.dump(out, sys.stdout)
 """

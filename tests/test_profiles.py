@@ -58,8 +58,8 @@ def test_a_new_profile_is_one_class():
         spec = build_runs("paper", 1, 6.0, seed=2)[0]
         runs = {}
         for name in ("paper", "paper-again"):
-            sim = Simulation(spec.trajectory, AgentConfig(profile=name), seed=2)
-            runs[name] = [e for k in range(120) for e in sim.step(k)[0]]
+            sim = Simulation(spec, AgentConfig(profile=name))
+            runs[name] = [e for k in range(120) for e in sim.step(k)]
         assert type(sim.agents[1].profile) is PaperAgain
         assert len(runs["paper"]) == len(runs["paper-again"]) > 0
         for a, b in zip(runs["paper"], runs["paper-again"], strict=True):

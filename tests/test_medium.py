@@ -1,0 +1,165 @@
+"""The emulator's medium without Zenoh or processes: the clock, what a ranging query gives
+(answered, lost, held, ended, refused), who receives a row and with what RSSI, membership."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radio_emulator.channel import ChannelConfig
+from radio_emulator.medium import Exchange, Medium
+from radio_emulator.scenarios import build_runs
+from radio_emulator.trajectory import separation_m
+from rfloc_agent.messages import Clock, OutOfPlaceError, Row
+
+SPEC = build_runs("paper", 1, 2.0, seed=4)[0]  # 40 slots of 50 ms, robots 1-5
+
+
+def medium(**kwargs) -> Medium:
+    return Medium(SPEC, live=SPEC.trajectory.ids, **kwargs)
+
+
+def row_of(m: Medium, slot: int) -> Row:
+    src = m.schedule.owner(slot)
+    n = len(m.team)
+    return Row(src, slot, m.team, np.ones(n), np.ones(n))
+
+
+def expected_exchange(m: Medium, slot: int):
+    src, dst = m.schedule.owner(slot), m.schedule.ranging_target(slot)
+    d = separation_m(m.truth_m[slot], m.index[src], m.index[dst])
+    return m.channel.ranging(slot, src, dst, d)
+
+
+def test_the_clock_of_each_slot_and_the_final_clock():
+    m = medium()
+    clock, released = m.start_slot(0)
+    assert clock == Clock(0, 0.0, 1, (1, 2, 3, 4, 5), False) and released == []
+    clock, _ = m.start_slot(7)
+    assert (clock.slot, clock.owner, clock.end) == (7, 3, False)
+    assert clock.t == pytest.approx(7 * SPEC.slot_s, abs=1e-12)
+    with pytest.raises(ValueError, match="cannot start"):
+        m.start_slot(7)
+    final, _ = m.finish()
+    assert (final.slot, final.end) == (m.slots, True) and m.ended
+    truth = m.truth(7)
+    assert truth.ids == SPEC.trajectory.ids
+    np.testing.assert_array_equal(truth.pos_m, SPEC.trajectory.at_slots(m.slots, SPEC.slot_s)[7])
+
+
+def test_a_query_sent_one_slot_early_is_held_and_answered_as_its_slot_starts():
+    m = medium()
+    twin = medium()  # a second medium that gets each query in its slot instead
+    answered = lost = 0
+    m.start_slot(0)
+    for slot in range(1, 30):
+        src, dst = m.schedule.owner(slot), m.schedule.ranging_target(slot)
+        early = m.range_query(src, dst, slot, handle=("early", slot))
+        assert early.exchange is Exchange.HELD and early.handle == ("early", slot)
+        _, released = m.start_slot(slot)
+        assert [r.handle for r in released] == [("early", slot)]
+        twin.start_slot(slot)
+        in_slot = twin.range_query(src, dst, slot)
+        want = expected_exchange(m, slot)
+        for outcome in (released[0], in_slot):
+            if want is None:
+                assert outcome.exchange is Exchange.LOST and outcome.reply is None
+            else:
+                assert outcome.exchange is Exchange.ANSWERED
+                r = outcome.reply
+                assert (r.slot, r.src, r.dst, r.tof_m, r.rssi_dbm) == (slot, src, dst, *want)
+        answered += want is not None
+        lost += want is None
+    assert answered > 0 and lost > 0  # both delivered and lost exchanges were seen
+
+
+def test_queries_out_of_turn_are_refused():
+    m = medium()
+    for k in range(11):
+        m.start_slot(k)
+    s = m.schedule
+    with pytest.raises(OutOfPlaceError, match="may not range in slot 12"):
+        m.range_query(s.owner(12), s.ranging_target(12), 12)  # two slots early
+    with pytest.raises(OutOfPlaceError, match="may not range in slot 11"):
+        m.range_query(s.owner(12), s.ranging_target(11), 11)  # not the owner
+    with pytest.raises(OutOfPlaceError, match="may not range in slot 9"):
+        m.range_query(s.owner(9), s.ranging_target(9), 9)  # stale
+    wrong = next(r for r in m.team if r not in (s.owner(10), s.ranging_target(10)))
+    with pytest.raises(OutOfPlaceError, match="out of turn"):
+        m.range_query(s.owner(10), wrong, 10)
+    assert m.release_all() == []  # nothing was held
+
+
+def test_held_queries_end_without_reply_when_their_slot_never_comes():
+    m = medium()
+    for k in range(m.slots):
+        m.start_slot(k)
+    last = m.slots  # the owner cannot know the run ends: well-formed, not an error
+    after_last = m.range_query(m.schedule.owner(last), m.schedule.ranging_target(last), last)
+    assert after_last.exchange is Exchange.ENDED
+    m2 = medium()
+    m2.start_slot(5)
+    held = m2.range_query(m2.schedule.owner(6), m2.schedule.ranging_target(6), 6, "q")
+    assert held.exchange is Exchange.HELD
+    _, released = m2.finish()
+    assert [(r.exchange, r.handle) for r in released] == [(Exchange.ENDED, "q")]
+    assert m2.release_all() == []
+    # after the final clock, a query for the slot after the last is ended too
+    assert m2.range_query(m2.schedule.owner(6), m2.schedule.ranging_target(6), 6).exchange is (
+        Exchange.ENDED
+    )
+
+
+def test_a_robot_without_a_live_agent_does_not_answer_and_receives_nothing():
+    m = Medium(SPEC, ChannelConfig(delivery=1.0), live=(1, 2, 4, 5))
+    m.start_slot(2)  # robot 3's slot
+    assert m.exchange(2, 3, 1) is not None
+    assert m.exchange(2, 1, 3) is None  # 3 has no radio to answer
+    assert [rid for rid, _ in m.deliveries(row_of(m, 0))] == [2, 4, 5]
+
+
+def test_deliveries_are_the_channels_keyed_draws_of_the_rows_slot():
+    m = medium()
+    for k in range(4):
+        m.start_slot(k)
+    row = row_of(m, 2)  # a late row: geometry and draws of slot 2, not of the current slot 3
+    got = m.deliveries(row)
+    want = []
+    for rid in m.team:
+        if rid == row.src:
+            continue
+        d = separation_m(m.truth_m[2], m.index[row.src], m.index[rid])
+        rssi = m.channel.broadcast(2, row.src, rid, d)
+        if rssi is not None:
+            want.append((rid, rssi))
+    assert got == want
+    everyone = Medium(SPEC, ChannelConfig(delivery=1.0), live=SPEC.trajectory.ids)
+    nobody = Medium(SPEC, ChannelConfig(delivery=0.0), live=SPEC.trajectory.ids)
+    assert [r for r, _ in everyone.deliveries(row)] == [1, 2, 4, 5]  # all but robot 3
+    assert nobody.deliveries(row) == []
+
+
+def test_rows_out_of_place_are_refused_and_late_rows_are_told_apart():
+    m = medium()
+    for k in range(4):
+        m.start_slot(k)
+    assert m.check_row(4, row_of(m, 3)) is True
+    assert m.check_row(3, row_of(m, 2)) is False  # of an earlier slot: late
+    with pytest.raises(OutOfPlaceError, match="out of place"):
+        m.check_row(5, row_of(m, 4))  # a slot not begun
+    with pytest.raises(OutOfPlaceError, match="does not own slot 3"):
+        m.check_row(2, Row(2, 3, m.team, np.ones(5), np.ones(5)))
+    with pytest.raises(OutOfPlaceError, match="out of place"):
+        m.check_row(9, Row(9, 3, (9,), [0.0], [0.0]))
+
+
+def test_agents_are_counted_so_that_a_restart_before_the_old_one_leaves_keeps_the_robot():
+    m = Medium(SPEC)
+    assert m.live == set()
+    assert m.agent_up(3) is True
+    assert m.agent_up(3) is False  # the restarted agent, before the old one is reported gone
+    assert m.agent_down(3) is False and m.live == {3}
+    assert m.agent_down(3) is True and m.live == set()
+    assert m.agent_down(3) is False  # a stray second departure changes nothing
+    with pytest.raises(OutOfPlaceError, match="robot 9 is not in the team"):
+        m.agent_up(9)
