@@ -16,7 +16,8 @@ from pathlib import Path
 from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
-from rfloc_agent.runtime import EARLY_QUERY_WAIT_S, AgentRuntime
+from rfloc_agent.runtime import AgentRuntime
+from rfloc_agent.session import EARLY_QUERY_WAIT_S
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,

@@ -1,21 +1,10 @@
-"""The ``rfloc-agent`` process: one robot's :class:`AgentCore` driven over Zenoh.
+"""The ``rfloc-agent`` process's Zenoh shell around :class:`~rfloc_agent.session.AgentSession`.
 
-Zenoh callbacks only put ``(kind, key, payload)`` on a queue; one loop takes events in arrival
-order, decodes and validates them (bad ones are counted and dropped), and drives the core:
-
-* ``clock(k)``: finish slot ``k - 1`` (publish its estimate), then start slot ``k``; in its own
-  slot the robot ranges its round-robin target (a Zenoh query, answered with ToF and RSSI or
-  not at all when the exchange is lost), applies the result and broadcasts its row. The query
-  goes out one slot early, right after ``estimate(k - 2)`` when ``clock(k - 1)`` shows that the
-  robot owns slot ``k``; the emulator holds it and answers as slot ``k`` starts (or at once, if
-  it arrives after ``clock(k)``). The exchange is still the one of slot ``k`` (its geometry and
-  draws), applied after slot ``k``'s prediction: the estimates are the same, and the query's
-  round trip is off the slot's critical path.
-* ``air/rx/<id>``: a relayed broadcast of another robot, with the RSSI measured here.
-* the final clock (``end``) finishes the last slot; the loop then stops.
-
-An estimate is published every slot; before the robot can estimate, it publishes itself alone
-(``ids = [id]``), so that the emulator always knows the slot is done.
+Zenoh callbacks only put events on one queue, on Zenoh's receiving thread, so the link's order
+holds across keys (DESIGN 2). One loop takes the events in arrival order, decodes them (a bad
+payload is counted and dropped, and changes nothing), hands them to the session and carries
+out the actions it returns: ranging queries (Zenoh ``get``), the row, the estimate. Besides
+Zenoh, the loop owns one timer per ranging query, in case Zenoh never reports its end.
 """
 
 from __future__ import annotations
@@ -23,35 +12,45 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore, warm_up
-from rfloc_agent.messages import Clock, Estimate, RangeQuery
-from rfloc_agent.tdma import Schedule
-from rfloc_agent.transport import DropCounter, freeze_startup_heap
+from rfloc_agent.core import warm_up
+from rfloc_agent.messages import MessageError, RangeQuery
+from rfloc_agent.session import (
+    Action,
+    AgentSession,
+    PublishEstimate,
+    PublishRow,
+    SendRangeQuery,
+    SessionStats,
+    Stop,
+    Warn,
+)
+from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
 
 log = logging.getLogger("rfloc.agent")
 
-CLOCK, RX, STOP = "clock", "rx", "stop"
+CLOCK, RX, REPLY, RANGE_END, EMULATOR, STOP = (
+    "clock",
+    "rx",
+    "reply",
+    "range_end",
+    "emulator",
+    "stop",
+)
 
-EARLY_QUERY_WAIT_S = 10.0
-"""How much longer than ``range_timeout_s`` a ranging query sent one slot early may wait for
-its slot [s]. In lockstep the emulator may spend two deadlines (1 s each by default) on the
-slot before it; a held query is answered or ended as soon as its slot starts (or the run
-ends), so the bound only matters when the emulator is gone."""
+QUERY_END_MARGIN_S = 1.0
+"""How long after a ranging query's own timeout the loop ends it itself [s], should Zenoh not
+report its end."""
 
 
 @dataclass
-class AgentStats:
-    slots: int = 0
-    estimates: int = 0
-    ranging_ok: int = 0
-    ranging_lost: int = 0
-    late_rows: int = 0
+class AgentStats(SessionStats):
+    """What the agent did (the session's counts) and what it dropped, per key."""
+
     drops: dict[str, int] = field(default_factory=dict)
 
 
@@ -65,11 +64,10 @@ class AgentRuntime:
     keys : protocol.Keys
     config : AgentConfig
     seed : int
-        Seed of the Monte-Carlo draws (the run's seed, to reproduce a simulation).
+        Seed of the robot's keyed draws (the run's seed, to reproduce a simulation).
     range_timeout_s : float
-        How long a ranging exchange may take once its slot has started [s] before it counts
-        as lost (a query sent a slot early may wait :data:`EARLY_QUERY_WAIT_S` more for its
-        slot to start).
+        How long a ranging exchange may take once its slot has started [s]
+        (:class:`AgentSession`).
     """
 
     def __init__(
@@ -85,35 +83,28 @@ class AgentRuntime:
         self.robot_id = robot_id
         self.keys = keys
         self.config = config
-        self.seed = seed
-        self.range_timeout_s = range_timeout_s
+        self.agent = AgentSession(robot_id, config, seed, range_timeout_s)
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
-        self.stats = AgentStats()
-        self.core: AgentCore | None = None
         self._stop = threading.Event()
-        self.ended = False
-        self._early_query: tuple[int, queue.SimpleQueue] | None = None
+        self._running = True
+        self._deadlines: dict[int, tuple[float, int]] = {}
+        """Ranging query -> (monotonic deadline, slot)."""
 
     # ------------------------------------------------------------------------- zenoh callbacks
     def _enqueue(self, kind: str):
-        """A callback that queues the sample, run directly on Zenoh's receiving thread.
-
-        ``indirect=False``: by default zenoh-python runs each subscriber's callback on a thread
-        of its own, so a clock could overtake the frame relayed just before it on another key;
-        on the receiving thread the queue keeps the link's FIFO order across keys.
-        """
-        from zenoh.handlers import Callback
-
         def callback(sample) -> None:
-            self.events.put((kind, str(sample.key_expr), sample.payload.to_bytes()))
+            self.events.put((kind, str(sample.key_expr), sample.payload.to_bytes(), None))
 
-        return Callback(callback, indirect=False)
+        return direct(callback)
+
+    def _on_emulator(self, sample) -> None:
+        self.events.put((EMULATOR, str(sample.key_expr), b"", sample.kind))
 
     def stop(self) -> None:
         """Ask the loop to stop (thread- and signal-safe)."""
         self._stop.set()
-        self.events.put((STOP, "", b""))
+        self.events.put((STOP, "", b"", None))
 
     # ------------------------------------------------------------------------------ main loop
     def run(self) -> AgentStats:
@@ -124,160 +115,117 @@ class AgentRuntime:
         warm_up(self.config)
         freeze_startup_heap()
         s = self.session
-        subs = [
+        block = zenoh.CongestionControl.BLOCK
+        declared = [
             s.declare_subscriber(self.keys.clock, self._enqueue(CLOCK)),
             s.declare_subscriber(self.keys.rx(self.robot_id), self._enqueue(RX)),
+            s.liveliness().declare_subscriber(
+                self.keys.alive("emulator", "*"), direct(self._on_emulator), history=True
+            ),
         ]
-        self._tx = s.declare_publisher(
-            self.keys.tx(self.robot_id),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-        self._est = s.declare_publisher(
-            self.keys.estimate(self.robot_id),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        self._tx = s.declare_publisher(self.keys.tx(self.robot_id), congestion_control=block)
+        self._est = s.declare_publisher(self.keys.estimate(self.robot_id), congestion_control=block)
         # Declared last: once the emulator sees the token, the subscribers above exist.
         token = s.liveliness().declare_token(self.keys.alive("agent", self.robot_id))
         log.info("robot %d up on %s", self.robot_id, self.keys.prefix)
         try:
-            while not self._stop.is_set() and not self.ended:
+            while self._running and not self._stop.is_set():
                 try:
-                    kind, key, payload = self.events.get(timeout=0.5)
+                    event = self.events.get(timeout=self._wait_s())
                 except queue.Empty:
-                    continue
-                self._handle(kind, key, payload)
+                    event = None
+                if event is not None:
+                    self._handle(*event)
+                self._expire_queries()
         finally:
             token.undeclare()
-            for sub in subs:
-                sub.undeclare()
+            for d in declared:
+                d.undeclare()
             self._tx.undeclare()
             self._est.undeclare()
-        self.stats.drops = dict(self.drops.by_key)
-        return self.stats
+        stats = self.agent.stats
+        return AgentStats(**vars(stats), drops=dict(self.drops.by_key))
 
-    def _handle(self, kind: str, key: str, payload: bytes) -> None:
+    def _handle(self, kind: str, key: str, payload: bytes, extra) -> None:
+        agent = self.agent
         try:
             if kind == CLOCK:
-                self._on_clock(protocol.decode_clock(payload))
+                actions = agent.on_clock(protocol.decode_clock(payload))
             elif kind == RX:
-                frame = protocol.decode_rx_frame(payload)
-                if self.core is not None and frame.row.src in self.core.index:
-                    if self.core.slot is not None and frame.row.slot < self.core.slot:
-                        self.stats.late_rows += 1
-                    self.core.on_row(frame.row, frame.rssi_dbm)
-        except protocol.ProtocolError as exc:
-            self.drops.drop(key, str(exc))
+                actions = agent.on_frame(protocol.decode_rx_frame(payload))
+            elif kind == REPLY:
+                query, target = extra
+                reply = protocol.decode_range_reply(payload, self.robot_id, target)
+                actions = agent.on_range_reply(query, reply)
+            elif kind == RANGE_END:
+                self._deadlines.pop(extra, None)
+                actions = agent.on_range_end(extra)
+            elif kind == EMULATOR:
+                import zenoh
 
-    def _on_clock(self, clock: Clock) -> None:
-        if self.robot_id not in clock.team:
-            raise protocol.ProtocolError(f"robot {self.robot_id} is not in the clock's team")
-        core = self.core
-        if core is not None and core.team != tuple(sorted(clock.team)):
-            log.warning("the team changed to %s: starting afresh", clock.team)
-            core = self.core = None
-        if core is not None and core.slot is not None and clock.slot <= core.slot:
-            raise protocol.ProtocolError(f"clock {clock.slot} does not advance ({core.slot})")
-        schedule = core.schedule if core is not None else Schedule(clock.team)
-        owner = not clock.end and schedule.owner(clock.slot) == self.robot_id
-        # The owner's ranging query went out one slot early (below) and the emulator answers
-        # it as this slot starts; without one (a robot that just joined), it goes out now, so
-        # its round trip overlaps the estimate of the previous slot. The result is applied
-        # after start_slot, as in the simulator.
-        early, self._early_query = self._early_query, None
-        answers = None
-        if owner:
-            if early is not None and early[0] == clock.slot:
-                answers = early[1]
+                if extra == zenoh.SampleKind.PUT:
+                    actions = agent.on_emulator_seen()
+                else:
+                    actions = agent.on_emulator_gone()
             else:
-                answers = self._send_range_query(
-                    clock.slot, schedule.ranging_target(clock.slot), self.range_timeout_s
-                )
-        if core is not None and core.slot is not None:
-            self._publish_estimate(core.finish_slot(), core)
-        following = clock.slot + 1
-        if not clock.end and schedule.owner(following) == self.robot_id:
-            # after estimate(k - 1), which it must not delay; in lockstep the emulator still
-            # waits for this slot's row, so it holds the query before clock(k + 1)
-            self._early_query = (
-                following,
-                self._send_range_query(
-                    following,
-                    schedule.ranging_target(following),
-                    self.range_timeout_s + EARLY_QUERY_WAIT_S,
-                ),
-            )
-        if clock.end:
-            self.ended = True
+                return
+        except MessageError as exc:
+            self.drops.drop(key, str(exc))
             return
-        if core is None:
-            core = self.core = AgentCore(self.robot_id, clock.team, self.config, seed=self.seed)
-        core.start_slot(clock.slot, clock.t)
-        self.stats.slots += 1
-        if answers is not None:
-            self._apply_range_and_send_row(clock.slot, schedule.ranging_target(clock.slot), answers)
+        self._carry_out(actions)
 
-    def _send_range_query(self, slot: int, target: int, timeout_s: float) -> queue.SimpleQueue:
-        """Send the owner's ranging query of ``slot``, which may take ``timeout_s`` [s]; its
-        replies, then None, arrive on the returned queue.
+    def _carry_out(self, actions: list[Action]) -> None:
+        for action in actions:
+            if isinstance(action, SendRangeQuery):
+                self._send_range_query(action)
+            elif isinstance(action, PublishRow):
+                self._tx.put(protocol.encode(action.row))
+            elif isinstance(action, PublishEstimate):
+                self._est.put(protocol.encode(action.estimate))
+            elif isinstance(action, Warn):
+                log.warning("robot %d: %s", self.robot_id, action.message)
+            elif isinstance(action, Stop):
+                self._running = False
 
-        The callback runs on Zenoh's receiving thread; ``None`` marks the end of the query (the
-        emulator answered, or stayed silent because the exchange was lost, or it timed out).
-        """
+    def _send_range_query(self, action: SendRangeQuery) -> None:
+        """A Zenoh query whose replies, then end, come back through the event queue."""
         import zenoh
         from zenoh.handlers import Callback
 
-        answers: queue.SimpleQueue = queue.SimpleQueue()
+        key = self.keys.range(self.robot_id, action.target)
+        context = (action.query, action.target)
 
         def on_reply(reply) -> None:
             if reply.ok is not None:
-                answers.put(reply.ok.payload.to_bytes())
+                self.events.put((REPLY, key, reply.ok.payload.to_bytes(), context))
 
+        def on_end() -> None:
+            self.events.put((RANGE_END, key, b"", action.query))
+
+        self._deadlines[action.query] = (
+            time.monotonic() + action.timeout_s + QUERY_END_MARGIN_S,
+            action.slot,
+        )
         self.session.get(
-            self.keys.range(self.robot_id, target),
-            Callback(on_reply, lambda: answers.put(None), indirect=False),
-            payload=protocol.encode(RangeQuery(slot)),
-            timeout=timeout_s,
+            key,
+            Callback(on_reply, on_end, indirect=False),
+            payload=protocol.encode(RangeQuery(action.slot)),
+            timeout=action.timeout_s,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
-        return answers
 
-    def _apply_range_and_send_row(self, slot: int, target: int, answers) -> None:
-        """Wait for the ranging query to end, apply its result (if any) and broadcast the row;
-        events that arrive meanwhile wait in the main queue, in order."""
-        core = self.core
-        assert core is not None
-        key = self.keys.range(self.robot_id, target)
-        result = None
-        try:
-            wait_s = self.range_timeout_s + EARLY_QUERY_WAIT_S + 1.0
-            while (payload := answers.get(timeout=wait_s)) is not None:
-                try:
-                    r = protocol.decode_range_reply(payload, self.robot_id, target)
-                except protocol.ProtocolError as exc:
-                    self.drops.drop(key, str(exc))
-                    continue
-                if r.slot == slot and result is None:
-                    result = r
-        except queue.Empty:
-            log.warning("ranging query of slot %d did not finish", slot)
-        if result is not None:
-            core.on_range(result.dst, result.tof_m, result.rssi_dbm)
-            self.stats.ranging_ok += 1
-        else:
-            self.stats.ranging_lost += 1
-        self._tx.put(protocol.encode(core.own_row()))
+    def _wait_s(self) -> float:
+        """How long the loop may wait for the next event [s]: until the next query deadline,
+        and at most 0.5 s (to notice :meth:`stop`)."""
+        if not self._deadlines:
+            return 0.5
+        soonest = min(deadline for deadline, _ in self._deadlines.values())
+        return min(max(soonest - time.monotonic(), 0.0), 0.5)
 
-    def _publish_estimate(self, estimate: Estimate | None, core: AgentCore) -> None:
-        if estimate is None:
-            estimate = Estimate(
-                self.robot_id,
-                core._current_slot(),
-                core.t,
-                (self.robot_id,),
-                np.zeros((1, 2)),
-                np.zeros((1, 2, 2)),
-                self.config.profile,
-            )
-        else:
-            self.stats.estimates += 1
-        self._est.put(protocol.encode(estimate))
+    def _expire_queries(self) -> None:
+        now = time.monotonic()
+        for query, (deadline, slot) in list(self._deadlines.items()):
+            if deadline <= now:
+                del self._deadlines[query]
+                log.warning("ranging query of slot %d did not finish", slot)
+                self._carry_out(self.agent.on_range_end(query))
