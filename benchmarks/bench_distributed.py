@@ -17,19 +17,14 @@ Usage: ``python benchmarks/bench_distributed.py [--duration S] [--realtime S]``
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import signal
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
 from rfloc_agent.profiles import DEFAULT_PROFILE  # noqa: E402
 
 THROUGHPUT_TARGET_X = {"paper": 20.0}
@@ -38,92 +33,26 @@ estimate costs about 80 us more per agent and slot, and its throughput is report
 PROFILES = ("paper", "improved")
 LATENCY_P99_TARGET_MS = 10.0
 ROBOTS = (1, 2, 3, 4, 5)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+RANGE_TIMEOUT_S = {"lockstep": 2.0, "realtime": 0.04}
 
 
 def run_team(
     mode: str, duration_s: float, workdir: Path, profile: str = DEFAULT_PROFILE
 ) -> tuple[dict, dict]:
     """Run the emulator and 5 agents; returns the emulator's stats and per-process usage."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    stats = workdir / f"{mode}.json"
-    py = sys.executable
-    procs: dict[str, subprocess.Popen] = {}
-    usage: dict[str, dict] = {}
-    try:
-        procs["emulator"] = subprocess.Popen(
-            [
-                py,
-                "-m",
-                "radio_emulator.emulator_cli",
-                "--scenario",
-                "paper",
-                "--duration",
-                str(duration_s),
-                "--mode",
-                mode,
-                "--listen",
-                endpoint,
-                "--stats-json",
-                str(stats),
-                "--no-progress",
-                "--log-level",
-                "error",
-            ],
-            cwd=ROOT,
-        )
-        for rid in ROBOTS:
-            procs[f"agent {rid}"] = subprocess.Popen(
-                [
-                    py,
-                    "-m",
-                    "rfloc_agent.cli",
-                    "--robot-id",
-                    str(rid),
-                    "--connect",
-                    endpoint,
-                    "--log-level",
-                    "error",
-                    "--profile",
-                    profile,
-                    "--range-timeout-s",
-                    "0.04" if mode == "realtime" else "2.0",
-                ],
-                cwd=ROOT,
-            )
-        deadline = time.monotonic() + 120 + 30 * duration_s
-        pending = dict(procs)
-        while pending:
-            if time.monotonic() > deadline:
-                raise TimeoutError("the run did not finish in time")
-            for name, p in list(pending.items()):
-                pid, status, ru = os.wait4(p.pid, os.WNOHANG)
-                if pid:
-                    p.returncode = os.waitstatus_to_exitcode(status)
-                    usage[name] = {
-                        "cpu_s": ru.ru_utime + ru.ru_stime,
-                        "max_rss_mb": ru.ru_maxrss / 1024,
-                        "exit": p.returncode,
-                    }
-                    del pending[name]
-            time.sleep(0.05)
-    finally:
-        for p in procs.values():
-            if p.returncode is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs.values():
-            if p.returncode is None:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(timeout=10)
-    return json.loads(stats.read_text()), usage
+    emulator = EmulatorOptions(
+        scenario="paper", duration_s=duration_s, mode=mode, log_level="error"
+    )
+    agents = [
+        AgentOptions(rid, profile=profile, range_timeout_s=RANGE_TIMEOUT_S[mode], log_level="error")
+        for rid in ROBOTS
+    ]
+    with Team(workdir / mode, emulator, agents, cwd=ROOT) as team:
+        done = team.wait(120 + 30 * duration_s)
+    if done.failed or done.emulator_stats is None:
+        raise RuntimeError(f"the run failed: {done.exit_codes}; see {workdir / mode}")
+    usage = {name: {"cpu_s": u.cpu_s, "max_rss_mb": u.max_rss_mb} for name, u in done.usage.items()}
+    return done.emulator_stats, usage
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -60,7 +60,8 @@ def latency_summary(stats) -> dict:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``radio-emulator``."""
     parser = argparse.ArgumentParser(prog="radio-emulator", description=__doc__.split("\n")[0])
     add_scenario_arguments(parser, runs=False)
     parser.add_argument(
@@ -90,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_team_arguments(parser)
     add_zenoh_arguments(parser, default_mode="router", mode_flag="--zenoh-mode")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.log_level)
     scenario = args.scenario or ("trajectory" if args.trajectory else "paper")

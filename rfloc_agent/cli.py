@@ -68,7 +68,8 @@ def load_agent_config(path: Path | None, profile: str, mc_draws: int | None) -> 
         raise ValueError(f"{path or 'options'}: {exc}") from None
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``rfloc-agent``."""
     parser = argparse.ArgumentParser(prog="rfloc-agent", description=__doc__.split("\n")[0])
     parser.add_argument("--robot-id", type=int, required=True, help="this robot's id")
     parser.add_argument(
@@ -96,6 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_team_arguments(parser)
     add_zenoh_arguments(parser, default_mode="client")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.log_level)
     if args.robot_id < 0 or args.seed < 0:

@@ -10,6 +10,7 @@ Zenoh, the loop owns one timer per ranging query, in case Zenoh never reports it
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -90,6 +91,15 @@ class AgentRuntime:
         self._running = True
         self._deadlines: dict[int, tuple[float, int]] = {}
         """Ranging query -> (monotonic deadline, slot)."""
+        self._soonest = float("inf")
+        """The earliest of the deadlines."""
+        self._do = {
+            SendRangeQuery: self._send_range_query,
+            PublishRow: lambda a: self._tx.put(protocol.encode(a.row)),
+            PublishEstimate: lambda a: self._est.put(protocol.encode(a.estimate)),
+            Warn: lambda a: log.warning("robot %d: %s", self.robot_id, a.message),
+            Stop: self._on_stop,
+        }
 
     # ------------------------------------------------------------------------- zenoh callbacks
     def _enqueue(self, kind: str):
@@ -136,7 +146,8 @@ class AgentRuntime:
                     event = None
                 if event is not None:
                     self._handle(*event)
-                self._expire_queries()
+                if self._soonest <= time.monotonic():
+                    self._expire_queries()
         finally:
             token.undeclare()
             for d in declared:
@@ -158,7 +169,8 @@ class AgentRuntime:
                 reply = protocol.decode_range_reply(payload, self.robot_id, target)
                 actions = agent.on_range_reply(query, reply)
             elif kind == RANGE_END:
-                self._deadlines.pop(extra, None)
+                if self._deadlines.pop(extra, None) is not None:
+                    self._soonest = min((d for d, _ in self._deadlines.values()), default=math.inf)
                 actions = agent.on_range_end(extra)
             elif kind == EMULATOR:
                 import zenoh
@@ -176,16 +188,10 @@ class AgentRuntime:
 
     def _carry_out(self, actions: list[Action]) -> None:
         for action in actions:
-            if isinstance(action, SendRangeQuery):
-                self._send_range_query(action)
-            elif isinstance(action, PublishRow):
-                self._tx.put(protocol.encode(action.row))
-            elif isinstance(action, PublishEstimate):
-                self._est.put(protocol.encode(action.estimate))
-            elif isinstance(action, Warn):
-                log.warning("robot %d: %s", self.robot_id, action.message)
-            elif isinstance(action, Stop):
-                self._running = False
+            self._do[type(action)](action)
+
+    def _on_stop(self, _: Stop) -> None:
+        self._running = False
 
     def _send_range_query(self, action: SendRangeQuery) -> None:
         """A Zenoh query whose replies, then end, come back through the event queue."""
@@ -202,10 +208,9 @@ class AgentRuntime:
         def on_end() -> None:
             self.events.put((RANGE_END, key, b"", action.query))
 
-        self._deadlines[action.query] = (
-            time.monotonic() + action.timeout_s + QUERY_END_MARGIN_S,
-            action.slot,
-        )
+        deadline = time.monotonic() + action.timeout_s + QUERY_END_MARGIN_S
+        self._deadlines[action.query] = (deadline, action.slot)
+        self._soonest = min(self._soonest, deadline)
         self.session.get(
             key,
             Callback(on_reply, on_end, indirect=False),
@@ -217,15 +222,15 @@ class AgentRuntime:
     def _wait_s(self) -> float:
         """How long the loop may wait for the next event [s]: until the next query deadline,
         and at most 0.5 s (to notice :meth:`stop`)."""
-        if not self._deadlines:
-            return 0.5
-        soonest = min(deadline for deadline, _ in self._deadlines.values())
-        return min(max(soonest - time.monotonic(), 0.0), 0.5)
+        return min(max(self._soonest - time.monotonic(), 0.0), 0.5)
 
     def _expire_queries(self) -> None:
+        """End the ranging queries whose deadline has passed (Zenoh never reported their
+        end)."""
         now = time.monotonic()
         for query, (deadline, slot) in list(self._deadlines.items()):
             if deadline <= now:
                 del self._deadlines[query]
                 log.warning("ranging query of slot %d did not finish", slot)
                 self._carry_out(self.agent.on_range_end(query))
+        self._soonest = min((d for d, _ in self._deadlines.values()), default=math.inf)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
@@ -43,8 +44,8 @@ bound only matters when the emulator is gone."""
 
 
 # ------------------------------------------------------------------------------------ actions
-@dataclass(frozen=True)
-class SendRangeQuery:
+# Actions are named tuples: immutable, and cheap to make several times a slot.
+class SendRangeQuery(NamedTuple):
     """Send ranging query ``query`` of ``slot`` to ``target``; it may take ``timeout_s`` [s].
     Its replies go to :meth:`AgentSession.on_range_reply` and its end (or the runtime's own
     timeout, should the end never come) to :meth:`AgentSession.on_range_end`."""
@@ -55,29 +56,25 @@ class SendRangeQuery:
     timeout_s: float
 
 
-@dataclass(frozen=True)
-class PublishRow:
+class PublishRow(NamedTuple):
     """Broadcast this robot's row (in its own slot)."""
 
     row: Row
 
 
-@dataclass(frozen=True)
-class PublishEstimate:
+class PublishEstimate(NamedTuple):
     """Publish the estimate of a slot."""
 
     estimate: Estimate
 
 
-@dataclass(frozen=True)
-class Warn:
+class Warn(NamedTuple):
     """Something the operator should read."""
 
     message: str
 
 
-@dataclass(frozen=True)
-class Stop:
+class Stop(NamedTuple):
     """The run is over: carry out the actions before this one, then stop."""
 
 
@@ -149,7 +146,8 @@ class AgentSession:
         """The query sent one slot early, until that slot's clock."""
         self._awaiting: int | None = None
         """The own slot's query that must end before the row goes out."""
-        self._backlog: deque[Clock | RxFrame] = deque()
+        self._backlog: deque[tuple[Clock, tuple[int, ...]] | RxFrame] = deque()
+        """Clocks (with their sorted team) and frames that arrived while the row waited."""
         self._last_clock: tuple[tuple[int, ...], int] | None = None
         """Team and slot of the last clock accepted."""
         self._closing = False
@@ -170,25 +168,29 @@ class AgentSession:
         me = self.robot_id
         if me not in clock.team:
             raise OutOfPlaceError(f"robot {me} is not in the clock's team {list(clock.team)}")
-        team = tuple(sorted(clock.team))
         last = self._last_clock
-        if last is not None and last[0] == team and clock.slot <= last[1]:
+        # the team, sorted (sorted only when it is not the last clock's)
+        team = last[0] if last is not None and clock.team == last[0] else tuple(sorted(clock.team))
+        if last is not None and team == last[0] and clock.slot <= last[1]:
             raise OutOfPlaceError(f"clock {clock.slot} does not advance ({last[1]})")
         self._last_clock = (team, clock.slot)
         self._closing = clock.end
         if self._awaiting is not None:
-            self._backlog.append(clock)
+            self._backlog.append((clock, team))
             return []
-        return self._clock(clock)
+        return self._clock(clock, team)
 
     def on_frame(self, frame: RxFrame) -> list[Action]:
         """A broadcast of a team mate, as received here (with the RSSI measured here)."""
-        if self.ended:
-            return []
         if self._awaiting is not None:
-            self._backlog.append(frame)
+            if not self.ended:
+                self._backlog.append(frame)
             return []
-        self._frame(frame)
+        core = self.core
+        if core is not None and not self.ended and frame.row.src in core.index:
+            if core.slot is not None and frame.row.slot < core.slot:
+                self.stats.late_rows += 1
+            core.on_row(frame.row, frame.rssi_dbm)
         return []
 
     def on_range_reply(self, query: int, reply: RangeReply) -> list[Action]:
@@ -228,12 +230,13 @@ class AgentSession:
         return actions
 
     # ------------------------------------------------------------------------------ internals
-    def _clock(self, clock: Clock) -> list[Action]:
-        """Handle an accepted clock (see the module docstring)."""
+    def _clock(self, clock: Clock, team: tuple[int, ...]) -> list[Action]:
+        """Handle an accepted clock, whose team sorted is ``team`` (see the module
+        docstring)."""
         me = self.robot_id
         core = self.core
         actions: list[Action] = []
-        if core is not None and core.team != tuple(sorted(clock.team)):
+        if core is not None and team != core.team:
             actions.append(Warn(f"the team changed to {list(clock.team)}: starting afresh"))
             core = self.core = None
         schedule = core.schedule if core is not None else Schedule(clock.team, self.slot_s)
@@ -251,8 +254,9 @@ class AgentSession:
                 action = self._query(clock.slot, target, self.range_timeout_s)
                 mine = action.query
                 actions.append(action)
-        for stale in [k for k, q in self._queries.items() if k != mine and q.ended]:
-            del self._queries[stale]
+        if len(self._queries) > (mine is not None):
+            for stale in [k for k, q in self._queries.items() if k != mine and q.ended]:
+                del self._queries[stale]
         if core is not None and core.slot is not None:
             actions.append(PublishEstimate(self._estimate(core)))
         following = clock.slot + 1
@@ -276,14 +280,6 @@ class AgentSession:
             if self._queries[mine].ended:
                 actions += self._send_row()
         return actions
-
-    def _frame(self, frame: RxFrame) -> None:
-        core = self.core
-        if core is None or frame.row.src not in core.index:
-            return
-        if core.slot is not None and frame.row.slot < core.slot:
-            self.stats.late_rows += 1
-        core.on_row(frame.row, frame.rssi_dbm)
 
     def _query(self, slot: int, target: int, timeout_s: float) -> SendRangeQuery:
         query = self._next_query
@@ -315,8 +311,8 @@ class AgentSession:
         actions: list[Action] = [PublishRow(core.own_row())]
         while self._backlog and self._awaiting is None and not self.ended:
             event = self._backlog.popleft()
-            if isinstance(event, Clock):
-                actions += self._clock(event)
+            if isinstance(event, tuple):
+                actions += self._clock(*event)
             else:
-                self._frame(event)
+                self.on_frame(event)
         return actions

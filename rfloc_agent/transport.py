@@ -160,6 +160,15 @@ def zenoh_config(
     return config
 
 
+def client_config(connect: list[str]):
+    """The ``zenoh.Config`` of a plain client of a team (a viewer, a test's listener): the
+    defaults of :func:`zenoh_config` (scouting off) connecting to ``connect``."""
+    args = argparse.Namespace(
+        zenoh_config=None, zenoh_mode=None, connect=connect, listen=[], namespace=None, lease_s=None
+    )
+    return zenoh_config(args, default_mode="client", default_listen=[], default_connect=[])
+
+
 def open_session(config_factory, stop, log: logging.Logger, what: str):
     """Open a Zenoh session, retrying while the router is not reachable yet.
 

@@ -1,0 +1,499 @@
+"""The team harness: one emulator and its agents as processes, started, waited for and stopped
+in every path.
+
+:class:`Team` is the one place that writes the command lines of ``radio-emulator`` and
+``rfloc-agent``; ``rfloc-launch``, the multi-process tests and the benchmarks all run teams
+through it::
+
+    with Team(workdir, EmulatorOptions(scenario="paper", duration_s=60.0),
+              [AgentOptions(rid) for rid in (1, 2, 3, 4, 5)]) as team:
+        result = team.wait(timeout_s=600)
+    result.emulator_stats["speed_x"], result.usage["agent 1"].max_rss_mb
+
+By default the emulator listens on a free loopback port; give ``endpoint`` (and ``namespaces``,
+to run each process inside a network namespace with ``ip netns exec``) for anything else. Each
+process writes its log into ``workdir``; the emulator's statistics and scores, and each agent's
+statistics, are written there too and read back into the :class:`TeamResult`. Leaving the
+``with`` block stops every process still running: SIGTERM, then SIGKILL after a grace period.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+EMULATOR = "emulator"
+"""The emulator's name in a team's process table; agents are named ``agent <id>``."""
+STOP_GRACE_S = 10.0
+"""How long stopped processes get to exit after SIGTERM before SIGKILL [s]."""
+POLL_S = 0.02
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+_prepared: set[tuple[str, int]] = set()
+
+
+def prepare_kernels(profiles: Iterable[str], mc_draws: int = 10) -> float:
+    """Load, in this process, the compiled kernels that the agents of ``profiles`` and the
+    emulator use, compiling them first in a fresh checkout; returns the time it took [s].
+
+    numba keeps them in its on-disk cache, so processes started afterwards only load them
+    (about a second). Without this, the first run of a fresh checkout would have every agent
+    compile the same kernels side by side (about 30 s each, alone on 2 cores) while the
+    emulator waits for them only ``--join-timeout-s`` (30 s). Each profile is prepared once
+    per process.
+    """
+    from radio_emulator.channel import warm_up_draws
+    from rfloc_agent.config import AgentConfig
+    from rfloc_agent.core import warm_up
+
+    start = time.perf_counter()
+    for profile in profiles:
+        if (profile, mc_draws) not in _prepared:
+            warm_up(AgentConfig(profile=profile, mc_draws=mc_draws))
+            warm_up_draws()
+            _prepared.add((profile, mc_draws))
+    return time.perf_counter() - start
+
+
+# ----------------------------------------------------------------------------------- options
+def _flag(name: str, value: object) -> list[str]:
+    return [] if value is None else [name, str(value)]
+
+
+@dataclass(frozen=True)
+class EmulatorOptions:
+    """Options of one ``radio-emulator`` run (None: the command's own default).
+
+    See ``radio-emulator --help`` for their meaning; ``extra`` is appended as it is. With
+    ``progress``, the emulator's error stream (its progress bar) goes to this process's own
+    instead of the log.
+    """
+
+    scenario: str | None = None
+    trajectory: Path | None = None
+    duration_s: float | None = None
+    robots: int | None = None
+    delivery: float | None = None
+    warmup_s: float | None = None
+    run_index: int | None = None
+    seed: int = 0
+    mode: str = "lockstep"
+    deadline_s: float | None = None
+    join_timeout_s: float | None = None
+    log_level: str = "warning"
+    progress: bool = False
+    extra: tuple[str, ...] = ()
+
+    def argv(self, listen: str, prefix: str | None, stats: Path, samples: Path) -> list[str]:
+        """The command line after ``python -m``."""
+        return [
+            "radio_emulator.emulator_cli",
+            *_flag("--scenario", self.scenario),
+            *_flag("--trajectory", self.trajectory),
+            *_flag("--duration", self.duration_s),
+            *_flag("--robots", self.robots),
+            *_flag("--delivery", self.delivery),
+            *_flag("--warmup", self.warmup_s),
+            *_flag("--run-index", self.run_index),
+            "--seed",
+            str(self.seed),
+            "--mode",
+            self.mode,
+            *_flag("--deadline-s", self.deadline_s),
+            *_flag("--join-timeout-s", self.join_timeout_s),
+            "--listen",
+            listen,
+            *_flag("--prefix", prefix),
+            "--stats-json",
+            str(stats),
+            "--samples-out",
+            str(samples),
+            "--log-level",
+            self.log_level,
+            *([] if self.progress else ["--no-progress"]),
+            *self.extra,
+        ]
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """Options of one ``rfloc-agent`` (None: the command's own default).
+
+    See ``rfloc-agent --help`` for their meaning; ``extra`` is appended as it is.
+    """
+
+    robot_id: int
+    seed: int = 0
+    profile: str | None = None
+    mc_draws: int | None = None
+    range_timeout_s: float | None = None
+    log_level: str = "warning"
+    extra: tuple[str, ...] = ()
+
+    def argv(self, connect: str, prefix: str | None, stats: Path) -> list[str]:
+        """The command line after ``python -m``."""
+        return [
+            "rfloc_agent.cli",
+            "--robot-id",
+            str(self.robot_id),
+            "--seed",
+            str(self.seed),
+            *_flag("--profile", self.profile),
+            *_flag("--mc-draws", self.mc_draws),
+            *_flag("--range-timeout-s", self.range_timeout_s),
+            "--connect",
+            connect,
+            *_flag("--prefix", prefix),
+            "--stats-json",
+            str(stats),
+            "--log-level",
+            self.log_level,
+            *self.extra,
+        ]
+
+
+# --------------------------------------------------------------------------------- processes
+@dataclass(frozen=True)
+class Usage:
+    """What a finished process used (from ``wait4``)."""
+
+    cpu_s: float
+    """User and system CPU time [s]."""
+    max_rss_mb: float
+    """Peak resident set size [MiB]."""
+
+
+class ManagedProcess:
+    """A child process that the harness reaps itself, to read its resource usage.
+
+    Attributes
+    ----------
+    name : str
+    popen : subprocess.Popen
+    log : Path
+    usage : Usage or None
+        Set once the process has exited.
+    """
+
+    def __init__(self, name: str, popen: subprocess.Popen, log: Path) -> None:
+        self.name = name
+        self.popen = popen
+        self.log = log
+        self.usage: Usage | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.popen.returncode
+
+    def poll(self) -> int | None:
+        """The exit status if the process has exited (negative: killed by that signal)."""
+        if self.popen.returncode is None:
+            try:
+                pid, status, ru = os.wait4(self.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere
+                pid, status, ru = 0, 0, None
+                self.popen.poll()
+            if pid:
+                self.popen.returncode = os.waitstatus_to_exitcode(status)
+                self.usage = Usage(ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024)
+        return self.popen.returncode
+
+    def wait(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` [s] for the exit status; raises TimeoutError."""
+        deadline = time.monotonic() + timeout_s
+        while (code := self.poll()) is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.name} did not exit within {timeout_s:g} s")
+            time.sleep(POLL_S)
+        return code
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` if the process still runs."""
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+
+def stop_processes(procs: Iterable[ManagedProcess], grace_s: float = STOP_GRACE_S) -> None:
+    """SIGTERM every process still running, wait up to ``grace_s`` [s], then SIGKILL the rest
+    and reap them."""
+    procs = list(procs)
+    for p in procs:
+        p.signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        try:
+            p.wait(max(deadline - time.monotonic(), 0.1))
+        except TimeoutError:
+            p.signal(signal.SIGKILL)
+            with contextlib.suppress(TimeoutError):
+                p.wait(10.0)
+
+
+# ------------------------------------------------------------------------------------ a team
+@dataclass
+class TeamResult:
+    """How a team's run ended.
+
+    Attributes
+    ----------
+    exit_codes : dict
+        Exit status per process name (None: still running when the wait ended).
+    usage : dict
+        CPU time and peak RSS per process that exited.
+    emulator_stats : dict or None
+        The emulator's ``--stats-json`` (timing, relays, drops, latency), if written.
+    agent_stats : dict
+        Each agent's ``--stats-json`` by robot id (its last process's), if written.
+    samples : Path or None
+        The emulator's scores (``--samples-out``), if written; read with
+        :func:`radio_emulator.results_io.load_run`.
+    failed : list of str
+        Processes that exited with an error (not 0, not stopped by the harness).
+    """
+
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    usage: dict[str, Usage] = field(default_factory=dict)
+    emulator_stats: dict | None = None
+    agent_stats: dict[int, dict] = field(default_factory=dict)
+    samples: Path | None = None
+    failed: list[str] = field(default_factory=list)
+
+
+class Team:
+    """One emulator and its agents as processes (see the module docstring).
+
+    Parameters
+    ----------
+    workdir : path
+        Folder for the logs, statistics and scores; made if missing.
+    emulator : EmulatorOptions
+    agents : sequence of AgentOptions
+    endpoint : str, optional
+        The emulator's listen endpoint, which the agents connect to (default: a free loopback
+        port, ``tcp/127.0.0.1:<port>``).
+    prefix : str, optional
+        Key prefix of the team (default: the commands' own, ``rfloc/default``).
+    namespaces : mapping, optional
+        Network namespace per process name (``"emulator"``, ``"agent <id>"``): the process
+        runs under ``ip netns exec <namespace>``.
+    env : mapping, optional
+        Environment of the processes (default: this one's).
+    cwd : path, optional
+        Working directory of the processes.
+    start_agents : bool
+        Whether entering the ``with`` block starts the agents too (False: call
+        :meth:`start_agents` when ready, e.g. after connecting a listener).
+
+    Attributes
+    ----------
+    processes : dict of str to ManagedProcess
+        Every process started, by name (a restarted agent replaces its predecessor, which is
+        kept in :attr:`retired`).
+    """
+
+    def __init__(
+        self,
+        workdir: str | Path,
+        emulator: EmulatorOptions,
+        agents: Sequence[AgentOptions],
+        *,
+        endpoint: str | None = None,
+        prefix: str | None = None,
+        namespaces: Mapping[str, str] | None = None,
+        env: Mapping[str, str] | None = None,
+        cwd: str | Path | None = None,
+        start_agents: bool = True,
+    ) -> None:
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.emulator_options = emulator
+        self.agent_options = list(agents)
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
+        self.prefix = prefix
+        self.namespaces = dict(namespaces or {})
+        self.env = dict(env) if env is not None else None
+        self.cwd = cwd
+        self._start_agents = start_agents
+        self.processes: dict[str, ManagedProcess] = {}
+        self.retired: list[ManagedProcess] = []
+        self._stopped_by_us: set[int] = set()
+        self.stats_path = self.workdir / "emulator.json"
+        self.samples_path = self.workdir / "run.npz"
+
+    # ------------------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> Team:
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        """Start the emulator, then (unless deferred) every agent, after loading the kernels
+        they use in this process."""
+        prepare_kernels({a.profile or _default_profile() for a in self.agent_options})
+        for path in (self.stats_path, self.samples_path):
+            path.unlink(missing_ok=True)
+        argv = self.emulator_options.argv(
+            self.endpoint, self.prefix, self.stats_path, self.samples_path
+        )
+        self._spawn(EMULATOR, argv)
+        if self._start_agents:
+            self.start_agents()
+
+    def start_agents(self) -> None:
+        """Start every agent of the team's options."""
+        for options in self.agent_options:
+            self.start_agent(options)
+
+    def start_agent(self, options: AgentOptions) -> ManagedProcess:
+        """Start (or restart) the agent of ``options.robot_id``."""
+        name = agent_name(options.robot_id)
+        old = self.processes.get(name)
+        if old is not None:
+            self.retired.append(old)
+        stats = self.agent_stats_path(options.robot_id)
+        return self._spawn(name, options.argv(self.endpoint, self.prefix, stats))
+
+    def kill(self, robot_id: int, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to the agent of ``robot_id`` and reap it."""
+        p = self.processes[agent_name(robot_id)]
+        p.signal(sig)
+        p.wait(10.0)
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> None:
+        """Stop every process still running (SIGTERM, then SIGKILL after ``grace_s``)."""
+        procs = [*self.processes.values(), *self.retired]
+        self._stopped_by_us.update(p.pid for p in procs if p.poll() is None)
+        stop_processes(procs, grace_s)
+
+    # ---------------------------------------------------------------------------------- wait
+    def wait(
+        self, timeout_s: float, agent_timeout_s: float = 30.0, fail_fast: bool = False
+    ) -> TeamResult:
+        """Wait for the emulator to finish its run, then for the agents to exit.
+
+        Parameters
+        ----------
+        timeout_s : float
+            Longest wait for the emulator [s]; then TimeoutError.
+        agent_timeout_s : float
+            Longest wait for the agents after the emulator exited [s]; those still running
+            are reported with exit code None (leaving the ``with`` block stops them).
+        fail_fast : bool
+            Return as soon as an agent exits with an error, without waiting for the emulator.
+        """
+        emulator = self.processes[EMULATOR]
+        deadline = time.monotonic() + timeout_s
+        while emulator.poll() is None:
+            if fail_fast and self._failed():
+                return self.result()
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the emulator did not finish within {timeout_s:g} s")
+            time.sleep(POLL_S)
+        deadline = time.monotonic() + agent_timeout_s
+        for p in self.processes.values():
+            with contextlib.suppress(TimeoutError):
+                p.wait(max(deadline - time.monotonic(), 0.0))
+        return self.result()
+
+    def result(self) -> TeamResult:
+        """The exit codes, usage and reports as they stand now."""
+        out = TeamResult()
+        for name, p in self.processes.items():
+            out.exit_codes[name] = p.poll()
+            if p.usage is not None:
+                out.usage[name] = p.usage
+        out.failed = self._failed()
+        out.emulator_stats = _read_json(self.stats_path)
+        for options in self.agent_options:
+            stats = _read_json(self.agent_stats_path(options.robot_id))
+            if stats is not None:
+                out.agent_stats[options.robot_id] = stats
+        out.samples = self.samples_path if self.samples_path.exists() else None
+        return out
+
+    def agent_stats_path(self, robot_id: int) -> Path:
+        return self.workdir / f"agent{robot_id}.json"
+
+    @property
+    def emulator(self) -> ManagedProcess:
+        return self.processes[EMULATOR]
+
+    def agent(self, robot_id: int) -> ManagedProcess:
+        return self.processes[agent_name(robot_id)]
+
+    # ------------------------------------------------------------------------------ internals
+    def _failed(self) -> list[str]:
+        return [
+            name
+            for name, p in self.processes.items()
+            if p.poll() not in (None, 0)
+            and not (p.pid in self._stopped_by_us and p.returncode == -signal.SIGTERM)
+        ]
+
+    def _spawn(self, name: str, argv: list[str]) -> ManagedProcess:
+        command = [sys.executable, "-m", *argv]
+        namespace = self.namespaces.get(name)
+        if namespace is not None:
+            command = ["ip", "netns", "exec", namespace, *command]
+        count = sum(1 for p in [*self.processes.values(), *self.retired] if p.name == name)
+        log = self.workdir / (name.replace(" ", "") + (f"-{count}" if count else "") + ".log")
+        # the emulator's progress bar goes to this process's terminal, if it has one; every
+        # process stays in this one's session, as rfloc-launch and the benchmarks always ran
+        # them: a Ctrl-C reaches them all, and Linux's autogroup scheduler keeps them in one
+        # group (in a session each, lockstep ran slower in A/B runs here)
+        progress = name == EMULATOR and self.emulator_options.progress
+        with log.open("w") as handle:
+            popen = subprocess.Popen(
+                command,
+                stdout=handle,
+                stderr=None if progress else subprocess.STDOUT,
+                cwd=self.cwd,
+                env=self.env,
+            )
+        proc = self.processes[name] = ManagedProcess(name, popen, log)
+        return proc
+
+
+def agent_name(robot_id: int) -> str:
+    """The process name of robot ``robot_id``'s agent in a team."""
+    return f"agent {robot_id}"
+
+
+def _default_profile() -> str:
+    from rfloc_agent.profiles import DEFAULT_PROFILE
+
+    return DEFAULT_PROFILE
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None

@@ -1,0 +1,43 @@
+"""The in-process reference that the multi-process runs must reproduce (docs/design.md §7)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radio_emulator.scenarios import build_runs
+from radio_emulator.simulation import Simulation
+from rfloc_agent.config import AgentConfig
+from rfloc_agent.messages import Estimate
+from rfloc_agent.profiles import DEFAULT_PROFILE
+
+SAME = 1e-9  # m, m^2: "identical to 1e-9"
+ROBOTS = (1, 2, 3, 4, 5)
+
+
+def in_process(
+    duration_s: float, seed: int, profile: str = DEFAULT_PROFILE
+) -> dict[tuple[int, int], Estimate]:
+    """Every estimate of the in-process simulator of the paper scenario's first run."""
+    spec = build_runs("paper", 1, duration_s, seed)[0]
+    sim = Simulation(spec, AgentConfig(profile=profile))
+    return {(e.src, e.slot): e for k in range(spec.slots) for e in sim.step(k)}
+
+
+def assert_same_estimates(
+    distributed: dict, reference: dict, slots: int, robots: tuple[int, ...] = ROBOTS
+) -> None:
+    """Every robot published an estimate of every slot, equal to the reference's to
+    :data:`SAME` (the robot alone where the reference has none yet)."""
+    for rid in robots:
+        for k in range(slots):
+            got = distributed.get((rid, k))
+            assert got is not None, f"robot {rid} published no estimate for slot {k}"
+            ref = reference.get((rid, k))
+            if ref is None:
+                assert got.ids == (rid,), (rid, k)
+                continue
+            assert got.ids == ref.ids, (rid, k)
+            np.testing.assert_allclose(got.pos_m, ref.pos_m, rtol=0, atol=SAME)
+            np.testing.assert_allclose(got.cov_m2, ref.cov_m2, rtol=0, atol=SAME)
+            assert got.profile == ref.profile
+            np.testing.assert_allclose(got.link_var_m2, ref.link_var_m2, rtol=0, atol=SAME)

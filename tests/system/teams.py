@@ -1,0 +1,130 @@
+"""Helpers of the multi-process tests: a team of processes through the harness on a private
+loopback port and key prefix, and a listener of what it publishes.
+
+Every wait has a timeout and every process started is stopped by its PID, in every path
+(:class:`radio_emulator.harness.Team`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+import uuid
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from radio_emulator.harness import AgentOptions, EmulatorOptions, Team, prepare_kernels
+from rfloc_agent import protocol
+from rfloc_agent.messages import Estimate, Truth
+from rfloc_agent.profiles import PROFILES
+from rfloc_agent.transport import client_config
+
+ROOT = Path(__file__).resolve().parents[2]
+PROCESS_TIMEOUT_S = 240.0
+"""Longest a test waits for a run of its team to finish [s]."""
+CONNECT_TIMEOUT_S = 30.0
+
+
+def prepare() -> None:
+    """Compile (in a fresh checkout) or load the kernels of every profile, once per session,
+    so that agents started side by side only load them and join before the emulator gives up."""
+    prepare_kernels(PROFILES)
+
+
+def unique_prefix() -> str:
+    """A key prefix no other test run uses."""
+    return f"rfloc/test-{uuid.uuid4().hex[:12]}"
+
+
+def client(endpoint: str, team: Team | None = None):
+    """A Zenoh client session of the team's router, retried while the router starts (until
+    :data:`CONNECT_TIMEOUT_S`, or until the emulator has exited)."""
+    import zenoh
+
+    deadline = time.monotonic() + CONNECT_TIMEOUT_S
+    while True:
+        try:
+            return zenoh.open(client_config([endpoint]))
+        except zenoh.ZError:
+            gone = team is not None and team.emulator.poll() is not None
+            if gone or time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+class Listener:
+    """Every estimate and truth a team publishes, decoded, by ``(robot, slot)`` and slot.
+
+    Attributes
+    ----------
+    estimates : dict of (int, int) to Estimate
+    truth : dict of int to Truth
+    duplicates : int
+        Estimates heard twice for one robot and slot.
+    """
+
+    def __init__(self, session, prefix: str) -> None:
+        self.estimates: dict[tuple[int, int], Estimate] = {}
+        self.truth: dict[int, Truth] = {}
+        self.duplicates = 0
+        self._lock = threading.Lock()
+        keys = protocol.Keys(prefix)
+        self._subscribers = [
+            session.declare_subscriber(keys.estimate("*"), self._on_estimate),
+            session.declare_subscriber(keys.truth, self._on_truth),
+        ]
+
+    def _on_estimate(self, sample) -> None:
+        try:
+            est = protocol.decode_estimate(sample.payload.to_bytes())
+        except protocol.ProtocolError:
+            return  # a test's own malformed traffic
+        with self._lock:
+            if (est.src, est.slot) in self.estimates:
+                self.duplicates += 1
+            self.estimates[(est.src, est.slot)] = est
+
+    def _on_truth(self, sample) -> None:
+        truth = protocol.decode_truth(sample.payload.to_bytes())
+        with self._lock:
+            self.truth[truth.slot] = truth
+
+    def latest_slot(self) -> int:
+        """The highest slot of any estimate heard (-1 before the first)."""
+        with self._lock:
+            return max((k for _, k in self.estimates), default=-1)
+
+    def close(self) -> None:
+        for s in self._subscribers:
+            s.undeclare()
+
+
+@contextlib.contextmanager
+def running_team(
+    workdir: Path,
+    emulator: EmulatorOptions,
+    robots: Sequence[int],
+    listen: bool = True,
+    **agent_options,
+) -> Iterator[tuple[Team, Listener | None]]:
+    """The emulator and one agent per robot (every agent with the emulator's seed and
+    ``agent_options``) on a private port and prefix, with a listener of estimates and truth;
+    everything is stopped afterwards."""
+    prepare()
+    agents = [AgentOptions(rid, seed=emulator.seed, **agent_options) for rid in robots]
+    session = listener = None
+    with Team(
+        workdir, emulator, agents, prefix=unique_prefix(), cwd=ROOT, start_agents=False
+    ) as team:
+        try:
+            if listen:  # before the agents: it hears every slot
+                session = client(team.endpoint, team)
+                listener = Listener(session, team.prefix)
+            team.start_agents()
+            yield team, listener
+        finally:
+            if listener is not None:
+                listener.close()
+            if session is not None:
+                session.close()

@@ -1,0 +1,89 @@
+"""The multi-host path: every agent in its own network namespace with its own address on a
+bridge, the emulator in another, explicit unicast endpoints (deploy/netns-lan.sh).
+
+Needs root and iproute2; skipped with the reason otherwise. The namespaces are removed in a
+``finally`` block, and every process started is stopped by its PID (the harness).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import uuid
+
+import numpy as np
+import pytest
+from reference import ROBOTS, SAME
+from teams import PROCESS_TIMEOUT_S, ROOT, prepare
+
+from radio_emulator.harness import EMULATOR, AgentOptions, EmulatorOptions, Team, agent_name
+from radio_emulator.results_io import load_run
+from radio_emulator.scenarios import build_runs
+from radio_emulator.simulation import run
+
+SCRIPT = ROOT / "deploy" / "netns-lan.sh"
+DURATION_S = 20.0
+SEED = 2
+SUBNET = "10.77.9"
+
+
+def _namespaces_available() -> str | None:
+    if os.geteuid() != 0:
+        return "needs root to create network namespaces"
+    if shutil.which("ip") is None:
+        return "needs iproute2 (the ip command)"
+    probe = f"rfprobe{uuid.uuid4().hex[:6]}"
+    done = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
+    if done.returncode != 0:
+        return f"cannot create network namespaces here: {done.stderr.strip()}"
+    subprocess.run(["ip", "netns", "del", probe], check=False)
+    return None
+
+
+REASON = _namespaces_available()
+
+
+@pytest.mark.skipif(REASON is not None, reason=REASON or "")
+def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path):
+    prefix = f"rf{uuid.uuid4().hex[:4]}"
+    env = dict(os.environ, RFLOC_NETNS_PREFIX=prefix, RFLOC_NETNS_SUBNET=SUBNET)
+    prepare()
+    namespaces = {EMULATOR: f"{prefix}-emu"}
+    namespaces.update({agent_name(rid): f"{prefix}-r{rid}" for rid in ROBOTS})
+    emulator = EmulatorOptions(scenario="paper", duration_s=DURATION_S, seed=SEED)
+    agents = [AgentOptions(rid, seed=SEED) for rid in ROBOTS]
+    try:
+        subprocess.run(
+            ["bash", str(SCRIPT), "up", str(len(ROBOTS))],
+            env=env,
+            check=True,
+            capture_output=True,
+            timeout=60,
+        )
+        endpoint = f"tcp/{SUBNET}.1:7447"
+        with Team(
+            tmp_path, emulator, agents, endpoint=endpoint, namespaces=namespaces, cwd=ROOT
+        ) as team:
+            done = team.wait(PROCESS_TIMEOUT_S)
+    finally:
+        subprocess.run(
+            ["bash", str(SCRIPT), "down"], env=env, check=False, capture_output=True, timeout=60
+        )
+    assert set(done.exit_codes.values()) == {0}, (done.exit_codes, team.emulator.log.read_text())
+    spec = build_runs("paper", 1, DURATION_S, SEED)[0]
+    lan = load_run(done.samples, spec).samples
+    ref = run(spec).samples
+
+    def by_key(s):
+        order = np.lexsort((s.target, s.agent, s.slot))
+        return (
+            np.stack([s.slot, s.agent, s.target])[:, order],
+            s.error_m[order],
+            s.mahalanobis2[order],
+        )
+
+    (k1, e1, m1), (k2, e2, m2) = by_key(lan), by_key(ref)
+    np.testing.assert_array_equal(k1, k2)
+    np.testing.assert_allclose(e1, e2, rtol=0, atol=SAME)
+    np.testing.assert_allclose(m1, m2, rtol=1e-9)

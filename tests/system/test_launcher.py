@@ -1,0 +1,70 @@
+"""``rfloc-launch`` runs the whole paper scenario as processes and reports what the in-process
+simulator reports."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+from teams import ROOT, prepare
+
+from radio_emulator.sim_cli import main as sim_main
+
+LAUNCH_TIMEOUT_S = 900.0
+
+
+def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):
+    """The whole paper scenario (9 runs x 300 s, 5 robots) as processes, in lockstep."""
+    prepare()
+    common = ["--scenario", "paper", "--seed", "5"]
+    launched = tmp_path / "launch.json"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "radio_emulator.launch",
+            *common,
+            "--report-json",
+            str(launched),
+            "--out",
+            str(tmp_path / "launch"),
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        out, _ = proc.communicate(timeout=LAUNCH_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=20)
+    assert proc.returncode == 0, out
+    reference = tmp_path / "sim.json"
+    assert sim_main([*common, "--report-json", str(reference), "--no-progress"]) == 0
+    a, b = json.loads(launched.read_text()), json.loads(reference.read_text())
+    assert a["samples"] == b["samples"] > 0
+    for key in (
+        "mean_error_m",
+        "median_error_m",
+        "p90_error_m",
+        "max_error_m",
+        "rms_error_m",
+        "nees_mean",
+    ):
+        assert a[key] == pytest.approx(b[key], rel=1e-9), key
+        assert a["paper_frame"][key] == pytest.approx(b["paper_frame"][key], rel=1e-9), key
+    assert a["nees_median"] == pytest.approx(b["nees_median"], rel=1e-9)
+    assert a["coverage"] == b["coverage"]
+    assert a["paper_frame"]["coverage"] == b["paper_frame"]["coverage"]
+    for ra, rb in zip(a["per_run"], b["per_run"], strict=True):
+        assert ra["all_links_measured_s"] == rb["all_links_measured_s"]
+        assert ra["samples"] == rb["samples"]
+    assert sorted(p.name for p in (tmp_path / "launch").iterdir()) == [f"run{r}" for r in range(9)]
