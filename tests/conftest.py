@@ -1,6 +1,13 @@
-"""Shared test helpers."""
+"""Test settings shared by every tier.
+
+The tests mirror the packages: ``tests/agent`` (rfloc_agent), ``tests/emulator``
+(radio_emulator), and ``tests/system`` (processes over Zenoh), whose tests carry the ``system``
+marker: ``pytest -m "not system"`` runs the fast tier alone.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,20 +18,14 @@ settings.register_profile(
 )
 settings.load_profile("rfloc")
 
-
-def random_points(rng: np.random.Generator, n: int, spread: float = 10.0) -> np.ndarray:
-    """``n`` planar points with no two closer than 0.5 m (shape (n, 2))."""
-    while True:
-        p = rng.uniform(-spread, spread, size=(n, 2))
-        d = np.hypot(*(p[:, None] - p[None, :]).transpose(2, 0, 1))
-        np.fill_diagonal(d, np.inf)
-        if d.min() > 0.5:
-            return p
+SYSTEM = Path(__file__).parent / "system"
 
 
-def distance_matrix(p: np.ndarray) -> np.ndarray:
-    """Pairwise Euclidean distances of points (n, 2), shape (n, n)."""
-    return np.hypot(*(p[:, None] - p[None, :]).transpose(2, 0, 1))
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test under ``tests/system`` is a ``system`` test."""
+    for item in items:
+        if SYSTEM in Path(item.path).parents:
+            item.add_marker(pytest.mark.system)
 
 
 @pytest.fixture

@@ -1,3 +1,5 @@
+"""None"""
+
 import math
 
 import numpy as np
@@ -126,6 +128,8 @@ def test_constant_velocity_prediction():
 # --- a single simulated link --------------------------------------------------------------
 LEARN_SLOTS = 60 * 20 * 10  # 10 minutes of 50 ms slots
 CONVERGED_S = 120.0
+
+
 COVERAGE_2SIGMA_MIN = 0.90
 
 
@@ -165,3 +169,20 @@ def test_single_link_learns_path_loss_and_is_calibrated():
     assert abs(alpha - ChannelConfig().alpha) < max(3 * sd_alpha, 0.25)
     assert abs(alpha - ChannelConfig().alpha) < abs(2.0 - ChannelConfig().alpha) / 2
     assert coverage >= COVERAGE_2SIGMA_MIN
+
+
+# -------------------------------------------------------------------------- RSSI censoring
+def test_rssi_near_saturation_is_skipped_by_the_prediction_not_the_reading():
+    config = RangingConfig(rssi_censor_margin_db=4.5)
+    links = LinkFilters(1, config)
+    links.predict(0.0)
+    links.update_tof(0, 0.5 + config.tof_bias_m)  # 0.5 m: predicted about -33 dBm with priors
+    assert not links.update_rssi(0, -40.0)  # an unsaturated reading, still skipped
+    far = LinkFilters(1, config)
+    far.predict(0.0)
+    far.update_tof(0, 10.0 + config.tof_bias_m)  # predicted -65 dBm
+    assert far.update_rssi(0, -60.0)
+    plain = LinkFilters(1, RangingConfig())
+    plain.predict(0.0)
+    plain.update_tof(0, 0.5 + config.tof_bias_m)
+    assert plain.update_rssi(0, -40.0)

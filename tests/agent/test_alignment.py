@@ -1,78 +1,26 @@
-"""Known answers and invariances of MDS (Eq. 5), the alignments (Eq. 6-9) and ellipses."""
+"""Known answers and invariances of the alignments: Eq. 6-9 and least squares."""
 
 import math
 
 import numpy as np
 import pytest
-from conftest import distance_matrix, random_points
+from helpers import random_points
 from hypothesis import given
 from hypothesis import strategies as st
 
 from rfloc_agent.alignment import align_least_squares, align_paper, rotation_matrix
-from rfloc_agent.ellipse import confidence_ellipse, coverage_probability
-from rfloc_agent.mds import classical_mds
 
 EXACT = 1e-9
 
+
 seeds = st.integers(0, 2**32 - 1)
-sizes = st.integers(3, 12)
+
+
 angles = st.floats(-math.pi, math.pi)
 
 
 def rotate(p, angle):
     return p @ rotation_matrix(angle)
-
-
-@given(seeds, sizes)
-def test_mds_of_exact_distances_recovers_points_after_rigid_alignment(seed, n):
-    p = random_points(np.random.default_rng(seed), n)
-    p = p - p[0]
-    M = classical_mds(distance_matrix(p))
-    aligned = align_least_squares(M, p, 0).positions
-    np.testing.assert_allclose(aligned, p, atol=EXACT)
-
-
-@given(seeds, sizes)
-def test_mds_output_is_centred_and_preserves_distances(seed, n):
-    p = random_points(np.random.default_rng(seed), n)
-    M = classical_mds(distance_matrix(p))
-    np.testing.assert_allclose(M.mean(axis=0), 0.0, atol=EXACT)
-    np.testing.assert_allclose(distance_matrix(M), distance_matrix(p), atol=EXACT)
-
-
-@given(seeds, sizes, angles, st.booleans())
-def test_mds_is_invariant_to_rigid_motion_of_its_input(seed, n, angle, mirror):
-    """MDS sees only distances: a moved, rotated or mirrored formation gives the same output."""
-    p = random_points(np.random.default_rng(seed), n)
-    q = rotate(p * ([-1.0, 1.0] if mirror else [1.0, 1.0]), angle) + [3.0, -7.0]
-    np.testing.assert_allclose(
-        classical_mds(distance_matrix(q)), classical_mds(distance_matrix(p)), atol=1e-8
-    )
-
-
-def test_mds_batch_equals_single(rng):
-    G = np.stack([distance_matrix(random_points(rng, 6)) for _ in range(4)])
-    batch = classical_mds(G)
-    for k in range(4):
-        np.testing.assert_array_equal(batch[k], classical_mds(G[k]))
-
-
-def test_mds_sign_convention_largest_entry_positive(rng):
-    M = classical_mds(distance_matrix(random_points(rng, 7)))
-    for col in range(2):
-        assert M[np.argmax(np.abs(M[:, col])), col] > 0
-
-
-def test_mds_clips_negative_eigenvalues():
-    # a non-Euclidean "triangle": 1, 1, 3 violates the triangle inequality
-    G = np.array([[0, 1, 1], [1, 0, 3], [1, 3, 0.0]])
-    assert np.all(np.isfinite(classical_mds(G)))
-
-
-@pytest.mark.parametrize("shape", [(3,), (3, 4)])
-def test_mds_rejects_non_square(shape):
-    with pytest.raises(ValueError, match="square"):
-        classical_mds(np.zeros(shape))
 
 
 # --- Eq. 6-9 -----------------------------------------------------------------------------
@@ -170,46 +118,3 @@ def test_least_squares_without_mirror_stays_proper(rng):
     result = align_least_squares(ref * [-1.0, 1.0], ref, 0, allow_mirror=False)
     assert not result.mirrored
     assert np.abs(result.positions - ref).max() > 0.1
-
-
-# --- ellipses ------------------------------------------------------------------------------
-def test_ellipse_of_diagonal_covariance():
-    e = confidence_ellipse(np.diag([4.0, 1.0]), k=3)
-    assert (e.semi_major_m, e.semi_minor_m, e.angle_rad) == pytest.approx((6.0, 3.0, 0.0))
-
-
-def test_ellipse_of_rotated_covariance():
-    R = rotation_matrix(np.radians(30.0)).T  # column-vector rotation by +30 degrees
-    C = R @ np.diag([9.0, 0.25]) @ R.T
-    e = confidence_ellipse(C, k=2)
-    assert e.semi_major_m == pytest.approx(6.0)
-    assert e.semi_minor_m == pytest.approx(1.0)
-    assert e.angle_rad == pytest.approx(np.radians(30.0))
-
-
-@pytest.mark.parametrize(
-    "cov, message",
-    [
-        (np.eye(3), "shape"),
-        ([[1, 2], [0, 1]], "symmetric"),
-        ([[1, 0], [0, -1]], "semi-definite"),
-        ([[np.nan, 0], [0, 1]], "finite"),
-    ],
-)
-def test_ellipse_rejects_bad_covariance(cov, message):
-    with pytest.raises(ValueError, match=message):
-        confidence_ellipse(np.array(cov, dtype=float))
-
-
-def test_coverage_probability_known_values():
-    np.testing.assert_allclose(
-        coverage_probability([1, 2, 3]), [0.3934693, 0.8646647, 0.9888910], atol=1e-7
-    )
-
-
-def test_ellipse_coverage_of_gaussian_samples(rng):
-    C = np.array([[2.0, 0.8], [0.8, 1.0]])
-    x = rng.multivariate_normal([0, 0], C, size=200_000)
-    d2 = np.einsum("ij,jk,ik->i", x, np.linalg.inv(C), x)
-    for k in (1, 2, 3):
-        assert np.mean(d2 <= k * k) == pytest.approx(coverage_probability(k), abs=0.005)

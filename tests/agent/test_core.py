@@ -2,14 +2,33 @@
 
 import numpy as np
 import pytest
+from helpers import distance_matrix
 
-from radio_emulator.arena import cyberrescue_arena, generate_trajectory
-from radio_emulator.runs import RunSpec
-from radio_emulator.simulation import Simulation
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.messages import Row
-from rfloc_agent.tdma import SLOT_S
+
+TIGHT = 1e-9
+
+
+# ---------------------------------------------------------------------------- the whole core
+def test_improved_core_by_hand_gives_the_triangle_in_own_frame():
+    core = AgentCore(1, (1, 2, 3), AgentConfig(profile="improved"), seed=0)
+    bias = core.config.ranging.tof_bias_m
+    SATURATED = -35.0  # skipped: the distances come from ToF and the rows alone
+    core.start_slot(0, 0.0)
+    core.on_range(2, 3.0 + bias, SATURATED)
+    core.on_range(3, 4.0 + bias, SATURATED)
+    core.on_row(Row(2, 0, (1, 2, 3), [3.0, 0.0, 5.0], [0.4, 0.0, 0.4]), SATURATED)
+    core.on_row(Row(3, 0, (1, 2, 3), [4.0, 5.0, 0.0], [0.4, 0.4, 0.0]), SATURATED)
+    est = core.finish_slot()
+    assert est is not None and est.profile == "improved" and est.ids == (1, 2, 3)
+    np.testing.assert_allclose(est.pos_m[0], [0.0, 0.0], atol=TIGHT)
+    d = distance_matrix(est.pos_m)
+    np.testing.assert_allclose([d[0, 1], d[0, 2], d[1, 2]], [3.0, 4.0, 5.0], atol=0.05)
+    assert est.link_var_m2 is not None and est.link_var_m2.shape == (3, 3)
+    for c in est.cov_m2[1:]:
+        assert np.all(np.linalg.eigvalsh(c) > 0)
 
 
 def test_no_estimate_before_links_are_known():
@@ -84,31 +103,3 @@ def test_slot_protocol_errors():
 def test_unknown_profile_is_rejected():
     with pytest.raises(ValueError, match="unknown profile"):
         AgentConfig(profile="magic")
-
-
-def _run(seed, slots=300):
-    tr = generate_trajectory(cyberrescue_arena("2"), 5, slots * SLOT_S, seed=seed)
-    sim = Simulation(RunSpec(tr, seed, slots * SLOT_S))
-    return [sim.step(k) for k in range(slots)]
-
-
-def test_simulation_is_deterministic_and_seed_dependent():
-    a, b, c = _run(4), _run(4), _run(5)
-    flat = [(e.src, e.slot) for slot in a for e in slot]
-    assert flat == [(e.src, e.slot) for slot in b for e in slot]
-    for ea, eb in zip((e for s in a for e in s), (e for s in b for e in s), strict=True):
-        np.testing.assert_array_equal(ea.pos_m, eb.pos_m)
-        np.testing.assert_array_equal(ea.cov_m2, eb.cov_m2)
-    last_a, last_c = a[-1][0], c[-1][0]
-    assert not np.array_equal(last_a.pos_m, last_c.pos_m)
-
-
-def test_every_agent_estimates_every_slot_once_links_are_known():
-    slots = _run(6, slots=200)
-    for k, estimates in enumerate(slots[40:], start=40):
-        assert sorted(e.src for e in estimates) == [1, 2, 3, 4, 5], k
-        for e in estimates:
-            assert e.ids == (1, 2, 3, 4, 5)
-            assert np.all(np.isfinite(e.pos_m)) and np.all(np.isfinite(e.cov_m2))
-            i = e.ids.index(e.src)
-            np.testing.assert_array_equal(e.pos_m[i], [0.0, 0.0])

@@ -69,3 +69,14 @@ def test_a_new_profile_is_one_class():
         assert {e.profile for e in runs["paper-again"]} == {"paper-again"}
     finally:
         profiles._REGISTRY.pop("paper-again", None)
+
+
+def test_profile_defaults_and_overrides():
+    assert AgentConfig(profile="improved").ranging.rssi_censor_margin_db == 4.5
+    assert AgentConfig(profile="paper").ranging.rssi_censor_margin_db is None
+    custom = RangingConfig.for_profile("improved", accel_noise_m2_s3=1.0)
+    assert custom.rssi_censor_margin_db == 4.5 and custom.accel_noise_m2_s3 == 1.0
+    with pytest.raises(ValueError, match="unknown profile"):
+        RangingConfig.for_profile("best")
+    with pytest.raises(ValueError, match="prior_sd_fraction"):
+        AgentConfig(profile="improved", prior_sd_fraction=0.0)

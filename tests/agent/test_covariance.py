@@ -1,0 +1,129 @@
+"""Covariances: the Monte-Carlo perturbation and sample covariance (Eq. 16-17), and the
+Fisher-information covariance (docs/design.md §6)."""
+
+import math
+
+import numpy as np
+import pytest
+from helpers import distance_matrix, random_points
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rfloc_agent.alignment import align_least_squares, rotation_matrix
+from rfloc_agent.covariance import (
+    fisher_covariance,
+    fisher_traces,
+    perturbed_distances,
+    sample_covariance,
+)
+from rfloc_agent.mds import classical_mds
+
+TIGHT = 1e-12
+
+
+# ------------------------------------------------------------------------- Fisher covariance
+def _reference_bound(X, W, self_index):
+    """J^+ straight from DESIGN 6's definition, with numpy's pseudo-inverse."""
+    m = X.shape[0]
+    others = [i for i in range(m) if i != self_index]
+    col = {r: 2 * k for k, r in enumerate(others)}
+    J = np.zeros((2 * (m - 1), 2 * (m - 1)))
+    for i in range(m):
+        for j in range(i + 1, m):
+            u = (X[i] - X[j]) / np.linalg.norm(X[i] - X[j])
+            a = np.zeros(2 * (m - 1))
+            if i in col:
+                a[col[i] : col[i] + 2] = u
+            if j in col:
+                a[col[j] : col[j] + 2] = -u
+            J += np.outer(a, a) / W[i, j]
+    return np.linalg.pinv(J, rcond=1e-10)
+
+
+@given(st.integers(0, 2**31), st.integers(3, 7), st.integers(0, 6))
+def test_fisher_covariance_is_the_pseudo_inverse_of_design_6(seed, n, s):
+    rng = np.random.default_rng(seed)
+    s = s % n
+    X = random_points(rng, n)
+    W = rng.uniform(0.05, 1.0, (n, n))
+    W = np.triu(W, 1) + np.triu(W, 1).T
+    C = fisher_covariance(X, W, s)
+    np.testing.assert_allclose(C, _reference_bound(X, W, s), atol=1e-8, rtol=1e-6)
+    np.testing.assert_allclose(C, C.T, atol=1e-12)
+    assert np.linalg.eigvalsh(C).min() > -1e-10
+
+
+@given(st.integers(0, 2**31), st.floats(-math.pi, math.pi), st.floats(0.1, 10.0))
+def test_fisher_covariance_rotates_with_the_geometry_and_scales_with_w(seed, angle, k):
+    rng = np.random.default_rng(seed)
+    X = random_points(rng, 5)
+    X -= X[1]
+    W = rng.uniform(0.05, 1.0, (5, 5))
+    W = np.triu(W, 1) + np.triu(W, 1).T
+    C = fisher_covariance(X, W, 1)
+    R = rotation_matrix(angle)  # row vectors: x R
+    big = np.kron(np.eye(4), R)
+    np.testing.assert_allclose(fisher_covariance(X @ R, W, 1), big.T @ C @ big, atol=1e-9)
+    np.testing.assert_allclose(fisher_covariance(X, k * W, 1), k * C, rtol=1e-8, atol=1e-12)
+
+
+def test_fisher_covariance_prior_bounds_unseen_directions():
+    # four robots on a line: the links see nothing across it
+    X = np.array([[0.0, 0.0], [2.0, 0.0], [5.0, 0.0], [9.0, 0.0]])
+    W = np.full((4, 4), 0.1)
+    C = fisher_covariance(X, W, 0, prior_var_m2=4.0)
+    across = C[1::2, 1::2].diagonal()  # y variances
+    assert np.all(across > 0.5) and np.all(across <= 4.0 + TIGHT)
+    along = C[0::2, 0::2].diagonal()
+    assert np.all(along < 0.5)
+
+
+def test_fisher_traces_batch_matches_single(rng):
+    X = np.stack([random_points(rng, 4) for _ in range(3)])
+    W = np.full((3, 4, 4), 0.2)
+    out = fisher_traces(X, W, 2)
+    for k in range(3):
+        C = fisher_covariance(X[k], W[k], 2)
+        np.testing.assert_allclose(out[k], C.diagonal().reshape(-1, 2).sum(1), atol=1e-12)
+
+
+def test_perturbed_distances_are_symmetric_clipped_and_zero_on_diagonal(rng):
+    G = distance_matrix(random_points(rng, 5, spread=1.0))
+    W = np.full((5, 5), 4.0)
+    a = rng.normal(size=(50, 10))
+    out = perturbed_distances(G, W, a)
+    np.testing.assert_array_equal(out, out.transpose(0, 2, 1))
+    assert np.all(out >= 0)
+    assert np.all(out[:, range(5), range(5)] == 0)
+    iu = np.triu_indices(5, 1)
+    unclipped = G[iu] + 2.0 * a
+    np.testing.assert_allclose(out[:, iu[0], iu[1]], np.maximum(unclipped, 0))
+
+
+def test_perturbed_distances_shape_error():
+    with pytest.raises(ValueError, match="shape"):
+        perturbed_distances(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((2, 4)))
+
+
+def test_sample_covariance_known_answer():
+    runs = np.zeros((3, 2, 2))
+    runs[:, 1] = [[1.0, 0.0], [2.0, 1.0], [3.0, 2.0]]
+    Q = sample_covariance(runs, self_index=0)
+    np.testing.assert_allclose(Q, [[1.0, 1.0], [1.0, 1.0]])
+
+
+def test_independent_noise_gives_a_larger_covariance_than_one_scalar(rng):
+    """Why A has independent entries (DESIGN 4.7): a single scalar only rescales the formation."""
+
+    p = random_points(rng, 5)
+    p -= p[0]
+    G = distance_matrix(p)
+    W = np.full((5, 5), 0.4)
+    q = 2000
+    indep = perturbed_distances(G, W, rng.normal(size=(q, 10)))
+    scalar = perturbed_distances(G, W, np.repeat(rng.normal(size=(q, 1)), 10, axis=1))
+    trace = []
+    for batch in (indep, scalar):
+        aligned = align_least_squares(classical_mds(batch), p, 0).positions
+        trace.append(np.trace(sample_covariance(aligned, 0)))
+    assert trace[0] > 3 * trace[1]
