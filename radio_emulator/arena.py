@@ -1,4 +1,4 @@
-"""CyberRescue 2009 arenas and a seeded generator of robot paths inside them (DESIGN 5).
+"""CyberRescue 2009 arenas and a seeded generator of robot paths inside them (docs/design.md §5).
 
 The arenas are the official mazes of the CyberRescue@RTSS2009 competition, from the CiberRato
 simulator (github.com/nunolau/ciberRatoTools, Labs/CyberRescue2009/, University of Aveiro); see

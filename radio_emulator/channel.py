@@ -1,4 +1,4 @@
-"""The emulated radio channel (Eq. 18-20) with keyed randomness (DESIGN 5).
+"""The emulated radio channel (Eq. 18-20) with keyed randomness (docs/design.md §5).
 
 * RSSI (Eq. 18-19): ``rho(d) = rho0 - 10 alpha log10(d)`` plus ``a_rho sigma_rho``,
   ``a_rho ~ N(0, 1)``, quantised to 2 dB and clipped to ``[-97, -35]`` dBm:

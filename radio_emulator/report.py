@@ -1,4 +1,4 @@
-"""The evaluation report: a stable JSON document and a results table (DESIGN 6).
+"""The evaluation report: a stable JSON document and a results table (docs/design.md §6).
 
 Report JSON, schema version 1. Top-level fields (stable; more may be added):
 

@@ -1,18 +1,18 @@
 """The ``radio-emulator`` process's Zenoh shell: pacing, deadlines and transport around the
 sans-I/O :class:`~radio_emulator.medium.Medium` and :class:`~radio_emulator.runs.RunRecorder`.
 
-It opens a Zenoh ``router`` session that the agents connect to, so every frame passes through it
-(DESIGN 1). Each slot it publishes the medium's ``clock(k)``, then the slot's truth (only while
-someone subscribes to it); it answers ranging queries as the medium decides (a query sent one
-slot early is held and answered as its slot starts, DESIGN 2); it relays the owner's row to the
-receivers the medium names, each with its RSSI; it tracks agents by liveliness; and it records
-every estimate.
+It opens a Zenoh ``router`` session that the agents connect to, so every frame passes through
+it (docs/design.md §1). Each slot it publishes the medium's ``clock(k)``, then the slot's truth
+(only while someone subscribes to it); it answers ranging queries as the medium decides (a
+query sent one slot early is held and answered as its slot starts, docs/design.md §2); it
+relays the owner's row to the receivers the medium names, each with its RSSI; it tracks agents
+by liveliness; and it records every estimate.
 
 Lockstep (default): slot ``k + 1`` starts only when the owner's row of slot ``k`` has been relayed
 and every live agent has published ``estimate(k - 1)``, each wait bounded by a wall-clock
 deadline after which the late agent is logged. The run is then deterministic and reproduces the
-in-process simulator exactly (DESIGN 7). Realtime: slots are paced at ``slot_s`` of wall-clock
-time and late rows are relayed late.
+in-process simulator exactly (docs/design.md §7). Realtime: slots are paced at ``slot_s`` of
+wall-clock time and late rows are relayed late.
 
 Zenoh callbacks only queue events; one loop handles them in order.
 """

@@ -1,4 +1,4 @@
-"""Named scenarios: which trajectories a simulation or emulation runs (DESIGN 5, issue 2).
+"""Named scenarios: which trajectories a simulation or emulation runs (docs/design.md §5, issue 2).
 
 * ``paper``: the paper's setup, 5 robots in the 28 m x 14 m CyberRescue 2009 arenas. Run ``r``
   uses arena ``ARENA_NAMES[r % 3]`` and seed ``seed + r`` for its generated paths, channel and

@@ -1,4 +1,4 @@
-"""Scoring estimates against ground truth (DESIGN 6).
+"""Scoring estimates against ground truth (docs/design.md §6).
 
 For each estimate of agent ``i`` at slot ``k`` and each robot ``j != i`` in it, ground truth of
 slot ``k`` is brought into the estimate's frame in two ways:
@@ -13,7 +13,7 @@ Then the error ``|p_hat_j - p_j|`` [m] and the squared Mahalanobis distance
 fraction with squared Mahalanobis distance ``<= k^2``; for a calibrated estimator it is
 ``1 - exp(-k^2 / 2)``. NEES is the mean squared Mahalanobis distance (ideal 2 for 2-D).
 
-The physical limit (DESIGN 6): for estimates that carry their link variances ``W``, the
+The physical limit (docs/design.md §6): for estimates that carry their link variances ``W``, the
 anchor-free Cramér-Rao bound of the true geometry with those variances, in the least-squares
 frame (self at the origin, rotation about self removed: :func:`fisher_covariance`); each
 sample gets the trace of its robot's 2x2 block, and the report gives the RMS error over the

@@ -1,8 +1,8 @@
 """In-process simulator: the agent cores and the emulator's medium wired together in one
-process, without Zenoh or msgpack (DESIGN 1).
+process, without Zenoh or msgpack (docs/design.md §1).
 
-This is the reference that the distributed system must reproduce exactly (DESIGN 7). Per slot
-``k`` (paper Fig. 2), in this order:
+This is the reference that the distributed system must reproduce exactly (docs/design.md §7).
+Per slot ``k`` (paper Fig. 2), in this order:
 
 1. the medium starts the slot; every agent starts it too (predicts its ranging EKFs to
    ``t = k * slot_s``);

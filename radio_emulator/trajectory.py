@@ -1,4 +1,5 @@
-"""Ground-truth trajectories: CSV ``t,robot,x,y`` and interpolation to slot times (DESIGN 5)."""
+"""Ground-truth trajectories: CSV ``t,robot,x,y`` and interpolation to slot times
+(docs/design.md §5)."""
 
 from __future__ import annotations
 

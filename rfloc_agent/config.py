@@ -18,7 +18,7 @@ EMULATED_TOF_BIAS_M = 0.3842 * math.sqrt(0.4)
 
 @dataclass(frozen=True)
 class RangingConfig:
-    """Tuning of the per-link ranging EKF (DESIGN 4.1).
+    """Tuning of the per-link ranging EKF (docs/design.md §4.1).
 
     State ``x = [d, d_dot, rho0, alpha]``: distance [m], its rate [m/s], the link's path-loss
     intercept at 1 m [dBm] and its path-loss exponent [-].

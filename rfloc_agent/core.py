@@ -14,7 +14,7 @@ runtime drive the same object::
             core.on_row(row_from_owner, rssi_dbm)      # a received broadcast (if not lost)
         estimate = core.finish_slot()                  # positions + covariances, or None
 
-Per slot (DESIGN 4): rows (Eq. 1-2) -> link matrices -> process variance -> the connected
+Per slot (docs/design.md §4): rows (Eq. 1-2) -> link matrices -> process variance -> the connected
 sub-team -> tracker prediction -> measurement -> tracker step. The profile
 (:mod:`rfloc_agent.profiles`, chosen once from ``config.profile``) supplies the link matrices,
 the process variance, the measurement and the tracker step: for ``paper``, Eq. 3-4, Eq. 13-15,
@@ -159,7 +159,7 @@ class AgentCore:
         return Row(self.robot_id, self._current_slot(), self.team, self.D[i], self.V[i])
 
     def finish_slot(self) -> Estimate | None:
-        """Estimate the team's positions from the slot's data (DESIGN 4, steps 2-8).
+        """Estimate the team's positions from the slot's data (docs/design.md §4).
 
         Returns
         -------

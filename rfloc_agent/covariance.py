@@ -186,13 +186,13 @@ def fisher_covariance_kernel(X, W, self_index, prior_var):
 def fisher_covariance(
     X: NDArray[np.float64], W: NDArray[np.float64], self_index: int, prior_var_m2: float = 0.0
 ) -> NDArray[np.float64]:
-    """Cramér-Rao covariance of relative positions, self at the origin (DESIGN 6).
+    """Cramér-Rao covariance of relative positions, self at the origin (docs/design.md §6).
 
     ``J = sum_{i<j} a_ij a_ij' / W_ij`` with ``a_ij`` holding the unit vector ``u_ij`` from
     ``x_j`` to ``x_i`` in block ``i`` and ``-u_ij`` in block ``j``, over the robots other than
     self (self is the origin, which removes the translation); the bound is the pseudo-inverse
     ``J^+``, which also removes the rotation about self: the same gauge as the least-squares
-    alignment about self of the scoring (DESIGN 6) and of the ``improved`` profile.
+    alignment about self of the scoring (docs/design.md §6) and of the ``improved`` profile.
 
     With ``prior_var_m2 > 0``, an isotropic prior of that variance on every position is added
     to ``J`` before inverting (and the rotation projected out after): directions that the links

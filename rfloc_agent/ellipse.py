@@ -1,4 +1,4 @@
-"""Confidence ellipses of 2-D position covariances (DESIGN 4.8)."""
+"""Confidence ellipses of 2-D position covariances (docs/design.md §4.8)."""
 
 from __future__ import annotations
 

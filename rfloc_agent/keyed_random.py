@@ -3,7 +3,7 @@
 Every random draw in rfloc is a pure function of a key such as ``(seed, slot, src, dst, kind)``,
 not of how many draws came before. Two processes that make the same draw get the same number,
 whatever the order in which messages arrived. This is what lets a distributed run reproduce the
-in-process simulator exactly (DESIGN section 7).
+in-process simulator exactly (docs/design.md §7).
 
 The generator is SplitMix64 (Steele, Lea and Flood, "Fast splittable pseudorandom number
 generators", OOPSLA 2014) used in counter mode: the key is folded into a 64-bit stream id ``h``

@@ -1,5 +1,5 @@
-"""Wire protocol (DESIGN 3): the msgpack codec of the messages (:mod:`rfloc_agent.messages`),
-with full validation, and the key expressions.
+"""Wire protocol (docs/design.md §3): the msgpack codec of the messages
+(:mod:`rfloc_agent.messages`), with full validation, and the key expressions.
 
 Every payload is a msgpack map with a schema version ``v`` and a ``type``. Units are in the field
 names (metres, m^2, dBm, seconds). Decoding validates everything -- version, type, that ``src``
@@ -7,10 +7,10 @@ matches the key, unique ids, lengths, finite numbers (``+inf`` only as an unknow
 non-negative distances and variances, sane magnitudes -- and raises :class:`ProtocolError`,
 which the runtimes count and drop; a bad message never changes state.
 
-One addition to DESIGN 3: an estimate may carry ``link_var_m2`` (n x n, ``+inf`` for an unknown
-link), the symmetric link variances its measurement used, from which a scorer computes the
-Cramér-Rao bound of the slot. It is optional: decoders that do not know it ignore it, and
-estimates without it are scored without the bound.
+An estimate may carry ``link_var_m2`` (n x n, ``+inf`` for an unknown link), the symmetric link
+variances its measurement used, from which a scorer computes the Cramér-Rao bound of the slot
+(an addition to the original contract, docs/design.md §10). It is optional: decoders that do
+not know it ignore it, and estimates without it are scored without the bound.
 
 This module is an adapter: the estimation core never imports it.
 """

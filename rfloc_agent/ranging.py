@@ -1,4 +1,5 @@
-"""Per-link ranging EKF fusing time-of-flight and RSSI (DESIGN 4.1; paper section 3.1, ref. [13]).
+"""Per-link ranging EKF fusing time-of-flight and RSSI (docs/design.md §4.1; paper section 3.1,
+ref. [13]).
 
 State of the link ``i -> j``::
 

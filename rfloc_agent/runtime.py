@@ -1,10 +1,11 @@
 """The ``rfloc-agent`` process's Zenoh shell around :class:`~rfloc_agent.session.AgentSession`.
 
 Zenoh callbacks only put events on one queue, on Zenoh's receiving thread, so the link's order
-holds across keys (DESIGN 2). One loop takes the events in arrival order, decodes them (a bad
-payload is counted and dropped, and changes nothing), hands them to the session and carries
-out the actions it returns: ranging queries (Zenoh ``get``), the row, the estimate. Besides
-Zenoh, the loop owns one timer per ranging query, in case Zenoh never reports its end.
+holds across keys (docs/design.md §2). One loop takes the events in arrival order, decodes them
+(a bad payload is counted and dropped, and changes nothing), hands them to the session and
+carries out the actions it returns: ranging queries (Zenoh ``get``), the row, the estimate.
+Besides Zenoh, the loop owns one timer per ranging query, in case Zenoh never reports its
+end.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Weighted SMACOF: positions whose distances fit the measured ones in weighted least squares.
 
-Minimises the weighted stress (DESIGN 4, ``improved`` profile)
+Minimises the weighted stress (docs/design.md §4, ``improved`` profile)
 
     sigma(X) = sum_{i<j} w_ij (||x_i - x_j|| - g_ij)^2,    w_ij = 1 / W_ij,
 

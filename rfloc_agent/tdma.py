@@ -1,4 +1,4 @@
-"""TDMA schedule (DESIGN section 2; paper section 4.2).
+"""TDMA schedule (docs/design.md §2; paper section 4.2).
 
 Slot ``k`` lasts ``slot_s`` (50 ms) and belongs to the robot at position ``k mod n`` of the team
 list (ids sorted ascending). In its own slot a robot ranges one team mate, round robin over the

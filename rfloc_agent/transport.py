@@ -54,7 +54,7 @@ def direct(callback):
     By default zenoh-python runs each subscriber's callback on a thread of its own, so a
     message could overtake one received just before it on another key; run on the receiving
     thread (``indirect=False``), callbacks that only queue keep the link's FIFO order across
-    keys (DESIGN 2). Keep ``callback`` tiny: it holds up the link.
+    keys (docs/design.md §2). Keep ``callback`` tiny: it holds up the link.
     """
     from zenoh.handlers import Callback
 

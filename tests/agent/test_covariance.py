@@ -23,7 +23,7 @@ TIGHT = 1e-12
 
 # ------------------------------------------------------------------------- Fisher covariance
 def _reference_bound(X, W, self_index):
-    """J^+ straight from DESIGN 6's definition, with numpy's pseudo-inverse."""
+    """J^+ straight from the definition of docs/design.md §6, with numpy's pseudo-inverse."""
     m = X.shape[0]
     others = [i for i in range(m) if i != self_index]
     col = {r: 2 * k for k, r in enumerate(others)}
@@ -113,7 +113,8 @@ def test_sample_covariance_known_answer():
 
 
 def test_independent_noise_gives_a_larger_covariance_than_one_scalar(rng):
-    """Why A has independent entries (DESIGN 4.7): a single scalar only rescales the formation."""
+    """Why A has independent entries (docs/design.md §4.7): a single scalar only rescales the
+    formation."""
 
     p = random_points(rng, 5)
     p -= p[0]
