@@ -7,6 +7,7 @@ from helpers import distance_matrix
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.messages import Row
+from rfloc_agent.tdma import SLOT_S
 
 TIGHT = 1e-9
 
@@ -39,7 +40,7 @@ def test_no_estimate_before_links_are_known():
 
 def test_own_row_reports_unknown_links_as_infinite_variance():
     core = AgentCore(2, (1, 2, 3))
-    core.start_slot(1, 0.05)
+    core.start_slot(1, SLOT_S)
     core.on_range(3, 4.0, -50.0)
     row = core.own_row()
     assert row.src == 2 and row.ids == (1, 2, 3)

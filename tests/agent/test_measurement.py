@@ -2,7 +2,7 @@
 against the Cramér-Rao bound."""
 
 import numpy as np
-from helpers import distance_matrix, random_points
+from helpers import distance_matrix, inverse_variance_weights, random_points
 
 from rfloc_agent.alignment import align_least_squares, rotation_matrix
 from rfloc_agent.covariance import fisher_covariance
@@ -18,14 +18,6 @@ CRB_TOLERANCE = 0.1
 MC_TRIALS = 1500
 
 
-def _weights(W):
-    m = W.shape[0]
-    w = np.zeros((m, m))
-    off = ~np.eye(m, dtype=bool)
-    w[off] = 1.0 / W[off]
-    return w
-
-
 # --------------------------------------------------------------------------------- the folds
 def _fold_case(w_self_r):
     # self S, A and B on a vertical line, r just right of it: reflected, r is just left of it
@@ -34,7 +26,7 @@ def _fold_case(w_self_r):
     W = np.full((4, 4), 0.01)
     np.fill_diagonal(W, 0.0)
     W[0, 3] = W[3, 0] = w_self_r
-    w = _weights(W)
+    w = inverse_variance_weights(W)
     out = np.zeros((6, 6))
     fold_spread_kernel(G, w, v_pinv_kernel(w), X - X.mean(0), 0.0, 0, 1.0, out)
     return out

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from rfloc_agent import protocol as p
 from rfloc_agent.messages import Clock, Estimate, RangeQuery, RangeReply, Row, RxFrame, Truth
+from rfloc_agent.tdma import SLOT_S
 
 ids_st = st.lists(st.integers(0, 2**31 - 1), min_size=2, max_size=12, unique=True)
 finite = st.floats(0.0, 1e4, allow_nan=False)
@@ -85,7 +86,7 @@ def test_estimate_round_trip(est):
 
 @given(st.integers(0, 2**40), ids_st, st.booleans())
 def test_clock_round_trip(slot, team, end):
-    clock = Clock(slot, slot * 0.05, team[0], tuple(team), end)
+    clock = Clock(slot, slot * SLOT_S, team[0], tuple(team), end)
     assert p.decode_clock(p.encode(clock)) == clock
 
 

@@ -8,6 +8,7 @@ import pytest
 from radio_emulator.channel import Channel, ChannelConfig
 from rfloc_agent.config import RangingConfig
 from rfloc_agent.ranging import LinkFilters, process_noise, scalar_update
+from rfloc_agent.tdma import SLOT_S
 
 TIGHT = 1e-12
 
@@ -140,7 +141,7 @@ def _simulate_link(seed: int):
     f = LinkFilters(1, RangingConfig())
     inside, n, est = 0, 0, []
     for k in range(LEARN_SLOTS):
-        t = 0.05 * k
+        t = SLOT_S * k
         d = 12.0 + 10.0 * math.sin(2 * math.pi * t / 60.0)
         f.predict(t)
         if k % 20 == 0:

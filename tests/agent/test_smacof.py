@@ -2,20 +2,12 @@
 
 import numpy as np
 import pytest
-from helpers import distance_matrix, random_points
+from helpers import distance_matrix, inverse_variance_weights, random_points
 from hypothesis import given
 from hypothesis import strategies as st
 
 from rfloc_agent.mds import classical_mds
 from rfloc_agent.smacof import smacof_kernel, stress_kernel, v_pinv_kernel, weighted_smacof
-
-
-def _weights(W):
-    m = W.shape[0]
-    w = np.zeros((m, m))
-    off = ~np.eye(m, dtype=bool)
-    w[off] = 1.0 / W[off]
-    return w
 
 
 # ------------------------------------------------------------------------------------ SMACOF
@@ -38,7 +30,7 @@ def test_smacof_never_raises_the_stress(seed):
     G = distance_matrix(random_points(rng, n)) + np.triu(rng.normal(0, 0.5, (n, n)), 1)
     G = np.abs(np.triu(G, 1) + np.triu(G, 1).T)
     W = np.where(np.eye(n, dtype=bool), 0.0, 0.3)
-    w = _weights(W)
+    w = inverse_variance_weights(W)
     Vp = v_pinv_kernel(w)
     X = rng.normal(0, 5, (n, 2))
     last = stress_kernel(G, w, X)

@@ -14,13 +14,14 @@ from radio_emulator.scoring import (
 from rfloc_agent.alignment import rotation_matrix
 from rfloc_agent.covariance import fisher_covariance
 from rfloc_agent.messages import Estimate
+from rfloc_agent.tdma import SLOT_S
 
 IDS = (1, 2, 3, 4)
 
 
 def estimate(pos, cov, slot=0, src=1):
     return Estimate(
-        src=src, slot=slot, t=slot * 0.05, ids=IDS, pos_m=pos, cov_m2=cov, profile="paper"
+        src=src, slot=slot, t=slot * SLOT_S, ids=IDS, pos_m=pos, cov_m2=cov, profile="paper"
     )
 
 
