@@ -337,7 +337,8 @@ class Team:
         self._start_agents = start_agents
         self.processes: dict[str, ManagedProcess] = {}
         self.retired: list[ManagedProcess] = []
-        self._stopped_by_us: set[int] = set()
+        self._signalled: dict[int, int] = {}
+        """PID -> the signal the harness stopped it with (not a failure)."""
         self.stats_path = self.workdir / "emulator.json"
         self.samples_path = self.workdir / "run.npz"
 
@@ -381,15 +382,18 @@ class Team:
         return self._spawn(name, options.argv(self.endpoint, self.prefix, stats))
 
     def kill(self, robot_id: int, sig: int = signal.SIGKILL) -> None:
-        """Send ``sig`` to the agent of ``robot_id`` and reap it."""
+        """Send ``sig`` to the agent of ``robot_id`` and reap it (its end is then not a
+        failure)."""
         p = self.processes[agent_name(robot_id)]
+        if p.poll() is None:
+            self._signalled[p.pid] = sig
         p.signal(sig)
         p.wait(10.0)
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> None:
         """Stop every process still running (SIGTERM, then SIGKILL after ``grace_s``)."""
         procs = [*self.processes.values(), *self.retired]
-        self._stopped_by_us.update(p.pid for p in procs if p.poll() is None)
+        self._signalled.update({p.pid: signal.SIGTERM for p in procs if p.poll() is None})
         stop_processes(procs, grace_s)
 
     # ---------------------------------------------------------------------------------- wait
@@ -453,8 +457,7 @@ class Team:
         return [
             name
             for name, p in self.processes.items()
-            if p.poll() not in (None, 0)
-            and not (p.pid in self._stopped_by_us and p.returncode == -signal.SIGTERM)
+            if p.poll() not in (None, 0) and p.returncode != -self._signalled.get(p.pid, 0)
         ]
 
     def _spawn(self, name: str, argv: list[str]) -> ManagedProcess:

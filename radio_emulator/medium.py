@@ -24,8 +24,7 @@ from __future__ import annotations
 import enum
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,9 +49,8 @@ class Exchange(enum.Enum):
     """For a slot the run never reaches: ended without a reply, not counted as an error."""
 
 
-@dataclass(frozen=True)
-class Ranging:
-    """The outcome of a ranging query.
+class Ranging(NamedTuple):
+    """The outcome of a ranging query (a named tuple: cheap, as several are made per slot).
 
     Attributes
     ----------

@@ -80,6 +80,9 @@ class RunResult:
         return self.slots * self.spec.slot_s
 
 
+_NONE: frozenset[int] = frozenset()
+
+
 class RunRecorder:
     """Checks, scores and keeps the estimates of one run, in any order of arrival.
 
@@ -158,9 +161,9 @@ class RunRecorder:
         if self.keep_estimates:
             self._kept.append(estimate)
 
-    def estimated(self, slot: int) -> set[int]:
+    def estimated(self, slot: int) -> set[int] | frozenset[int]:
         """The robots whose estimate of ``slot`` has been recorded (until :meth:`forget`)."""
-        return self._estimated.get(slot, set())
+        return self._estimated.get(slot, _NONE)
 
     def forget(self, slot: int) -> None:
         """Stop remembering which robots estimated ``slot`` (a later estimate of that slot

@@ -125,7 +125,7 @@ class AgentSession:
     ended : bool
         The final clock has been handled; every later event is ignored.
     emulator_present : bool
-        The emulator's liveliness was seen and has not gone since.
+        An emulator's liveliness token is live.
     stats : SessionStats
     """
 
@@ -152,6 +152,9 @@ class AgentSession:
         """Team and slot of the last clock accepted."""
         self._closing = False
         """The final clock was accepted (it may still wait in the backlog)."""
+        self._emulators = 0
+        """Live emulator tokens: counted, so that a stray token that comes and goes does not
+        make the emulator look gone."""
 
     # ------------------------------------------------------------------------------- events
     def on_clock(self, clock: Clock) -> list[Action]:
@@ -214,16 +217,22 @@ class AgentSession:
         return []
 
     def on_emulator_seen(self) -> list[Action]:
-        """The emulator's liveliness token appeared."""
+        """An emulator's liveliness token appeared."""
+        self._emulators += 1
         self.emulator_present = True
         return []
 
     def on_emulator_gone(self) -> list[Action]:
-        """The emulator's liveliness token went away: no query will be answered any more, so
-        the outstanding ones end now (as lost, unless a reply arrived)."""
-        was_present, self.emulator_present = self.emulator_present, False
+        """An emulator's liveliness token went away. When none is left, no query will be
+        answered any more, so the outstanding ones end now (as lost, unless a reply arrived)."""
+        if self._emulators == 0:
+            return []
+        self._emulators -= 1
+        if self._emulators > 0:
+            return []
+        self.emulator_present = False
         actions: list[Action] = []
-        if was_present and self.core is not None and not self.ended:
+        if self.core is not None and not self.ended:
             actions.append(Warn("the emulator left during the run; waiting for its clock"))
         for query in sorted(self._queries):
             actions += self.on_range_end(query)

@@ -181,6 +181,17 @@ def test_the_emulator_gone_ends_the_outstanding_exchange():
     assert s.on_range_end(query.query) == []  # Zenoh's own end, later, changes nothing
 
 
+def test_a_stray_emulator_token_that_comes_and_goes_ends_nothing():
+    s = session(1)
+    s.on_emulator_seen()
+    (query,) = s.on_clock(clock(0))
+    s.on_emulator_seen()  # another client's token under alive/emulator/
+    assert s.on_emulator_gone() == [] and s.emulator_present
+    assert kinds(s.on_emulator_gone()) == ["Warn", "PublishRow"]  # the last one goes
+    assert s.on_range_end(query.query) == []
+    assert s.on_emulator_gone() == []  # more departures than arrivals change nothing
+
+
 def test_an_early_query_of_a_slot_that_never_comes_is_abandoned():
     s = session(2)
     (early,) = s.on_clock(clock(0))  # for slot 1

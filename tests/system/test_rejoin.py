@@ -31,7 +31,7 @@ def test_a_robot_dies_and_rejoins(tmp_path):
         wait_slot(killed_at + 100)
         team.start_agent(AgentOptions(3, seed=SEED))
         done = team.wait(PROCESS_TIMEOUT_S)
-    assert done.exit_codes["emulator"] == 0
+    assert done.exit_codes["emulator"] == 0 and not done.failed, done.exit_codes
     slots = round(duration / SLOT_S)
     last = slots - 1
     assert done.emulator_stats["slots"] == slots
