@@ -35,14 +35,7 @@ from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
 
 log = logging.getLogger("rfloc.agent")
 
-CLOCK, RX, REPLY, RANGE_END, EMULATOR, STOP = (
-    "clock",
-    "rx",
-    "reply",
-    "range_end",
-    "emulator",
-    "stop",
-)
+CLOCK, RX, RANGE_END, EMULATOR, STOP = "clock", "rx", "range_end", "emulator", "stop"
 
 QUERY_END_MARGIN_S = 1.0
 """How long after a ranging query's own timeout the loop ends it itself [s], should Zenoh not
@@ -165,14 +158,9 @@ class AgentRuntime:
                 actions = agent.on_clock(protocol.decode_clock(payload))
             elif kind == RX:
                 actions = agent.on_frame(protocol.decode_rx_frame(payload))
-            elif kind == REPLY:
-                query, target = extra
-                reply = protocol.decode_range_reply(payload, self.robot_id, target)
-                actions = agent.on_range_reply(query, reply)
             elif kind == RANGE_END:
-                if self._deadlines.pop(extra, None) is not None:
-                    self._soonest = min((d for d, _ in self._deadlines.values()), default=math.inf)
-                actions = agent.on_range_end(extra)
+                self._range_end(key, *extra)
+                return
             elif kind == EMULATOR:
                 import zenoh
 
@@ -187,6 +175,20 @@ class AgentRuntime:
             return
         self._carry_out(actions)
 
+    def _range_end(self, key: str, query: int, target: int, replies: list[bytes]) -> None:
+        """A ranging query ended, with the payloads of its replies (usually one, or none when
+        the exchange was lost)."""
+        if self._deadlines.pop(query, None) is not None:
+            self._soonest = min((d for d, _ in self._deadlines.values()), default=math.inf)
+        for payload in replies:
+            try:
+                reply = protocol.decode_range_reply(payload, self.robot_id, target)
+            except MessageError as exc:
+                self.drops.drop(key, str(exc))
+                continue
+            self.agent.on_range_reply(query, reply)
+        self._carry_out(self.agent.on_range_end(query))
+
     def _carry_out(self, actions: list[Action]) -> None:
         for action in actions:
             self._do[type(action)](action)
@@ -195,19 +197,19 @@ class AgentRuntime:
         self._running = False
 
     def _send_range_query(self, action: SendRangeQuery) -> None:
-        """A Zenoh query whose replies, then end, come back through the event queue."""
+        """A Zenoh query whose end comes back through the event queue, with its replies."""
         import zenoh
         from zenoh.handlers import Callback
 
         key = self.keys.range(self.robot_id, action.target)
-        context = (action.query, action.target)
+        replies: list[bytes] = []
 
-        def on_reply(reply) -> None:
+        def on_reply(reply) -> None:  # on Zenoh's receiving thread, before on_end
             if reply.ok is not None:
-                self.events.put((REPLY, key, reply.ok.payload.to_bytes(), context))
+                replies.append(reply.ok.payload.to_bytes())
 
         def on_end() -> None:
-            self.events.put((RANGE_END, key, b"", action.query))
+            self.events.put((RANGE_END, key, b"", (action.query, action.target, replies)))
 
         deadline = time.monotonic() + action.timeout_s + QUERY_END_MARGIN_S
         self._deadlines[action.query] = (deadline, action.slot)
