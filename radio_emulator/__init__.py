@@ -1,6 +1,8 @@
-"""rfloc radio emulator: ground truth, the emulated radio channel, scoring and simulation.
+"""rfloc radio emulator: ground truth, the emulated radio medium, scoring and simulation.
 
-The core modules (:mod:`trajectory`, :mod:`arena`, :mod:`channel`, :mod:`scoring`,
-:mod:`simulation`) are pure: no Zenoh, msgpack or clock. Command-line tools and plots live at the
-edges (:mod:`sim_cli`, :mod:`plots`, :mod:`report`).
+The core modules (:mod:`trajectory`, :mod:`arena`, :mod:`channel`, :mod:`medium`, :mod:`runs`,
+:mod:`scoring`, :mod:`simulation`) are pure: no Zenoh, msgpack or clock. The Zenoh runtime
+(:mod:`runtime`), the command lines (:mod:`emulator_cli`, :mod:`sim_cli`, :mod:`launch`), the
+team harness (:mod:`harness`), the report and the plots live at the edges. See
+docs/design.md §9 for the module map.
 """
