@@ -127,6 +127,8 @@ class RunRecorder:
         self.all_links_measured_s: float | None = None
         self._index = {rid: k for k, rid in enumerate(self.ids)}
         self._estimated: dict[int, set[int]] = {}
+        self._known_ids: set[tuple[int, ...]] = set()
+        """Robot sets already found to be of the run (checked once each)."""
         self._full: dict[int, set[int]] = {}
         self._kept: list[Estimate] = []
 
@@ -143,21 +145,26 @@ class RunRecorder:
             robot for one slot, or robots outside the run in ``ids``; the estimate is not
             recorded.
         """
-        src, slot = estimate.src, estimate.slot
+        src, slot, ids = estimate.src, estimate.slot, estimate.ids
         if src not in self._index or not 0 <= slot < self.slots:
             raise OutOfPlaceError(f"estimate of robot {src} for slot {slot} out of place")
-        done = self._estimated.setdefault(slot, set())
-        if src in done:
+        done = self._estimated.get(slot)
+        if done is None:
+            done = self._estimated[slot] = set()
+        elif src in done:
             raise OutOfPlaceError(f"second estimate of robot {src} for slot {slot}")
-        if any(rid not in self._index for rid in estimate.ids):
-            raise OutOfPlaceError(f"estimate of robot {src} names unknown robots")
+        if ids not in self._known_ids:
+            if any(rid not in self._index for rid in ids):
+                raise OutOfPlaceError(f"estimate of robot {src} names unknown robots")
+            self._known_ids.add(ids)
         done.add(src)
         self.profiles[estimate.profile] += 1
-        if len(estimate.ids) < 2:
+        if len(ids) < 2:
             return  # the robot could not estimate yet
         truth = self.truth_m[slot]
         self.scorer.add(estimate, truth, self.ids)
-        self._note(estimate, truth)
+        if self.snapshot is None or self.all_links_measured_s is None:
+            self._note(estimate, truth)
         if self.keep_estimates:
             self._kept.append(estimate)
 

@@ -189,8 +189,8 @@ class AgentCore:
         else:
             measured_ids = ()
         known, ids = self._ids_of(tracker.known)
-        if len(ids) == self.n:
-            pos, cov, link_var = tracker.positions.copy(), tracker.covariances(), W.copy()
+        if len(ids) == self.n:  # Estimate keeps its own read-only copies
+            pos, cov, link_var = tracker.positions, tracker.covariances(), W
         else:
             pos, cov = tracker.positions[known], tracker.covariances()[known]
             link_var = W[np.ix_(known, known)]
