@@ -173,7 +173,8 @@ class AgentRuntime:
         except MessageError as exc:
             self.drops.drop(key, str(exc))
             return
-        self._carry_out(actions)
+        if actions:
+            self._carry_out(actions)
 
     def _range_end(self, key: str, query: int, target: int, replies: list[bytes]) -> None:
         """A ranging query ended, with the payloads of its replies (usually one, or none when
