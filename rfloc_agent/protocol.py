@@ -219,17 +219,21 @@ def _numbers(
     Strings, booleans and ragged lists are refused; ``what`` names the entries in the error
     ("finite distances in [0, 1e5] m").
     """
-    value = _field(body, name)
-    flat: list = value
-    for depth, size in enumerate(shape):
-        if not isinstance(flat, list) or (depth and not all(type(x) is list for x in flat)):
-            raise ProtocolError(f"field {name!r} must have shape {shape}")
-        if depth:
-            if any(len(x) != size for x in flat):
+    flat = _field(body, name)
+    if not isinstance(flat, list):
+        raise ProtocolError(f"field {name!r} must have shape {shape}")
+    if len(flat) != shape[0]:
+        raise ProtocolError(f"field {name!r} must have shape {shape}, got {len(flat)} entries")
+    # flatten one level at a time, every entry a list of ``size`` (plain loops: on these short
+    # lists, twice as fast as all() and any() over generators)
+    for size in shape[1:]:
+        inner: list = []
+        extend = inner.extend
+        for x in flat:
+            if type(x) is not list or len(x) != size:
                 raise ProtocolError(f"field {name!r} must have shape {shape}")
-            flat = [y for x in flat for y in x]
-        elif len(flat) != size:
-            raise ProtocolError(f"field {name!r} must have shape {shape}, got {len(flat)} entries")
+            extend(x)
+        flat = inner
     low, high = bounds
     for x in flat:
         t = type(x)

@@ -158,10 +158,31 @@ def test_bad_estimates_are_rejected():
         ("link_var_m2", [[0.0, -1.0], [1.0, 0.0]], "variances"),
         ("link_var_m2", [[0.0, math.nan], [1.0, 0.0]], "variances"),
         ("link_var_m2", [0.0, 1.0], "must have shape"),
+        ("pos_m", [[0.0, 0.0], [1.0]], "must have shape"),  # ragged
+        ("pos_m", [[0.0, 0.0], 1.0], "must have shape"),  # an entry not a list
+        ("pos_m", [[0.0, 0.0], [1.0, [2.0]]], "must have shape"),  # too deep
+        ("pos_m", [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], "must have shape"),  # too many
+        ("pos_m", [[0.0, 0.0], "ab"], "must have shape"),
+        ("cov_m2", [[[0.0, 0], [0, 0]], [[1.0, 0], [0]]], "must have shape"),
+        ("cov_m2", [[[0.0, 0], [0, 0]], [1.0, 0.0]], "must have shape"),
+        ("cov_m2", [[[0.0, 0], [0, 0]], [[1.0, 0], [0, True]]], "not booleans"),
+        ("cov_m2", [[[0.0, 0], [0, 0]], [[1.0, 0], [0, "1"]]], "got str"),
+        ("cov_m2", [[[0.0, 0], [0, 0]], [[1.0, 0], [0, None]]], "got NoneType"),
+        ("cov_m2", [[[0.0, 0], [0, 0]], [[1.0, math.nan], [0, 1.0]]], "finite covariances"),
     ]:
         bad = dict(body, **{field: value})
         with pytest.raises(p.ProtocolError, match=message):
             p.decode_estimate(msgpack.packb(bad), 1)
+
+
+def test_unknown_link_variances_may_be_infinite_and_nothing_else():
+    est = Estimate(1, 5, 0.25, (1, 2), np.zeros((2, 2)), np.zeros((2, 2, 2)), "paper")
+    body = dict(msgpack.unpackb(p.encode(est)), link_var_m2=[[0.0, math.inf], [math.inf, 0.0]])
+    back = p.decode_estimate(msgpack.packb(body), 1)
+    assert back.link_var_m2[0, 1] == math.inf
+    body["pos_m"] = [[0.0, 0.0], [math.inf, 0.0]]
+    with pytest.raises(p.ProtocolError, match="finite positions"):
+        p.decode_estimate(msgpack.packb(body), 1)
 
 
 def test_integer_entries_decode_as_float_arrays():
