@@ -171,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         args.stats_json.write_text(
             json.dumps(
                 {
+                    "run": stats.run,
                     "mode": args.clock_mode,
                     "slots": stats.slots,
                     "wall_s": wall,

@@ -143,6 +143,8 @@ class AgentOptions:
     profile: str | None = None
     mc_draws: int | None = None
     range_timeout_s: float | None = None
+    exit_at_end: bool = True
+    """Exit after the run's end (False: wait for the next run, as on a robot computer)."""
     log_level: str = "warning"
     extra: tuple[str, ...] = ()
 
@@ -157,6 +159,7 @@ class AgentOptions:
             *_flag("--profile", self.profile),
             *_flag("--mc-draws", self.mc_draws),
             *_flag("--range-timeout-s", self.range_timeout_s),
+            *(["--exit-at-end"] if self.exit_at_end else []),
             "--connect",
             connect,
             *_flag("--prefix", prefix),
@@ -358,33 +361,59 @@ class Team:
         """Start the emulator, then (unless deferred) every agent, after loading the kernels
         they use in this process."""
         prepare_kernels({a.profile or _default_profile() for a in self.agent_options})
+        self._start_emulator()
+        if self._start_agents:
+            self.start_agents()
+
+    def _start_emulator(self) -> ManagedProcess:
         for path in (self.stats_path, self.samples_path):
             path.unlink(missing_ok=True)
         argv = self.emulator_options.argv(
             self.endpoint, self.prefix, self.stats_path, self.samples_path
         )
-        self._spawn(EMULATOR, argv)
-        if self._start_agents:
-            self.start_agents()
+        return self._spawn(EMULATOR, argv)
 
     def start_agents(self) -> None:
         """Start every agent of the team's options."""
         for options in self.agent_options:
             self.start_agent(options)
 
-    def start_agent(self, options: AgentOptions) -> ManagedProcess:
-        """Start (or restart) the agent of ``options.robot_id``."""
-        name = agent_name(options.robot_id)
+    def start_agent(self, options: AgentOptions, name: str | None = None) -> ManagedProcess:
+        """Start (or restart) the agent of ``options.robot_id``; with ``name``, start it as
+        another process beside the team's (a second agent claiming a robot, in a test), whose
+        statistics go to ``<name>.json``."""
+        if name is None:
+            name = agent_name(options.robot_id)
+            stats = self.agent_stats_path(options.robot_id)
+        else:
+            stats = self.workdir / (name.replace(" ", "") + ".json")
         old = self.processes.get(name)
         if old is not None:
             self.retired.append(old)
-        stats = self.agent_stats_path(options.robot_id)
         return self._spawn(name, options.argv(self.endpoint, self.prefix, stats))
+
+    def restart_emulator(self, options: EmulatorOptions | None = None) -> ManagedProcess:
+        """Start a new emulator run on the team's endpoint (with ``options``, or the same
+        options as before) once the previous emulator has exited; its agents, if they wait
+        for the next run (``AgentOptions.exit_at_end=False``), follow it."""
+        old = self.processes[EMULATOR]
+        if old.poll() is None:
+            raise RuntimeError("the emulator still runs: stop or kill it first")
+        self.retired.append(old)
+        if options is not None:
+            self.emulator_options = options
+        return self._start_emulator()
+
+    def kill_emulator(self, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to the emulator and reap it (its end is then not a failure)."""
+        self._kill(self.processes[EMULATOR], sig)
 
     def kill(self, robot_id: int, sig: int = signal.SIGKILL) -> None:
         """Send ``sig`` to the agent of ``robot_id`` and reap it (its end is then not a
         failure)."""
-        p = self.processes[agent_name(robot_id)]
+        self._kill(self.processes[agent_name(robot_id)], sig)
+
+    def _kill(self, p: ManagedProcess, sig: int) -> None:
         if p.poll() is None:
             self._signalled[p.pid] = sig
         p.signal(sig)

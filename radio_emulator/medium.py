@@ -32,7 +32,15 @@ from numpy.typing import NDArray
 from radio_emulator.channel import Channel, ChannelConfig
 from radio_emulator.runs import RunSpec
 from radio_emulator.trajectory import separation_m
-from rfloc_agent.messages import Clock, OutOfPlaceError, RangeReply, Row, Truth
+from rfloc_agent.messages import (
+    Clock,
+    Estimate,
+    OutOfPlaceError,
+    RangeReply,
+    Row,
+    Truth,
+    format_run,
+)
 from rfloc_agent.tdma import Schedule
 
 
@@ -78,6 +86,10 @@ class Medium:
     live : iterable of int, optional
         Robots with a live agent from the start (default: none; the simulator passes the
         whole team). :meth:`agent_up` and :meth:`agent_down` change it.
+    run : int
+        The run's id, carried by every message of the run (the simulator's runs are 0).
+    lockstep : bool
+        The run's pacing, told to the agents by the clock.
 
     Attributes
     ----------
@@ -101,8 +113,12 @@ class Medium:
         spec: RunSpec,
         channel_config: ChannelConfig | None = None,
         live: Iterable[int] | None = None,
+        run: int = 0,
+        lockstep: bool = True,
     ) -> None:
         self.spec = spec
+        self.run = run
+        self.lockstep = lockstep
         self.ids = tuple(spec.trajectory.ids)
         self.schedule = Schedule(self.ids, spec.slot_s)
         self.team = self.schedule.team
@@ -125,7 +141,15 @@ class Medium:
         if not self.slot < slot < self.slots or self.ended:
             raise ValueError(f"slot {slot} cannot start after slot {self.slot}")
         self.slot = slot
-        clock = Clock(slot, self.schedule.slot_time(slot), self.schedule.owner(slot), self.team)
+        clock = Clock(
+            slot,
+            self.schedule.slot_time(slot),
+            self.schedule.owner(slot),
+            self.team,
+            slots=self.slots,
+            lockstep=self.lockstep,
+            run=self.run,
+        )
         return clock, self._release(slot)
 
     def finish(self) -> tuple[Clock, list[Ranging]]:
@@ -133,7 +157,16 @@ class Medium:
         held query ended."""
         end = self.slots
         self.ended = True
-        clock = Clock(end, self.schedule.slot_time(end), self.schedule.owner(end), self.team, True)
+        clock = Clock(
+            end,
+            self.schedule.slot_time(end),
+            self.schedule.owner(end),
+            self.team,
+            True,
+            slots=self.slots,
+            lockstep=self.lockstep,
+            run=self.run,
+        )
         return clock, self._release(None)
 
     def release_all(self) -> list[Ranging]:
@@ -142,11 +175,16 @@ class Medium:
 
     def truth(self, slot: int) -> Truth:
         """The world-frame truth of ``slot``."""
-        return Truth(slot, self.schedule.slot_time(slot), self.ids, self.truth_m[slot])
+        return Truth(
+            slot, self.schedule.slot_time(slot), self.ids, self.truth_m[slot], run=self.run
+        )
 
     # ------------------------------------------------------------------------------- ranging
-    def range_query(self, src: int, dst: int, slot: int, handle: Any = None) -> Ranging:
-        """What robot ``src``'s ranging query of ``dst`` for ``slot`` gives.
+    def range_query(
+        self, src: int, dst: int, slot: int, handle: Any = None, run: int | None = None
+    ) -> Ranging:
+        """What robot ``src``'s ranging query of ``dst`` for ``slot`` (of run ``run``, default
+        this one) gives.
 
         A query for the current slot is answered or lost now; one for the next slot (the
         agents send theirs one slot early, ``docs/design.md`` §2) is held with ``handle``
@@ -155,9 +193,11 @@ class Medium:
         Raises
         ------
         OutOfPlaceError
-            If ``src`` does not own ``slot``, ``slot`` is neither the current nor the next
-            one, or ``dst`` is not ``src``'s round-robin target in it.
+            If the query is of another run, ``src`` does not own ``slot``, ``slot`` is neither
+            the current nor the next one, or ``dst`` is not ``src``'s round-robin target in it.
         """
+        if run is not None:
+            self.check_run(run, f"ranging query of robot {src}")
         early = slot == self.slot + 1
         if (slot != self.slot and not early) or self.schedule.owner(slot) != src:
             raise OutOfPlaceError(f"robot {src} may not range in slot {slot}")
@@ -177,7 +217,7 @@ class Medium:
             return None
         d = separation_m(self.truth_m[slot], self.index[src], self.index[dst])
         result = self.channel.ranging(slot, src, dst, d)
-        return None if result is None else RangeReply(slot, src, dst, *result)
+        return None if result is None else RangeReply(slot, src, dst, *result, run=self.run)
 
     # ------------------------------------------------------------------------------ broadcast
     def check_row(self, src: int, row: Row) -> bool:
@@ -187,9 +227,11 @@ class Medium:
         Raises
         ------
         OutOfPlaceError
-            For a robot outside the run, a slot not begun, or a robot that does not own the
-            row's slot.
+            For a row of another run, a robot outside the run, a slot not begun, or a robot
+            that does not own the row's slot.
         """
+        if row.run != self.run:
+            self.check_run(row.run, f"row of robot {src}")
         if src not in self.index or row.slot > self.slot or row.slot < 0:
             raise OutOfPlaceError(f"row of robot {src} for slot {row.slot} out of place")
         if self.schedule.owner(row.slot) != src:
@@ -212,6 +254,30 @@ class Medium:
             if rssi is not None:
                 out.append((rid, rssi))
         return out
+
+    def check_estimate(self, estimate: Estimate) -> None:
+        """Check that ``estimate`` may be of this run now: of this run, and of a slot that has
+        finished (``estimate(k)`` follows ``clock(k + 1)``; after the final clock, the last
+        slot's).
+
+        Raises
+        ------
+        OutOfPlaceError
+        """
+        if estimate.run != self.run:
+            self.check_run(estimate.run, f"estimate of robot {estimate.src}")
+        finished = self.slot if self.ended else self.slot - 1
+        if estimate.slot > finished:
+            raise OutOfPlaceError(
+                f"estimate of robot {estimate.src} for slot {estimate.slot}, which has not finished"
+            )
+
+    def check_run(self, run: int, what: str) -> None:
+        """Raise :class:`~rfloc_agent.messages.OutOfPlaceError` unless ``run`` is this run."""
+        if run != self.run:
+            raise OutOfPlaceError(
+                f"{what} is of run {format_run(run)}, not of this run ({format_run(self.run)})"
+            )
 
     # ----------------------------------------------------------------------------- the team
     def agent_up(self, rid: int) -> bool:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import secrets
 import threading
 import time
 from collections import defaultdict, deque
@@ -31,16 +32,28 @@ from radio_emulator.channel import ChannelConfig, warm_up_draws
 from radio_emulator.medium import Exchange, Medium, Ranging
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from rfloc_agent import protocol
-from rfloc_agent.messages import Clock, MessageError, Row
+from rfloc_agent.messages import Clock, MessageError, Row, format_run
 from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
 
 log = logging.getLogger("rfloc.emulator")
 
-ROW, ESTIMATE, QUERY, ALIVE, STOP = "row", "estimate", "query", "alive", "stop"
+OTHER_EMULATORS_KEPT = 64
+"""How many other emulators' runs are remembered (each is reported once)."""
+
+ROW, ESTIMATE, QUERY, ALIVE, EMULATOR, STOP = (
+    "row",
+    "estimate",
+    "query",
+    "alive",
+    "emulator",
+    "stop",
+)
 
 
 @dataclass
 class EmulatorStats:
+    run: str = ""
+    """The run's id (16 hex digits)."""
     slots: int = 0
     relayed: int = 0
     ranging_replies: int = 0
@@ -75,6 +88,8 @@ class EmulatorRuntime:
         How long to wait for every robot's agent before slot 0 [s].
     progress : callable, optional
         Called with the number of slots done since the last call.
+    run_id : int, optional
+        The run's id (default: 64 random bits).
 
     Attributes
     ----------
@@ -93,6 +108,7 @@ class EmulatorRuntime:
         deadline_s: float = 1.0,
         join_timeout_s: float = 30.0,
         progress: Callable[[int], None] | None = None,
+        run_id: int | None = None,
     ) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
@@ -103,11 +119,16 @@ class EmulatorRuntime:
         self.deadline_s = deadline_s
         self.join_timeout_s = join_timeout_s
         self.progress = progress
-        self.medium = Medium(spec, channel_config)
+        self.run_id = secrets.randbits(64) if run_id is None else run_id
+        self.medium = Medium(spec, channel_config, run=self.run_id, lockstep=mode == "lockstep")
         self.recorder = RunRecorder(spec, self.medium.truth_m)
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
-        self.stats = EmulatorStats()
+        self.stats = EmulatorStats(run=format_run(self.run_id))
+        self._claims: dict[int, set[str]] = defaultdict(set)
+        """Robot -> the Zenoh sessions of its live agents (more than one: an error)."""
+        self._emulators: set[int] = set()
+        """Other emulators' runs seen on the team."""
         self._rows: dict[int, Row] = {}
         self._clock_wall: dict[int, float] = {}
         self._live_at_clock: set[int] = set()
@@ -131,8 +152,11 @@ class EmulatorRuntime:
     def _on_query(self, query) -> None:
         self.events.put((QUERY, str(query.key_expr), None, query))
 
-    def _on_alive(self, sample) -> None:
-        self.events.put((ALIVE, str(sample.key_expr), None, sample.kind))
+    def _on_token(self, kind: str):
+        def callback(sample) -> None:
+            self.events.put((kind, str(sample.key_expr), None, sample.kind))
+
+        return callback
 
     def stop(self) -> None:
         self._stop.set()
@@ -155,10 +179,14 @@ class EmulatorRuntime:
             s.declare_subscriber(self.keys.estimate("*"), direct(self._on_estimate_sample)),
             s.declare_queryable(self.keys.range("*", "*"), direct(self._on_query)),
             s.liveliness().declare_subscriber(
-                self.keys.alive("agent", "*"), direct(self._on_alive), history=True
+                self.keys.agent_token("*"), direct(self._on_token(ALIVE)), history=True
+            ),
+            s.liveliness().declare_subscriber(
+                self.keys.emulator_token(), direct(self._on_token(EMULATOR)), history=True
             ),
         ]
-        token = s.liveliness().declare_token(self.keys.alive("emulator", "0"))
+        token = s.liveliness().declare_token(self.keys.emulator_token(self.run_id))
+        log.info("run %s", format_run(self.run_id))
         warm_up_draws()
         freeze_startup_heap()
         start = time.perf_counter()
@@ -327,19 +355,49 @@ class EmulatorRuntime:
                 self._on_range(key, extra)
             elif kind == ALIVE:
                 self._on_liveliness(key, extra)
+            elif kind == EMULATOR:
+                self._on_emulator(key, extra)
         except MessageError as exc:
             self.drops.drop(key, str(exc))
 
     def _on_liveliness(self, key: str, kind) -> None:
         import zenoh
 
-        (rid,) = self.keys.robot_in(key, self.keys.alive("agent", "*"))
+        rid, session = self.keys.agent_of_token(key)
         if kind == zenoh.SampleKind.PUT:
-            if self.medium.agent_up(rid):
+            joined = self.medium.agent_up(rid)  # refuses a robot outside the team
+            claims = self._claims[rid]
+            claims.add(session)
+            if joined:
                 log.info("robot %d joined", rid)
-        elif self.medium.agent_down(rid):
+            elif len(claims) > 1:
+                log.error(
+                    "two agents claim robot %d: sessions %s (the later one should yield)",
+                    rid,
+                    ", ".join(sorted(claims)),
+                )
+            return
+        claims = self._claims.get(rid)
+        if claims is None or session not in claims:
+            return  # a token this emulator never saw appear
+        claims.discard(session)
+        if self.medium.agent_down(rid):
             # after the final clock, agents leaving is the normal end of the run
             (log.info if self.medium.ended else log.warning)("robot %d left", rid)
+
+    def _on_emulator(self, key: str, kind) -> None:
+        import zenoh
+
+        run = self.keys.run_of_token(key)
+        if run == self.run_id or kind != zenoh.SampleKind.PUT or run in self._emulators:
+            return
+        if len(self._emulators) < OTHER_EMULATORS_KEPT:
+            self._emulators.add(run)
+        log.error(
+            "another emulator (run %s) publishes on the team of this one (run %s)",
+            format_run(run),
+            format_run(self.run_id),
+        )
 
     def _on_row(self, key: str, payload: bytes) -> None:
         (src,) = self.keys.robot_in(key, self.keys.tx("*"))
@@ -367,8 +425,8 @@ class EmulatorRuntime:
             src, dst = self.keys.robot_in(key, self.keys.range("*", "*"))
             if query.payload is None:
                 raise protocol.ProtocolError("ranging query without payload")
-            slot = protocol.decode_range_query(query.payload.to_bytes()).slot
-            outcome = self.medium.range_query(src, dst, slot, handle=query)
+            request = protocol.decode_range_query(query.payload.to_bytes())
+            outcome = self.medium.range_query(src, dst, request.slot, query, request.run)
         except MessageError:
             with query:  # ends the query without a reply
                 raise
@@ -393,6 +451,7 @@ class EmulatorRuntime:
     def _on_estimate(self, key: str, payload: bytes, arrived: float) -> None:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))
         est = protocol.decode_estimate(payload, src)
+        self.medium.check_estimate(est)
         self.recorder.add(est)
         sent = self._clock_wall.get(est.slot + 1)
         if sent is not None:

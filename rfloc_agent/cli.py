@@ -1,7 +1,12 @@
 """``rfloc-agent``: one robot's estimator as a process.
 
-Exit codes: 0 after the final clock or a clean stop on SIGINT/SIGTERM; 1 on a runtime failure;
-2 on bad options or configuration.
+An agent outlives runs: after a run's final clock it waits for the next run (a robot computer
+keeps one agent up across runs); ``--exit-at-end`` makes it exit after its first run instead
+(the launcher and the tests).
+
+Exit codes: 0 after the run's end with ``--exit-at-end``, or a clean stop on SIGINT/SIGTERM;
+1 on a runtime failure; 2 on bad options or configuration, when another agent already runs
+for this robot, or when the robot is not in the run's team.
 """
 
 from __future__ import annotations
@@ -90,6 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
         "use ~0.02 on a real 50 ms TDMA",
     )
     parser.add_argument(
+        "--exit-at-end",
+        action="store_true",
+        help="exit after the first run's end (default: wait for the next run)",
+    )
+    parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
     parser.add_argument(
@@ -144,7 +154,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         with session:
             runtime = AgentRuntime(
-                session, args.robot_id, keys, config, args.seed, args.range_timeout_s
+                session,
+                args.robot_id,
+                keys,
+                config,
+                args.seed,
+                args.range_timeout_s,
+                exit_at_end=args.exit_at_end,
             )
             if stop.is_set():
                 runtime.stop()
@@ -153,8 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         log.exception("robot %d failed", args.robot_id)
         return 1
     log.info(
-        "robot %d done: %d slots, %d estimates, ranging %d ok / %d lost, %d dropped",
+        "robot %d done: %d run(s), %d slots, %d estimates, ranging %d ok / %d lost, %d dropped",
         args.robot_id,
+        stats.runs,
         stats.slots,
         stats.estimates,
         stats.ranging_ok,
@@ -167,7 +184,9 @@ def main(argv: list[str] | None = None) -> int:
 
         args.stats_json.parent.mkdir(parents=True, exist_ok=True)
         args.stats_json.write_text(json.dumps(dataclasses.asdict(stats), indent=2) + "\n")
-    return 0
+    if stats.status:
+        print(f"rfloc-agent: error: {stats.message}", file=sys.stderr)
+    return stats.status
 
 
 if __name__ == "__main__":

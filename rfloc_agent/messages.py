@@ -9,6 +9,12 @@ arrays.
 
 Units are in the field names: metres, m^2, dBm, seconds. Arrays are read-only copies.
 
+Every message carries the id of the run it belongs to (``run``, 64 bits, drawn by the
+emulator for each run; ``docs/design.md`` §2): a message of another run is dropped, so a
+second emulator or a restarted one cannot mix its slots into a run. The in-process simulator's
+runs are run 0. The estimator makes rows and estimates without a run; the agent session stamps
+them as they are encoded.
+
 Messages that must be dropped raise a :class:`MessageError`: :class:`OutOfPlaceError` (here) for a
 well-formed message that the receiver's state does not admit, and
 :class:`rfloc_agent.protocol.ProtocolError` for a payload that does not decode.
@@ -16,7 +22,7 @@ well-formed message that the receiver's state does not admit, and
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -29,6 +35,11 @@ class MessageError(ValueError):
 class OutOfPlaceError(MessageError):
     """A well-formed message that the receiver's state does not admit (a clock that does not
     advance, a row of a robot that does not own its slot, a second estimate...)."""
+
+
+def format_run(run: int) -> str:
+    """A run id as written in keys and logs: 16 hex digits."""
+    return f"{run:016x}"
 
 
 def frozen_array(values: ArrayLike) -> NDArray[np.float64]:
@@ -53,6 +64,13 @@ class Clock:
         Every robot of the run, ascending.
     end : bool
         The final clock: it finishes slot ``slot - 1`` and starts none.
+    slots : int
+        The run's length in slots: its final clock is of slot ``slots``.
+    lockstep : bool
+        The run's pacing: lockstep (every slot's clock follows the last by one slot) or
+        realtime (clocks paced by wall time).
+    run : int
+        The run's id.
     """
 
     slot: int
@@ -60,6 +78,9 @@ class Clock:
     owner: int
     team: tuple[int, ...]
     end: bool = False
+    slots: int = field(default=0, kw_only=True)
+    lockstep: bool = field(default=True, kw_only=True)
+    run: int = field(default=0, kw_only=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +106,7 @@ class Row:
     ids: tuple[int, ...]
     d_m: NDArray[np.float64]
     var_m2: NDArray[np.float64]
+    run: int = field(default=0, kw_only=True)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "d_m", frozen_array(self.d_m))
@@ -98,6 +120,7 @@ class RxFrame:
 
     row: Row
     rssi_dbm: float
+    run: int = field(default=0, kw_only=True)
 
 
 @dataclass(frozen=True)
@@ -105,6 +128,7 @@ class RangeQuery:
     """A ranging request of slot ``slot``'s owner; source and target travel in the key."""
 
     slot: int
+    run: int = field(default=0, kw_only=True)
 
 
 @dataclass(frozen=True)
@@ -116,6 +140,7 @@ class RangeReply:
     dst: int
     tof_m: float
     rssi_dbm: float
+    run: int = field(default=0, kw_only=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,6 +181,7 @@ class Estimate:
     profile: str
     measured: tuple[int, ...] = ()
     link_var_m2: NDArray[np.float64] | None = None
+    run: int = field(default=0, kw_only=True)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pos_m", frozen_array(self.pos_m))
@@ -191,6 +217,7 @@ class Truth:
     t: float
     ids: tuple[int, ...]
     pos_m: NDArray[np.float64]
+    run: int = field(default=0, kw_only=True)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pos_m", frozen_array(self.pos_m))

@@ -35,13 +35,17 @@ from rfloc_agent.messages import (
     Row,
     RxFrame,
     Truth,
+    format_run,
 )
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: every message carries its run's id (``run``), and the clock the run's length (``slots``)
+and pacing (``lockstep``)."""
 MAX_PAYLOAD_BYTES = 64 * 1024
 """Payloads larger than this are dropped before they are unpacked."""
 MAX_ROBOTS = 256
 MAX_SLOT = 2**53
+MAX_RUN = 2**64 - 1
 MAX_ID = 2**31 - 1
 MAX_DISTANCE_M = 1e5
 MAX_VARIANCE_M2 = 1e12
@@ -61,25 +65,33 @@ def _floats(a: NDArray[np.float64]) -> list:
     return np.asarray(a, dtype=float).tolist()
 
 
-def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate | Truth) -> bytes:
-    """The msgpack payload of a message."""
+def encode(
+    message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate | Truth,
+    run: int | None = None,
+) -> bytes:
+    """The msgpack payload of a message, of run ``run`` (default: the message's own)."""
     v = SCHEMA_VERSION
+    run = message.run if run is None else run
     if isinstance(message, Clock):
         body: dict[str, Any] = {
             "v": v,
             "type": "clock",
+            "run": run,
             "slot": message.slot,
             "t": message.t,
             "owner": message.owner,
             "team": list(message.team),
             "end": message.end,
+            "slots": message.slots,
+            "lockstep": message.lockstep,
         }
     elif isinstance(message, RangeQuery):
-        body = {"v": v, "type": "range_query", "slot": message.slot}
+        body = {"v": v, "type": "range_query", "run": run, "slot": message.slot}
     elif isinstance(message, RangeReply):
         body = {
             "v": v,
             "type": "range",
+            "run": run,
             "slot": message.slot,
             "src": message.src,
             "dst": message.dst,
@@ -87,13 +99,14 @@ def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate |
             "rssi_dbm": message.rssi_dbm,
         }
     elif isinstance(message, Row):
-        body = _row_body(message)
+        body = _row_body(message, run)
     elif isinstance(message, RxFrame):
-        body = {**_row_body(message.row), "rssi_dbm": message.rssi_dbm}
+        body = {**_row_body(message.row, run), "rssi_dbm": message.rssi_dbm}
     elif isinstance(message, Estimate):
         body = {
             "v": v,
             "type": "estimate",
+            "run": run,
             "src": message.src,
             "slot": message.slot,
             "t": message.t,
@@ -108,6 +121,7 @@ def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate |
         body = {
             "v": v,
             "type": "truth",
+            "run": run,
             "slot": message.slot,
             "t": message.t,
             "ids": list(message.ids),
@@ -119,20 +133,22 @@ def encode(message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate |
 
 
 class RxFrameEncoder:
-    """Encodes one row for many receivers, each with its own RSSI (the row is converted once)."""
+    """Encodes one row of run ``run`` (default: the row's own) for many receivers, each with
+    its own RSSI (the row is converted once)."""
 
-    def __init__(self, row: Row) -> None:
-        self._body = _row_body(row)
+    def __init__(self, row: Row, run: int | None = None) -> None:
+        self._body = _row_body(row, row.run if run is None else run)
 
     def encode(self, rssi_dbm: float) -> bytes:
         """The payload of ``RxFrame(row, rssi_dbm)``."""
         return msgpack.packb({**self._body, "rssi_dbm": rssi_dbm}, use_bin_type=True)
 
 
-def _row_body(row: Row) -> dict[str, Any]:
+def _row_body(row: Row, run: int) -> dict[str, Any]:
     return {
         "v": SCHEMA_VERSION,
         "type": "row",
+        "run": run,
         "src": row.src,
         "slot": row.slot,
         "ids": list(row.ids),
@@ -261,6 +277,10 @@ def _array(
     return np.array(flat, dtype=np.float64).reshape(shape)
 
 
+def _run(body: dict) -> int:
+    return _int(body, "run", 0, MAX_RUN)
+
+
 def _src(body: dict, key_src: int | None) -> int:
     src = _int(body, "src", 0, MAX_ID)
     if key_src is not None and src != key_src:
@@ -286,7 +306,7 @@ def _decode_row(body: dict, key_src: int | None) -> Row:
     )
     if src not in ids:
         raise ProtocolError(f"row of robot {src} does not list it in 'ids'")
-    return Row(src, slot, ids, d, var)
+    return Row(src, slot, ids, d, var, run=_run(body))
 
 
 def decode_clock(payload: bytes) -> Clock:
@@ -300,11 +320,23 @@ def decode_clock(payload: bytes) -> Clock:
         raise ProtocolError(f"field 'end' must be a boolean, got {end!r}")
     if len(team) < 2:
         raise ProtocolError("a team needs at least 2 robots")
-    return Clock(_int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), owner, team, end)
+    slot = _int(body, "slot", 0, MAX_SLOT)
+    slots = _int(body, "slots", 1, MAX_SLOT)
+    if slot > slots or end != (slot == slots):
+        raise ProtocolError(
+            f"clock {slot} of a run of {slots} slots: only the final clock, of slot {slots}, "
+            f"ends the run (end={end})"
+        )
+    t = _float(body, "t", 0.0, 1e12)
+    lockstep = _field(body, "lockstep")
+    if type(lockstep) is not bool:
+        raise ProtocolError(f"field 'lockstep' must be a boolean, got {lockstep!r}")
+    return Clock(slot, t, owner, team, end, slots=slots, lockstep=lockstep, run=_run(body))
 
 
 def decode_range_query(payload: bytes) -> RangeQuery:
-    return RangeQuery(_int(_unpack(payload, "range_query"), "slot", 0, MAX_SLOT))
+    body = _unpack(payload, "range_query")
+    return RangeQuery(_int(body, "slot", 0, MAX_SLOT), run=_run(body))
 
 
 def decode_range_reply(payload: bytes, src: int, dst: int) -> RangeReply:
@@ -315,6 +347,7 @@ def decode_range_reply(payload: bytes, src: int, dst: int) -> RangeReply:
         _int(body, "dst", 0, MAX_ID),
         _float(body, "tof_m", -MAX_DISTANCE_M, MAX_DISTANCE_M),
         _float(body, "rssi_dbm", *RSSI_RANGE_DBM),
+        run=_run(body),
     )
     if reply.dst != dst:
         raise ProtocolError(f"dst {reply.dst} does not match the key's robot {dst}")
@@ -327,7 +360,8 @@ def decode_row(payload: bytes, key_src: int | None = None) -> Row:
 
 def decode_rx_frame(payload: bytes) -> RxFrame:
     body = _unpack(payload, "row")
-    return RxFrame(_decode_row(body, None), _float(body, "rssi_dbm", *RSSI_RANGE_DBM))
+    row = _decode_row(body, None)
+    return RxFrame(row, _float(body, "rssi_dbm", *RSSI_RANGE_DBM), run=row.run)
 
 
 def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
@@ -363,6 +397,7 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
         np.array(cov, dtype=np.float64).reshape(n, 2, 2),
         profile,
         link_var_m2=link_var,
+        run=_run(body),
     )
 
 
@@ -370,11 +405,22 @@ def decode_truth(payload: bytes) -> Truth:
     body = _unpack(payload, "truth")
     ids = _ids(body)
     pos = _array(body, "pos_m", (len(ids), 2), _POSITION_BOUNDS, "finite positions within 1e6 m")
-    return Truth(_int(body, "slot", 0, MAX_SLOT), _float(body, "t", 0.0, 1e12), ids, pos)
+    slot = _int(body, "slot", 0, MAX_SLOT)
+    return Truth(slot, _float(body, "t", 0.0, 1e12), ids, pos, run=_run(body))
 
 
 # -------------------------------------------------------------------------------------- keys
 _PREFIX_RE = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
+_SESSION_RE = re.compile(r"^[0-9a-f]{1,32}$")
+_RUN_RE = re.compile(r"^[0-9a-f]{16}$")
+
+
+def parse_run(text: str) -> int:
+    """The run id of :func:`~rfloc_agent.messages.format_run`'s text; raises
+    :class:`ProtocolError`."""
+    if not _RUN_RE.match(text):
+        raise ProtocolError(f"{text!r} is not a run id (16 hex digits)")
+    return int(text, 16)
 
 
 @dataclass(frozen=True)
@@ -414,8 +460,30 @@ class Keys:
     def truth(self) -> str:
         return f"{self.prefix}/truth"
 
-    def alive(self, role: str, name: int | str) -> str:
-        return f"{self.prefix}/alive/{role}/{name}"
+    def agent_token(self, robot: int | str, session: str = "*") -> str:
+        """Liveliness token of robot ``robot``'s agent, one per Zenoh session (``*``: any);
+        two live sessions under one robot are two agents claiming it."""
+        return f"{self.prefix}/alive/agent/{robot}/{session}"
+
+    def emulator_token(self, run: int | str = "*") -> str:
+        """Liveliness token of the emulator of run ``run`` (``*``: any run)."""
+        chunk = run if isinstance(run, str) else format_run(run)
+        return f"{self.prefix}/alive/emulator/{chunk}"
+
+    def agent_of_token(self, key: str) -> tuple[int, str]:
+        """The robot id and the session of an agent's liveliness token key."""
+        head, _, session = str(key).rpartition("/")
+        if not _SESSION_RE.match(session):
+            raise ProtocolError(f"key {key!r}: {session!r} is not a session id")
+        (robot,) = self.robot_in(head, f"{self.prefix}/alive/agent/*")
+        return robot, session
+
+    def run_of_token(self, key: str) -> int:
+        """The run id of an emulator's liveliness token key."""
+        head, _, chunk = str(key).rpartition("/")
+        if head != f"{self.prefix}/alive/emulator":
+            raise ProtocolError(f"unexpected key {key!r}")
+        return parse_run(chunk)
 
     def robot_in(self, key: str, template: str) -> list[int]:
         """The robot ids that ``key`` holds where ``template`` (e.g. ``self.range('*', '*')``)

@@ -24,29 +24,42 @@ from rfloc_agent.messages import MessageError, RangeQuery
 from rfloc_agent.session import (
     Action,
     AgentSession,
+    Log,
     PublishEstimate,
     PublishRow,
     SendRangeQuery,
     SessionStats,
     Stop,
-    Warn,
 )
 from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
 
 log = logging.getLogger("rfloc.agent")
 
-CLOCK, RX, RANGE_END, EMULATOR, STOP = "clock", "rx", "range_end", "emulator", "stop"
+CLOCK, RX, RANGE_END, EMULATOR, AGENT, STOP = (
+    "clock",
+    "rx",
+    "range_end",
+    "emulator",
+    "agent",
+    "stop",
+)
 
 QUERY_END_MARGIN_S = 1.0
 """How long after a ranging query's own timeout the loop ends it itself [s], should Zenoh not
 report its end."""
+CLAIM_CHECK_TIMEOUT_S = 2.0
+"""How long the agent asks the router for another agent's token of its robot at start [s]."""
 
 
 @dataclass
 class AgentStats(SessionStats):
-    """What the agent did (the session's counts) and what it dropped, per key."""
+    """What the agent did (the session's counts), what it dropped, per key, and how it
+    ended."""
 
     drops: dict[str, int] = field(default_factory=dict)
+    status: int = 0
+    """Exit status: 0, or 2 when the agent must not run (``message`` says why)."""
+    message: str = ""
 
 
 class AgentRuntime:
@@ -63,6 +76,8 @@ class AgentRuntime:
     range_timeout_s : float
         How long a ranging exchange may take once its slot has started [s]
         (:class:`AgentSession`).
+    exit_at_end : bool
+        Stop after the first run's end instead of waiting for the next run.
     """
 
     def __init__(
@@ -73,12 +88,22 @@ class AgentRuntime:
         config: AgentConfig,
         seed: int,
         range_timeout_s: float = 2.0,
+        exit_at_end: bool = False,
     ) -> None:
         self.session = session
         self.robot_id = robot_id
         self.keys = keys
         self.config = config
-        self.agent = AgentSession(robot_id, config, seed, range_timeout_s)
+        self.session_id = str(session.info.zid())
+        self.agent = AgentSession(
+            robot_id,
+            config,
+            seed,
+            range_timeout_s,
+            exit_at_end=exit_at_end,
+            session_id=self.session_id,
+        )
+        self._status = (0, "")
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
         self._stop = threading.Event()
@@ -89,9 +114,9 @@ class AgentRuntime:
         """The earliest of the deadlines."""
         self._do = {
             SendRangeQuery: self._send_range_query,
-            PublishRow: lambda a: self._tx.put(protocol.encode(a.row)),
-            PublishEstimate: lambda a: self._est.put(protocol.encode(a.estimate)),
-            Warn: lambda a: log.warning("robot %d: %s", self.robot_id, a.message),
+            PublishRow: lambda a: self._tx.put(protocol.encode(a.row, a.run)),
+            PublishEstimate: lambda a: self._est.put(protocol.encode(a.estimate, a.run)),
+            Log: lambda a: log.log(a.level, "robot %d: %s", self.robot_id, a.message),
             Stop: self._on_stop,
         }
 
@@ -102,8 +127,15 @@ class AgentRuntime:
 
         return direct(callback)
 
-    def _on_emulator(self, sample) -> None:
-        self.events.put((EMULATOR, str(sample.key_expr), b"", sample.kind))
+    def _on_clock(self, sample) -> None:
+        # stamped on arrival: the clock sanity rules compare slots with the time between them
+        self.events.put((CLOCK, str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+
+    def _on_token(self, kind: str):
+        def callback(sample) -> None:
+            self.events.put((kind, str(sample.key_expr), b"", (sample.kind, time.monotonic())))
+
+        return direct(callback)
 
     def stop(self) -> None:
         """Ask the loop to stop (thread- and signal-safe)."""
@@ -119,19 +151,33 @@ class AgentRuntime:
         warm_up(self.config)
         freeze_startup_heap()
         s = self.session
+        me, keys = self.robot_id, self.keys
+        rival = self._claimed_by()
+        if rival is not None:
+            message = (
+                f"robot {me} already has an agent (liveliness token {keys.agent_token(me, rival)});"
+                " refusing to start a second one"
+            )
+            return AgentStats(**vars(self.agent.stats), status=2, message=message)
         block = zenoh.CongestionControl.BLOCK
         declared = [
-            s.declare_subscriber(self.keys.clock, self._enqueue(CLOCK)),
-            s.declare_subscriber(self.keys.rx(self.robot_id), self._enqueue(RX)),
+            # the emulators' tokens first: the router then sends a run's token before its
+            # clocks, and the session follows only runs whose emulator it knows live
             s.liveliness().declare_subscriber(
-                self.keys.alive("emulator", "*"), direct(self._on_emulator), history=True
+                keys.emulator_token(), self._on_token(EMULATOR), history=True
+            ),
+            s.declare_subscriber(keys.clock, direct(self._on_clock)),
+            s.declare_subscriber(keys.rx(me), self._enqueue(RX)),
+            s.liveliness().declare_subscriber(
+                keys.agent_token(me), self._on_token(AGENT), history=True
             ),
         ]
-        self._tx = s.declare_publisher(self.keys.tx(self.robot_id), congestion_control=block)
-        self._est = s.declare_publisher(self.keys.estimate(self.robot_id), congestion_control=block)
+        self._tx = s.declare_publisher(keys.tx(me), congestion_control=block)
+        self._est = s.declare_publisher(keys.estimate(me), congestion_control=block)
         # Declared last: once the emulator sees the token, the subscribers above exist.
-        token = s.liveliness().declare_token(self.keys.alive("agent", self.robot_id))
-        log.info("robot %d up on %s", self.robot_id, self.keys.prefix)
+        token = s.liveliness().declare_token(keys.agent_token(me, self.session_id))
+        self.agent.on_token_declared(time.monotonic())
+        log.info("robot %d up on %s (session %s)", me, keys.prefix, self.session_id)
         try:
             while self._running and not self._stop.is_set():
                 try:
@@ -149,13 +195,33 @@ class AgentRuntime:
             self._tx.undeclare()
             self._est.undeclare()
         stats = self.agent.stats
-        return AgentStats(**vars(stats), drops=dict(self.drops.by_key))
+        status, message = self._status
+        return AgentStats(
+            **vars(stats), drops=dict(self.drops.by_key), status=status, message=message
+        )
+
+    def _claimed_by(self) -> str | None:
+        """The session of another live agent of this robot, if the router knows one."""
+        replies = self.session.liveliness().get(
+            self.keys.agent_token(self.robot_id), timeout=CLAIM_CHECK_TIMEOUT_S
+        )
+        rival = None
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                _, session = self.keys.agent_of_token(str(reply.ok.key_expr))
+            except MessageError:
+                continue
+            if session != self.session_id:
+                rival = session
+        return rival
 
     def _handle(self, kind: str, key: str, payload: bytes, extra) -> None:
         agent = self.agent
         try:
             if kind == CLOCK:
-                actions = agent.on_clock(protocol.decode_clock(payload))
+                actions = agent.on_clock(protocol.decode_clock(payload), extra)
             elif kind == RX:
                 actions = agent.on_frame(protocol.decode_rx_frame(payload))
             elif kind == RANGE_END:
@@ -164,10 +230,19 @@ class AgentRuntime:
             elif kind == EMULATOR:
                 import zenoh
 
-                if extra == zenoh.SampleKind.PUT:
-                    actions = agent.on_emulator_seen()
+                run = self.keys.run_of_token(key)
+                if extra[0] == zenoh.SampleKind.PUT:
+                    actions = agent.on_emulator_seen(run)
                 else:
-                    actions = agent.on_emulator_gone()
+                    actions = agent.on_emulator_gone(run)
+            elif kind == AGENT:
+                import zenoh
+
+                _, session = self.keys.agent_of_token(key)
+                if extra[0] == zenoh.SampleKind.PUT:
+                    actions = agent.on_agent_seen(session, extra[1])
+                else:
+                    actions = agent.on_agent_gone(session)
             else:
                 return
         except MessageError as exc:
@@ -194,8 +269,11 @@ class AgentRuntime:
         for action in actions:
             self._do[type(action)](action)
 
-    def _on_stop(self, _: Stop) -> None:
+    def _on_stop(self, action: Stop) -> None:
         self._running = False
+        self._status = (action.status, action.message)
+        if action.status:
+            log.error("robot %d: %s", self.robot_id, action.message)
 
     def _send_range_query(self, action: SendRangeQuery) -> None:
         """A Zenoh query whose end comes back through the event queue, with its replies."""
@@ -218,7 +296,7 @@ class AgentRuntime:
         self.session.get(
             key,
             Callback(on_reply, on_end, indirect=False),
-            payload=protocol.encode(RangeQuery(action.slot)),
+            payload=protocol.encode(RangeQuery(action.slot), self.agent.run),
             timeout=action.timeout_s,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )

@@ -14,6 +14,7 @@ from rfloc_agent.tdma import SLOT_S
 
 ids_st = st.lists(st.integers(0, 2**31 - 1), min_size=2, max_size=12, unique=True)
 finite = st.floats(0.0, 1e4, allow_nan=False)
+runs = st.integers(0, 2**64 - 1)
 
 
 @st.composite
@@ -22,7 +23,8 @@ def rows(draw):
     n = len(ids)
     d = draw(st.lists(finite, min_size=n, max_size=n))
     var = draw(st.lists(st.one_of(finite, st.just(math.inf)), min_size=n, max_size=n))
-    return Row(ids[0], draw(st.integers(0, 2**40)), tuple(ids), np.array(d), np.array(var))
+    slot = draw(st.integers(0, 2**40))
+    return Row(ids[0], slot, tuple(ids), np.array(d), np.array(var), run=draw(runs))
 
 
 @st.composite
@@ -48,33 +50,36 @@ def estimates(draw):
         np.array(cov).reshape(n, 2, 2),
         draw(st.sampled_from(["paper", "improved"])),
         link_var_m2=None if link_var is None else np.array(link_var).reshape(n, n),
+        run=draw(runs),
     )
 
 
 @given(rows())
 def test_row_round_trip(row):
     back = p.decode_row(p.encode(row), row.src)
-    assert (back.src, back.slot, back.ids) == (row.src, row.slot, row.ids)
+    assert (back.src, back.slot, back.ids, back.run) == (row.src, row.slot, row.ids, row.run)
     np.testing.assert_array_equal(back.d_m, row.d_m)
     np.testing.assert_array_equal(back.var_m2, row.var_m2)
 
 
 @given(rows(), st.floats(-97, -35))
 def test_rx_frame_round_trip(row, rssi):
-    back = p.decode_rx_frame(p.encode(RxFrame(row, rssi)))
+    back = p.decode_rx_frame(p.encode(RxFrame(row, rssi, run=row.run)))
     assert back.rssi_dbm == rssi and back.row.ids == row.ids
+    assert back.run == back.row.run == row.run
     np.testing.assert_array_equal(back.row.var_m2, row.var_m2)
 
 
 @given(estimates())
 def test_estimate_round_trip(est):
     back = p.decode_estimate(p.encode(est), est.src)
-    assert (back.src, back.slot, back.t, back.ids, back.profile) == (
+    assert (back.src, back.slot, back.t, back.ids, back.profile, back.run) == (
         est.src,
         est.slot,
         est.t,
         est.ids,
         est.profile,
+        est.run,
     )
     np.testing.assert_array_equal(back.pos_m, est.pos_m)
     np.testing.assert_array_equal(back.cov_m2, est.cov_m2)
@@ -84,25 +89,38 @@ def test_estimate_round_trip(est):
         np.testing.assert_array_equal(back.link_var_m2, est.link_var_m2)
 
 
-@given(st.integers(0, 2**40), ids_st, st.booleans())
-def test_clock_round_trip(slot, team, end):
-    clock = Clock(slot, slot * SLOT_S, team[0], tuple(team), end)
+@given(st.integers(0, 2**40), st.integers(1, 2**40), ids_st, runs, st.booleans())
+def test_clock_round_trip(slot, slots, team, run, lockstep):
+    slot = min(slot, slots)
+    end = slot == slots
+    clock = Clock(
+        slot, slot * SLOT_S, team[0], tuple(team), end, slots=slots, lockstep=lockstep, run=run
+    )
     assert p.decode_clock(p.encode(clock)) == clock
 
 
-def test_range_and_truth_round_trip():
-    reply = RangeReply(7, 1, 2, 3.5, -61.0)
+@given(runs)
+def test_range_and_truth_round_trip(run):
+    reply = RangeReply(7, 1, 2, 3.5, -61.0, run=run)
     assert p.decode_range_reply(p.encode(reply), 1, 2) == reply
-    assert p.decode_range_query(p.encode(RangeQuery(9))) == RangeQuery(9)
-    truth = Truth(3, 0.15, (1, 2), np.array([[0.0, 1.0], [2.0, 3.0]]))
+    assert p.decode_range_query(p.encode(RangeQuery(9, run=run))) == RangeQuery(9, run=run)
+    truth = Truth(3, 0.15, (1, 2), np.array([[0.0, 1.0], [2.0, 3.0]]), run=run)
     back = p.decode_truth(p.encode(truth))
     np.testing.assert_array_equal(back.pos_m, truth.pos_m)
+    assert back.run == run
+
+
+def test_the_run_given_to_encode_replaces_the_messages_own():
+    row = Row(1, 4, (1, 2), [0.0, 2.0], [0.0, 0.5])  # made by the estimator: run 0
+    assert row.run == 0 and p.decode_row(p.encode(row, 2**64 - 1)).run == 2**64 - 1
+    assert p.decode_rx_frame(p.RxFrameEncoder(row, 7).encode(-50.0)).run == 7
 
 
 def _row_body(**changes):
     body = {
-        "v": 1,
+        "v": 2,
         "type": "row",
+        "run": 1,
         "src": 1,
         "slot": 4,
         "ids": [1, 2, 3],
@@ -118,7 +136,11 @@ def _row_body(**changes):
     [
         (b"\xc1\x00garbage", "not msgpack"),
         (msgpack.packb([1, 2, 3]), "must be a map"),
-        (_row_body(v=2), "unsupported schema version"),
+        (_row_body(v=1), "unsupported schema version"),
+        (_row_body(v=3), "unsupported schema version"),
+        (_row_body(run=...), "missing field 'run'"),
+        (_row_body(run=-1), "'run' must be an integer"),
+        (_row_body(run="0a"), "'run' must be an integer"),
         (_row_body(v=True), "unsupported schema version"),
         (_row_body(type="estimate"), "expected type 'row'"),
         (_row_body(src=2), "does not match the key"),
@@ -197,12 +219,25 @@ def test_integer_entries_decode_as_float_arrays():
 
 
 def test_bad_clock_and_reply():
-    clock = msgpack.unpackb(p.encode(Clock(3, 0.15, 1, (1, 2, 3))))
+    clock = msgpack.unpackb(p.encode(Clock(3, 0.15, 1, (1, 2, 3), slots=10, run=5)))
     with pytest.raises(p.ProtocolError, match="owner 9 is not in the team"):
         p.decode_clock(msgpack.packb(dict(clock, owner=9)))
     with pytest.raises(p.ProtocolError, match="'end' must be a boolean"):
         p.decode_clock(msgpack.packb(dict(clock, end=1)))
-    reply = p.encode(RangeReply(7, 1, 2, 3.5, -61.0))
+    # only the final clock, of slot `slots`, ends a run; no clock lies beyond it
+    with pytest.raises(p.ProtocolError, match="only the final clock, of slot 10, ends the run"):
+        p.decode_clock(msgpack.packb(dict(clock, end=True)))
+    with pytest.raises(p.ProtocolError, match="only the final clock"):
+        p.decode_clock(msgpack.packb(dict(clock, slot=10)))  # the last slot, not marked end
+    with pytest.raises(p.ProtocolError, match="only the final clock"):
+        p.decode_clock(msgpack.packb(dict(clock, slot=11)))
+    with pytest.raises(p.ProtocolError, match="'slots' must be an integer"):
+        p.decode_clock(msgpack.packb(dict(clock, slots=0)))
+    with pytest.raises(p.ProtocolError, match="'lockstep' must be a boolean"):
+        p.decode_clock(msgpack.packb(dict(clock, lockstep=1)))
+    final = p.decode_clock(msgpack.packb(dict(clock, slot=10, end=True)))
+    assert final.end and final.slot == final.slots == 10
+    reply = p.encode(RangeReply(7, 1, 2, 3.5, -61.0, run=5))
     with pytest.raises(p.ProtocolError, match="dst 2 does not match"):
         p.decode_range_reply(reply, 1, 3)
     with pytest.raises(p.ProtocolError, match="rssi_dbm"):
@@ -231,7 +266,18 @@ def test_keys():
     assert k.tx(3) == "rfloc/blue/air/tx/3"
     assert k.range(1, 2) == "rfloc/blue/air/range/1/2"
     assert k.estimate(4) == "rfloc/blue/robot/4/estimate"
-    assert k.alive("agent", 5) == "rfloc/blue/alive/agent/5"
+    assert k.agent_token(5, "a1b2") == "rfloc/blue/alive/agent/5/a1b2"
+    assert k.agent_token(5) == "rfloc/blue/alive/agent/5/*"
+    assert k.agent_of_token("rfloc/blue/alive/agent/5/a1b2") == (5, "a1b2")
+    assert k.emulator_token(0xABC) == "rfloc/blue/alive/emulator/0000000000000abc"
+    assert k.emulator_token() == "rfloc/blue/alive/emulator/*"
+    assert k.run_of_token(k.emulator_token(2**64 - 1)) == 2**64 - 1
+    for bad in ("rfloc/blue/alive/agent/5", "rfloc/blue/alive/agent/x/a1", "rfloc/blue/a/5/a1"):
+        with pytest.raises(p.ProtocolError):
+            k.agent_of_token(bad)
+    for bad in ("rfloc/blue/alive/emulator/0", "rfloc/red/alive/emulator/0000000000000abc"):
+        with pytest.raises(p.ProtocolError):
+            k.run_of_token(bad)
     assert k.robot_in("rfloc/blue/air/range/1/2", k.range("*", "*")) == [1, 2]
     assert p.Keys.for_team("x", prefix="lab/run7").clock == "lab/run7/clock"
     with pytest.raises(p.ProtocolError, match="not a robot id"):
@@ -245,4 +291,6 @@ def test_keys():
 
 @given(rows(), st.floats(-97, -35))
 def test_rx_frame_encoder_equals_encode(row, rssi):
-    assert p.RxFrameEncoder(row).encode(rssi) == p.encode(RxFrame(row, rssi))
+    frame = RxFrame(row, rssi, run=row.run)
+    assert p.RxFrameEncoder(row).encode(rssi) == p.encode(frame)
+    assert p.RxFrameEncoder(row, 9).encode(rssi) == p.encode(frame, 9)

@@ -10,9 +10,10 @@ from radio_emulator.channel import ChannelConfig
 from radio_emulator.medium import Exchange, Medium
 from radio_emulator.scenarios import build_runs
 from radio_emulator.trajectory import separation_m
-from rfloc_agent.messages import Clock, OutOfPlaceError, Row
+from rfloc_agent.messages import Clock, Estimate, OutOfPlaceError, Row
 
 SPEC = build_runs("paper", 1, 2.0, seed=4)[0]  # 40 slots of 50 ms, robots 1-5
+RUN = 0xFEED_0000_0000_0003
 
 
 def medium(**kwargs) -> Medium:
@@ -34,14 +35,15 @@ def expected_exchange(m: Medium, slot: int):
 def test_the_clock_of_each_slot_and_the_final_clock():
     m = medium()
     clock, released = m.start_slot(0)
-    assert clock == Clock(0, 0.0, 1, (1, 2, 3, 4, 5), False) and released == []
+    want = Clock(0, 0.0, 1, (1, 2, 3, 4, 5), False, slots=m.slots, run=m.run)
+    assert clock == want and released == []
     clock, _ = m.start_slot(7)
     assert (clock.slot, clock.owner, clock.end) == (7, 3, False)
     assert clock.t == pytest.approx(7 * SPEC.slot_s, abs=1e-12)
     with pytest.raises(ValueError, match="cannot start"):
         m.start_slot(7)
     final, _ = m.finish()
-    assert (final.slot, final.end) == (m.slots, True) and m.ended
+    assert (final.slot, final.end, final.slots) == (m.slots, True, m.slots) and m.ended
     truth = m.truth(7)
     assert truth.ids == SPEC.trajectory.ids
     np.testing.assert_array_equal(truth.pos_m, SPEC.trajectory.at_slots(m.slots, SPEC.slot_s)[7])
@@ -163,3 +165,40 @@ def test_agents_are_counted_so_that_a_restart_before_the_old_one_leaves_keeps_th
     assert m.agent_down(3) is False  # a stray second departure changes nothing
     with pytest.raises(OutOfPlaceError, match="robot 9 is not in the team"):
         m.agent_up(9)
+
+
+def test_every_message_of_the_medium_is_of_its_run_and_what_agents_send_must_be_too():
+    m = Medium(SPEC, ChannelConfig(delivery=1.0), live=SPEC.trajectory.ids, run=RUN)
+    clock, _ = m.start_slot(0)
+    assert clock.run == m.truth(0).run == RUN
+    s = m.schedule
+    answered = m.range_query(s.owner(0), s.ranging_target(0), 0, run=RUN)
+    assert answered.exchange is Exchange.ANSWERED and answered.reply.run == RUN
+    m.start_slot(1)
+    with pytest.raises(
+        OutOfPlaceError, match="ranging query of robot 2 is of run 0000000000000007"
+    ):
+        m.range_query(s.owner(1), s.ranging_target(1), 1, run=7)
+    row = Row(2, 1, m.team, np.ones(5), np.ones(5), run=7)
+    with pytest.raises(
+        OutOfPlaceError, match=f"row of robot 2 is of run .*not of this run \\({RUN:016x}"
+    ):
+        m.check_row(2, row)
+    assert m.check_row(2, Row(2, 1, m.team, np.ones(5), np.ones(5), run=RUN))
+
+
+def test_an_estimate_must_be_of_the_run_and_of_a_slot_that_has_finished():
+    m = Medium(SPEC, live=SPEC.trajectory.ids, run=RUN)
+    for k in range(4):
+        m.start_slot(k)
+
+    def estimate(slot, run=RUN):
+        return Estimate(2, slot, 0.0, (2,), np.zeros((1, 2)), np.zeros((1, 2, 2)), "paper", run=run)
+
+    m.check_estimate(estimate(2))  # estimate(k - 1) follows clock(k)
+    with pytest.raises(OutOfPlaceError, match="slot 3, which has not finished"):
+        m.check_estimate(estimate(3))  # a forged estimate ahead would shadow the real one
+    with pytest.raises(OutOfPlaceError, match="is of run"):
+        m.check_estimate(estimate(2, run=RUN + 1))
+    m.finish()
+    m.check_estimate(estimate(3))  # after the final clock, the last slot's

@@ -54,7 +54,9 @@ def client(endpoint: str, team: Team | None = None):
 
 
 class Listener:
-    """Every estimate and truth a team publishes, decoded, by ``(robot, slot)`` and slot.
+    """Every estimate and truth a team publishes, decoded, by ``(robot, slot)`` and slot;
+    and, for teams that take part in several runs, every estimate and the first clock of each
+    run.
 
     Attributes
     ----------
@@ -62,18 +64,33 @@ class Listener:
     truth : dict of int to Truth
     duplicates : int
         Estimates heard twice for one robot and slot.
+    by_run : dict of int to dict of (int, int) to Estimate
+        The estimates of each run (by run id).
+    first_clock : dict of int to int
+        The first slot of each run whose clock was heard (by run id), in order of arrival.
     """
 
     def __init__(self, session, prefix: str) -> None:
         self.estimates: dict[tuple[int, int], Estimate] = {}
         self.truth: dict[int, Truth] = {}
         self.duplicates = 0
+        self.by_run: dict[int, dict[tuple[int, int], Estimate]] = {}
+        self.first_clock: dict[int, int] = {}
         self._lock = threading.Lock()
         keys = protocol.Keys(prefix)
         self._subscribers = [
             session.declare_subscriber(keys.estimate("*"), self._on_estimate),
             session.declare_subscriber(keys.truth, self._on_truth),
+            session.declare_subscriber(keys.clock, self._on_clock),
         ]
+
+    def _on_clock(self, sample) -> None:
+        try:
+            clock = protocol.decode_clock(sample.payload.to_bytes())
+        except protocol.ProtocolError:
+            return
+        with self._lock:
+            self.first_clock.setdefault(clock.run, clock.slot)
 
     def _on_estimate(self, sample) -> None:
         try:
@@ -84,6 +101,7 @@ class Listener:
             if (est.src, est.slot) in self.estimates:
                 self.duplicates += 1
             self.estimates[(est.src, est.slot)] = est
+            self.by_run.setdefault(est.run, {})[(est.src, est.slot)] = est
 
     def _on_truth(self, sample) -> None:
         truth = protocol.decode_truth(sample.payload.to_bytes())

@@ -19,7 +19,7 @@ from rfloc_agent.tdma import SLOT_S
 BLOCK = zenoh.CongestionControl.BLOCK
 PUTS = 1600
 QUERIES = 100
-TOKENS = ("99", "abc", "7")
+TOKENS = ("99/1f", "abc/1f", "7/1f", "3/not-hex")
 COUNTED = 0.95
 """Each process must count at least this fraction of the bad messages aimed at it (a few may
 reach an agent after its run's end)."""
@@ -27,8 +27,9 @@ reach an agent after its run's end)."""
 
 def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
     row = {
-        "v": 1,
+        "v": 2,
         "type": "row",
+        "run": 1,
         "src": 2,
         "slot": 1,
         "ids": [1, 2, 3, 4, 5],
@@ -37,8 +38,9 @@ def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
         "rssi_dbm": -60.0,
     }
     est = {
-        "v": 1,
+        "v": 2,
         "type": "estimate",
+        "run": 1,
         "src": 2,
         "slot": 1,
         "t": 0.05,
@@ -48,13 +50,16 @@ def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
         "profile": "paper",
     }
     clock = {
-        "v": 1,
+        "v": 2,
         "type": "clock",
+        "run": 1,
         "slot": 1,
         "t": 0.05,
         "owner": 2,
         "team": [1, 2, 3, 4, 5],
         "end": False,
+        "slots": 10,
+        "lockstep": True,
     }
     variants = [
         lambda: bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 64))),
@@ -72,6 +77,9 @@ def malformed_payloads(rng: random.Random, n: int) -> list[bytes]:
         lambda: msgpack.packb(dict(clock, slot=-5)),
         lambda: msgpack.packb(dict(clock, team=[1, 1])),
         lambda: msgpack.packb(dict(clock, end="yes")),
+        lambda: msgpack.packb(dict(clock, end=True)),  # ends only at slot `slots`
+        lambda: msgpack.packb(dict(clock, run=-1)),
+        lambda: msgpack.packb(dict(row, run="x")),
         lambda: b"\x00" * (protocol.MAX_PAYLOAD_BYTES + rng.randint(1, 1000)),
     ]
     return [rng.choice(variants)() for _ in range(n)]
@@ -106,7 +114,9 @@ def test_malformed_messages_are_dropped_counted_and_change_nothing(tmp_path):
                     pass
                 sent += 1
             # liveliness of robots that are not in the team, or not robots at all
-            tokens = [fuzzer.liveliness().declare_token(keys.alive("agent", n)) for n in TOKENS]
+            tokens = [
+                fuzzer.liveliness().declare_token(f"{team.prefix}/alive/agent/{n}") for n in TOKENS
+            ]
             time.sleep(0.2)
             for token in tokens:
                 token.undeclare()
