@@ -272,9 +272,17 @@ class AgentSession:
         return actions + self._accept(clock, received_s)
 
     def on_frame(self, frame: RxFrame) -> list[Action]:
-        """A broadcast of a team mate, as received here (with the RSSI measured here)."""
-        if frame.run != self.run or self.stopped:
-            return []
+        """A broadcast of a team mate, as received here (with the RSSI measured here).
+
+        Raises
+        ------
+        OutOfPlaceError
+            If the frame is of another run than the one followed.
+        """
+        if self.stopped or self.run is None:
+            return []  # nothing followed yet (a late joiner before its first clock)
+        if frame.run != self.run:
+            raise OutOfPlaceError(f"frame of run {format_run(frame.run)}, not of the run followed")
         if self._awaiting is not None:
             self._backlog.append(frame)
             return []
@@ -286,16 +294,17 @@ class AgentSession:
         return []
 
     def on_range_reply(self, query: int, reply: RangeReply) -> list[Action]:
-        """A reply to ranging query ``query``; the first reply of the query's run and slot
-        counts."""
+        """A reply to ranging query ``query``; the first reply of the query's slot counts.
+
+        Raises
+        ------
+        OutOfPlaceError
+            If the reply is of another run than the one followed.
+        """
+        if reply.run != self.run:
+            raise OutOfPlaceError(f"ranging reply of run {format_run(reply.run)}")
         q = self._queries.get(query)
-        if (
-            q is not None
-            and not q.ended
-            and q.reply is None
-            and reply.slot == q.slot
-            and reply.run == self.run
-        ):
+        if q is not None and not q.ended and q.reply is None and reply.slot == q.slot:
             q.reply = reply
         return []
 

@@ -254,7 +254,8 @@ def test_a_second_emulator_is_reported_once_and_its_clocks_change_nothing():
     assert "two emulators" in error and f"{RUN:016x}" in error and f"{OTHER_RUN:016x}" in error
     with pytest.raises(OutOfPlaceError, match="while run"):
         step(s, clock(1, run=OTHER_RUN))  # said once; then dropped as any bad message
-    assert s.on_frame(frame(2, 0, run=OTHER_RUN)) == []  # the other run's frames: dropped
+    with pytest.raises(OutOfPlaceError, match="frame of run 0b0e"):
+        s.on_frame(frame(2, 0, run=OTHER_RUN))  # the other run's frames: dropped
     assert s.core.row_slot[2] == -1
     est, _ = step(s, clock(1))  # the run followed goes on (then robot 3's early query)
     assert est.estimate.slot == 0 and est.run == RUN and s.run == RUN
@@ -311,7 +312,8 @@ def test_a_robot_outside_the_runs_team_stops_with_status_2_naming_the_team():
 def test_replies_of_another_run_do_not_count():
     s = session(1)
     (query,) = step(s, clock(0))
-    s.on_range_reply(query.query, reply(0, 1, 2, run=OTHER_RUN))
+    with pytest.raises(OutOfPlaceError, match="ranging reply of run 0b0e"):
+        s.on_range_reply(query.query, reply(0, 1, 2, run=OTHER_RUN))
     (row,) = s.on_range_end(query.query)
     assert row.run == RUN and s.stats.ranging_lost == 1
 

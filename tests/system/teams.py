@@ -104,7 +104,10 @@ class Listener:
             self.by_run.setdefault(est.run, {})[(est.src, est.slot)] = est
 
     def _on_truth(self, sample) -> None:
-        truth = protocol.decode_truth(sample.payload.to_bytes())
+        try:
+            truth = protocol.decode_truth(sample.payload.to_bytes())
+        except protocol.ProtocolError:
+            return  # a test's own malformed traffic
         with self._lock:
             self.truth[truth.slot] = truth
 
