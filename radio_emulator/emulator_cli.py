@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--stats-json", type=Path, help="write timing and drop statistics")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
+        "--no-acl",
+        action="store_true",
+        help="with --tls-dir: authenticate links but apply no access control",
+    )
+    parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
     add_team_arguments(parser)
@@ -115,6 +120,11 @@ def main(argv: list[str] | None = None) -> int:
         zconf = zenoh_config(
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )
+        if args.tls_dir is not None:
+            from rfloc_agent import security
+
+            acl = None if args.no_acl else security.access_control(keys, spec.trajectory.ids)
+            security.apply_router_tls(zconf, args.tls_dir, acl)
     except (TrajectoryError, ArenaError, ValueError) as exc:
         print(f"radio-emulator: error: {exc}", file=sys.stderr)
         return 2
@@ -123,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from radio_emulator.runtime import EmulatorRuntime
 
-    zenoh.init_log_from_env_or("error")
+    # refused TLS handshakes (unknown CA, expired, no certificate) are Zenoh warnings: shown
+    zenoh.init_log_from_env_or("error" if args.tls_dir is None else "error,zenoh_link_tls=warn")
     show = not args.no_progress and sys.stderr.isatty()
     start = time.perf_counter()
     try:

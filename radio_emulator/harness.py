@@ -98,6 +98,8 @@ class EmulatorOptions:
     join_timeout_s: float | None = None
     log_level: str = "warning"
     progress: bool = False
+    tls_dir: Path | None = None
+    """The team's certificates (``rfloc-certs``): mutual TLS and access control."""
     extra: tuple[str, ...] = ()
 
     def argv(self, listen: str, prefix: str | None, stats: Path, samples: Path) -> list[str]:
@@ -126,6 +128,7 @@ class EmulatorOptions:
             str(samples),
             "--log-level",
             self.log_level,
+            *_flag("--tls-dir", self.tls_dir),
             *([] if self.progress else ["--no-progress"]),
             *self.extra,
         ]
@@ -146,6 +149,8 @@ class AgentOptions:
     exit_at_end: bool = True
     """Exit after the run's end (False: wait for the next run, as on a robot computer)."""
     log_level: str = "warning"
+    tls_dir: Path | None = None
+    """The team's certificates: the agent authenticates as ``robot-<id>``."""
     extra: tuple[str, ...] = ()
 
     def argv(self, connect: str, prefix: str | None, stats: Path) -> list[str]:
@@ -167,6 +172,7 @@ class AgentOptions:
             str(stats),
             "--log-level",
             self.log_level,
+            *_flag("--tls-dir", self.tls_dir),
             *self.extra,
         ]
 
@@ -294,7 +300,7 @@ class Team:
     agents : sequence of AgentOptions
     endpoint : str, optional
         The emulator's listen endpoint, which the agents connect to (default: a free loopback
-        port, ``tcp/127.0.0.1:<port>``).
+        port, ``tcp/127.0.0.1:<port>``, or ``tls/`` when the emulator has a ``tls_dir``).
     prefix : str, optional
         Key prefix of the team (default: the commands' own, ``rfloc/default``).
     namespaces : mapping, optional
@@ -332,7 +338,8 @@ class Team:
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.emulator_options = emulator
         self.agent_options = list(agents)
-        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
+        scheme = "tcp" if emulator.tls_dir is None else "tls"
+        self.endpoint = endpoint or f"{scheme}/127.0.0.1:{free_port()}"
         self.prefix = prefix
         self.namespaces = dict(namespaces or {})
         self.env = dict(env) if env is not None else None

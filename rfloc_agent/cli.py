@@ -120,9 +120,16 @@ def main(argv: list[str] | None = None) -> int:
         config = load_agent_config(args.config, args.profile, args.mc_draws)
         keys = protocol.Keys.for_team(args.team, args.prefix)
         # validates the Zenoh options now, so that mistakes exit with status 2
-        zenoh_config(
+        zconf = zenoh_config(
             args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
         )
+        if args.tls_dir is not None:
+            from rfloc_agent.security import apply_client_tls, check_identity, robot_name
+
+            apply_client_tls(zconf, args.tls_dir, robot_name(args.robot_id))
+            problems = check_identity(args.tls_dir, robot_name(args.robot_id))
+            if problems:
+                raise ValueError("; ".join(problems))
     except ValueError as exc:
         print(f"rfloc-agent: error: {exc}", file=sys.stderr)
         return 2
@@ -144,12 +151,27 @@ def main(argv: list[str] | None = None) -> int:
     use_lean_runtime()
 
     def make_config():
-        return zenoh_config(
+        config = zenoh_config(
             args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
         )
+        if args.tls_dir is not None:
+            from rfloc_agent.security import apply_client_tls, robot_name
+
+            apply_client_tls(config, args.tls_dir, robot_name(args.robot_id))
+        return config
+
+    def why_refused(endpoints: list[str]) -> str | None:
+        if args.tls_dir is None:
+            return None
+        from rfloc_agent.security import robot_name, why_refused
+
+        tls = [e for e in endpoints if e.startswith("tls/")]
+        if not tls:
+            return f"--tls-dir is given but no endpoint is tls/: {endpoints}"
+        return why_refused(args.tls_dir, robot_name(args.robot_id), tls[0])
 
     try:
-        session = open_session(make_config, stop, log, f"robot {args.robot_id}")
+        session = open_session(make_config, stop, log, f"robot {args.robot_id}", why_refused)
         if session is None:
             return 0
         with session:

@@ -105,6 +105,14 @@ def add_zenoh_arguments(
         default=None,
         help="transport lease [s]: how fast a vanished peer is noticed",
     )
+    g.add_argument(
+        "--tls-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="mutual TLS with the team's certificates in DIR (made by rfloc-certs); default "
+        "endpoints become tls/",
+    )
 
 
 def add_team_arguments(parser: argparse.ArgumentParser) -> None:
@@ -123,6 +131,9 @@ def zenoh_config(
     """Build a ``zenoh.Config`` from the parsed options."""
     import zenoh
 
+    if getattr(args, "tls_dir", None) is not None:
+        default_listen = [_tls(e) for e in default_listen]
+        default_connect = [_tls(e) for e in default_connect]
     if args.zenoh_config is not None:
         try:
             config = zenoh.Config.from_file(str(args.zenoh_config))
@@ -160,34 +171,59 @@ def zenoh_config(
     return config
 
 
-def client_config(connect: list[str]):
+def _tls(endpoint: str) -> str:
+    return "tls/" + endpoint.removeprefix("tcp/")
+
+
+def client_config(connect: list[str], tls_dir: Path | None = None, name: str | None = None):
     """The ``zenoh.Config`` of a plain client of a team (a viewer, a test's listener): the
-    defaults of :func:`zenoh_config` (scouting off) connecting to ``connect``."""
+    defaults of :func:`zenoh_config` (scouting off) connecting to ``connect``; with
+    ``tls_dir``, authenticated as ``name`` (a certificate of that folder)."""
     args = argparse.Namespace(
         zenoh_config=None, zenoh_mode=None, connect=connect, listen=[], namespace=None, lease_s=None
     )
-    return zenoh_config(args, default_mode="client", default_listen=[], default_connect=[])
+    config = zenoh_config(args, default_mode="client", default_listen=[], default_connect=[])
+    if tls_dir is not None:
+        from rfloc_agent.security import VIEWER, apply_client_tls
+
+        apply_client_tls(config, tls_dir, name or VIEWER)
+    return config
 
 
-def open_session(config_factory, stop, log: logging.Logger, what: str):
+def open_session(config_factory, stop, log: logging.Logger, what: str, why_refused=None):
     """Open a Zenoh session, retrying while the router is not reachable yet.
 
     ``config_factory()`` builds a fresh config for each try; ``stop`` (a ``threading.Event``)
-    ends the wait early, in which case None is returned.
+    ends the wait early, in which case None is returned. ``why_refused(endpoints)``, if given,
+    says in words why a connection does not come up (Zenoh only says "Unable to connect"):
+    it is asked after each failure, and its answer logged as a warning whenever it changes.
     """
     import zenoh
 
     waited = False
+    said = None
     while not stop.is_set():
+        config = config_factory()
         try:
-            return zenoh.open(config_factory())
+            return zenoh.open(config)
         except zenoh.ZError as exc:
             if "Unable to connect" not in str(exc):
                 raise
             if not waited:
                 log.info("%s: waiting for the router (%s)", what, str(exc).split("!")[0])
                 waited = True
+            reason = why_refused(_endpoints(config)) if why_refused is not None else None
+            if reason and reason != said:
+                log.warning("%s: no link to the router: %s", what, reason)
+                said = reason
     return None
+
+
+def _endpoints(config) -> list[str]:
+    try:
+        return list(json.loads(config.get_json("connect/endpoints")))
+    except Exception:  # a config without endpoints, or in another form
+        return []
 
 
 class DropCounter:

@@ -37,15 +37,24 @@ def unique_prefix() -> str:
     return f"rfloc/test-{uuid.uuid4().hex[:12]}"
 
 
-def client(endpoint: str, team: Team | None = None):
+def client(
+    endpoint: str,
+    team: Team | None = None,
+    tls_dir: Path | None = None,
+    name: str | None = None,
+    timeout_s: float = CONNECT_TIMEOUT_S,
+):
     """A Zenoh client session of the team's router, retried while the router starts (until
-    :data:`CONNECT_TIMEOUT_S`, or until the emulator has exited)."""
+    ``timeout_s``, or until the emulator has exited); with ``tls_dir``, authenticated as
+    ``name`` (default: the team's certificates' viewer) when the team is under mutual TLS."""
     import zenoh
 
-    deadline = time.monotonic() + CONNECT_TIMEOUT_S
+    if tls_dir is None and team is not None:
+        tls_dir = team.emulator_options.tls_dir
+    deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return zenoh.open(client_config([endpoint]))
+            return zenoh.open(client_config([endpoint], tls_dir, name))
         except zenoh.ZError:
             gone = team is not None and team.emulator.poll() is not None
             if gone or time.monotonic() > deadline:
@@ -127,16 +136,19 @@ def running_team(
     emulator: EmulatorOptions,
     robots: Sequence[int],
     listen: bool = True,
+    prefix: str | None = None,
     **agent_options,
 ) -> Iterator[tuple[Team, Listener | None]]:
     """The emulator and one agent per robot (every agent with the emulator's seed and
-    ``agent_options``) on a private port and prefix, with a listener of estimates and truth;
-    everything is stopped afterwards."""
+    ``agent_options``, and its certificates if the emulator has a ``tls_dir``) on a private
+    port and prefix (default: a new one), with a listener of estimates and truth (the viewer,
+    under TLS); everything is stopped afterwards."""
     prepare()
+    agent_options.setdefault("tls_dir", emulator.tls_dir)
     agents = [AgentOptions(rid, seed=emulator.seed, **agent_options) for rid in robots]
     session = listener = None
     with Team(
-        workdir, emulator, agents, prefix=unique_prefix(), cwd=ROOT, start_agents=False
+        workdir, emulator, agents, prefix=prefix or unique_prefix(), cwd=ROOT, start_agents=False
     ) as team:
         try:
             if listen:  # before the agents: it hears every slot

@@ -1,5 +1,7 @@
 """The multi-host path: every agent in its own network namespace with its own address on a
-bridge, the emulator in another, explicit unicast endpoints (deploy/netns-lan.sh).
+bridge, the emulator in another, explicit unicast endpoints (deploy/netns-lan.sh); over plain
+TCP and under mutual TLS with access control (the team's certificates name the emulator's
+address on the bridge).
 
 Needs root and iproute2; skipped with the reason otherwise. The namespaces are removed in a
 ``finally`` block, and every process started is stopped by its PID (the harness).
@@ -21,6 +23,8 @@ from radio_emulator.harness import EMULATOR, AgentOptions, EmulatorOptions, Team
 from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
 from radio_emulator.simulation import run
+from rfloc_agent.protocol import Keys
+from rfloc_agent.security import create_team_certificates
 
 SCRIPT = ROOT / "deploy" / "netns-lan.sh"
 DURATION_S = 20.0
@@ -45,14 +49,19 @@ REASON = _namespaces_available()
 
 
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
-def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path):
+@pytest.mark.parametrize("secure", [False, True], ids=["tcp", "mtls-acl"])
+def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path, secure):
     prefix = f"rf{uuid.uuid4().hex[:4]}"
     env = dict(os.environ, RFLOC_NETNS_PREFIX=prefix, RFLOC_NETNS_SUBNET=SUBNET)
     prepare()
     namespaces = {EMULATOR: f"{prefix}-emu"}
     namespaces.update({agent_name(rid): f"{prefix}-r{rid}" for rid in ROBOTS})
-    emulator = EmulatorOptions(scenario="paper", duration_s=DURATION_S, seed=SEED)
-    agents = [AgentOptions(rid, seed=SEED) for rid in ROBOTS]
+    certs = None
+    if secure:
+        certs = tmp_path / "certs"
+        create_team_certificates(certs, ROBOTS, [f"{SUBNET}.1"], Keys())
+    emulator = EmulatorOptions(scenario="paper", duration_s=DURATION_S, seed=SEED, tls_dir=certs)
+    agents = [AgentOptions(rid, seed=SEED, tls_dir=certs) for rid in ROBOTS]
     try:
         subprocess.run(
             ["bash", str(SCRIPT), "up", str(len(ROBOTS))],
@@ -61,7 +70,7 @@ def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path):
             capture_output=True,
             timeout=60,
         )
-        endpoint = f"tcp/{SUBNET}.1:7447"
+        endpoint = f"{'tls' if secure else 'tcp'}/{SUBNET}.1:7447"
         with Team(
             tmp_path, emulator, agents, endpoint=endpoint, namespaces=namespaces, cwd=ROOT
         ) as team:

@@ -1,0 +1,134 @@
+"""A team's certificates and its router's access control, without a network: what
+``rfloc-certs`` writes, what the checks find wrong, and what the rules let each robot do."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+
+import pytest
+from cryptography import x509
+from cryptography.x509.oid import NameOID
+
+from rfloc_agent import certs_cli, security
+from rfloc_agent.protocol import Keys
+
+KEYS = Keys("rfloc/lab")
+ROBOTS = (1, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def team(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("certs")
+    security.create_team_certificates(folder, ROBOTS, ["127.0.0.1", "emu.lan"], KEYS, days=30)
+    return folder
+
+
+def load(folder, name) -> x509.Certificate:
+    return x509.load_pem_x509_certificate((folder / f"{name}.pem").read_bytes())
+
+
+def test_a_team_has_a_ca_an_emulator_one_certificate_per_robot_and_a_viewer(team):
+    names = {p.name for p in team.iterdir()}
+    want = {"ca", "emulator", "viewer", *(f"robot-{r}" for r in ROBOTS)}
+    assert names == {f"{n}.{ext}" for n in want for ext in ("pem", "key")} | {"acl.json5"}
+    ca = load(team, "ca")
+    for name in want - {"ca"}:
+        cert = load(team, name)
+        assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == name
+        cert.verify_directly_issued_by(ca)
+        lifetime = cert.not_valid_after_utc - cert.not_valid_before_utc
+        assert dt.timedelta(days=30) <= lifetime <= dt.timedelta(days=30, minutes=6)
+        assert security.check_identity(team, name) == []
+        assert (team / f"{name}.key").stat().st_mode & 0o077 == 0  # private keys: owner only
+    sans = load(team, "emulator").extensions.get_extension_for_class(x509.SubjectAlternativeName)
+    assert [str(ip) for ip in sans.value.get_values_for_type(x509.IPAddress)] == ["127.0.0.1"]
+    assert sans.value.get_values_for_type(x509.DNSName) == ["emu.lan"]
+
+
+def test_the_checks_name_an_expired_certificate_another_ca_and_a_foreign_key(team, tmp_path):
+    later = dt.datetime.now(dt.UTC) + dt.timedelta(days=31)
+    (problem,) = security.check_identity(team, "robot-2", now=later)
+    assert "robot-2.pem: the certificate expired on" in problem
+    other = tmp_path / "other"
+    security.create_team_certificates(other, [2], ["127.0.0.1"], KEYS)
+    (other / "ca.pem").write_bytes((team / "ca.pem").read_bytes())  # a robot of another CA
+    assert any("not issued by the team CA" in p for p in security.check_identity(other, "robot-2"))
+    (team / "stray").mkdir()
+    stray = team / "stray"
+    for name in ("ca.pem", "robot-1.pem"):
+        (stray / name).write_bytes((team / name).read_bytes())
+    (stray / "robot-1.key").write_bytes((team / "robot-2.key").read_bytes())
+    assert any("not the key of" in p for p in security.check_identity(stray, "robot-1"))
+    assert "missing" in security.check_identity(stray, "robot-9")[0]
+
+
+def test_renewing_keeps_the_ca_and_new_ca_replaces_it(tmp_path):
+    security.create_team_certificates(tmp_path, [1], ["127.0.0.1"], KEYS)
+    ca = (tmp_path / "ca.pem").read_bytes()
+    old = (tmp_path / "robot-1.pem").read_bytes()
+    written = security.create_team_certificates(tmp_path, [1], ["127.0.0.1"], KEYS)
+    assert (tmp_path / "ca.pem").read_bytes() == ca and tmp_path / "ca.pem" not in written
+    assert (tmp_path / "robot-1.pem").read_bytes() != old
+    assert security.check_identity(tmp_path, "robot-1") == []
+    security.create_team_certificates(tmp_path, [1], ["127.0.0.1"], KEYS, new_ca=True)
+    assert (tmp_path / "ca.pem").read_bytes() != ca
+
+
+def rules_of(acl: dict, subject: str) -> list[dict]:
+    (policy,) = [p for p in acl["policies"] if subject in p["subjects"]]
+    return [r for r in acl["rules"] if r["id"] in policy["rules"]]
+
+
+def allowed(acl: dict, subject: str, message: str, flow: str) -> set[str]:
+    return {
+        k
+        for r in rules_of(acl, subject)
+        if message in r["messages"] and flow in r["flows"]
+        for k in r["key_exprs"]
+    }
+
+
+def test_access_control_denies_by_default_and_gives_each_robot_its_own_keys():
+    acl = security.access_control(KEYS, ROBOTS)
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    assert all(r["permission"] == "allow" for r in acl["rules"])
+    p = KEYS.prefix
+    assert allowed(acl, "robot-2", "put", "ingress") == {f"{p}/air/tx/2", f"{p}/robot/2/estimate"}
+    assert allowed(acl, "robot-2", "declare_subscriber", "ingress") == {
+        f"{p}/clock",
+        f"{p}/air/rx/2",
+    }
+    assert allowed(acl, "robot-2", "put", "egress") == {f"{p}/clock", f"{p}/air/rx/2"}
+    assert allowed(acl, "robot-2", "query", "ingress") == {f"{p}/air/range/2/*"}
+    assert allowed(acl, "robot-2", "liveliness_token", "ingress") == {f"{p}/alive/agent/2/*"}
+    assert allowed(acl, "viewer", "declare_subscriber", "ingress") == {
+        f"{p}/robot/*/estimate",
+        f"{p}/truth",
+    }
+    assert allowed(acl, "viewer", "put", "ingress") == set()  # read-only
+    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
+    assert subjects == {
+        "robot-1": ["robot-1"],
+        "robot-2": ["robot-2"],
+        "robot-3": ["robot-3"],
+        "viewer": ["viewer"],
+    }
+    # nothing lets a robot put the clock, the truth or anything of another robot
+    for r in acl["rules"]:
+        if "put" in r["messages"] and "ingress" in r["flows"]:
+            assert not any("clock" in k or "truth" in k or "*" in k for k in r["key_exprs"])
+
+
+def test_rfloc_certs_writes_the_folder_and_rejects_bad_options(tmp_path, capsys):
+    out = tmp_path / "team"
+    argv = [str(out), "--robots", "1-3,7", "--address", "127.0.0.1", "--prefix", "rfloc/lab"]
+    assert certs_cli.main(argv) == 0
+    assert {p.name for p in out.glob("robot-*.pem")} == {f"robot-{r}.pem" for r in (1, 2, 3, 7)}
+    acl = json.loads((out / "acl.json5").read_text())
+    assert acl == security.access_control(KEYS, (1, 2, 3, 7))
+    assert "keep ca.key off the robots" in capsys.readouterr().out
+    assert certs_cli.main([str(out), "--robots", "1", "--address", "x", "--days", "0"]) == 2
+    with pytest.raises(SystemExit):
+        certs_cli.main([str(out), "--robots", "a-b", "--address", "127.0.0.1"])
+    assert certs_cli.robot_ids("1-3,7") == [1, 2, 3, 7]

@@ -1,0 +1,113 @@
+"""A team under mutual TLS and access control (``rfloc-certs``, ``--tls-dir``): its lockstep run
+equals the in-process simulator; a client without a certificate or with one of another CA
+cannot connect, and is told why; robot 2's certificate cannot act as robot 3, the clock or the
+truth -- each checked by what does not arrive."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+import zenoh
+from reference import ROBOTS, assert_same_estimates, in_process
+from teams import PROCESS_TIMEOUT_S, client, running_team, unique_prefix
+from test_runs import last_clock, wait_for
+
+from radio_emulator.harness import EmulatorOptions
+from rfloc_agent import protocol, security
+from rfloc_agent.messages import Clock, Estimate, Row, Truth
+from rfloc_agent.tdma import SLOT_S, Schedule
+
+BLOCK = zenoh.CongestionControl.BLOCK
+REFUSED_WITHIN_S = 3.0
+
+
+class Counter:
+    def __init__(self) -> None:
+        self.count = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, sample) -> None:
+        with self._lock:
+            self.count += 1
+
+
+def test_a_team_under_mtls_and_acl(tmp_path):
+    certs, other = tmp_path / "certs", tmp_path / "other-ca"
+    keys = protocol.Keys(unique_prefix())
+    security.create_team_certificates(certs, ROBOTS, ["127.0.0.1"], keys)
+    security.create_team_certificates(other, ROBOTS, ["127.0.0.1"], keys)
+    duration, seed = 120.0, 11
+    emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=seed, tls_dir=certs)
+    with running_team(tmp_path / "run", emulator, ROBOTS, prefix=keys.prefix) as (team, heard):
+        assert team.endpoint.startswith("tls/")
+        plain = team.endpoint.replace("tls/", "tcp/")
+        with pytest.raises(zenoh.ZError):  # no certificate: plain TCP to the TLS port
+            client(plain, timeout_s=REFUSED_WITHIN_S, tls_dir=None)
+        with pytest.raises(zenoh.ZError):  # robot 2's certificate of another CA
+            client(team.endpoint, timeout_s=REFUSED_WITHIN_S, tls_dir=other, name="robot-2")
+        why = security.why_refused(other, "robot-2", team.endpoint)
+        assert "router's certificate is not accepted" in why, why
+        rogue = client(team.endpoint, team, tls_dir=certs, name="robot-2")
+        try:
+            own, theirs = Counter(), Counter()
+            subs = [
+                rogue.declare_subscriber(keys.rx(2), own),
+                rogue.declare_subscriber(keys.rx(3), theirs),  # robot 3's frames: denied
+            ]
+            wait_for(lambda: heard.latest_slot() >= 100, "estimates")
+            seen = last_clock(rogue, keys)  # robot 2 may hear the clock
+            forge_as_robot_2(rogue, keys, seen)
+            time.sleep(0.5)
+            assert team.emulator.poll() is None
+            done = team.wait(PROCESS_TIMEOUT_S)
+            for s in subs:
+                s.undeclare()
+        finally:
+            rogue.close()
+    assert set(done.exit_codes.values()) == {0}, done.exit_codes
+    run = int(done.emulator_stats["run"], 16)
+    assert_same_estimates(heard.by_run[run], in_process(duration, seed), round(duration / SLOT_S))
+    assert heard.duplicates == 0 and set(heard.by_run) == {run}  # no forged estimate heard
+    assert own.count > 0 and theirs.count == 0
+    # nothing forged arrived: the emulator and the agents would have dropped and counted it
+    assert done.emulator_stats["drops_total"] == 0, done.emulator_stats["drops"]
+    for rid in ROBOTS:
+        stats = done.agent_stats[rid]
+        assert sum(stats["drops"].values()) == 0 and stats["foreign_clocks"] == 0, (rid, stats)
+        assert stats["runs"] == 1
+    assert "another agent claims robot 3" not in team.agent(3).log.read_text()
+
+
+def forge_as_robot_2(rogue, keys: protocol.Keys, seen: Clock) -> None:
+    """With robot 2's certificate: robot 3's row and estimate, the clock (far ahead, and the
+    final one), the truth, and a liveliness token claiming robot 3 -- all denied by the
+    router."""
+    run, team = seen.run, Schedule(seen.team)
+    slot = seen.slot + 1
+    row = Row(3, slot, seen.team, [3.0, 2.0, 0.0, 1.0, 2.0], [0.1, 0.1, 0.0, 0.1, 0.1])
+    est = Estimate.alone(3, slot + 50, (slot + 50) * SLOT_S, "improved")
+    truth = Truth(slot, slot * SLOT_S, seen.team, [[0.0, 0.0]] * len(seen.team))
+
+    def clock(k: int) -> Clock:
+        return Clock(
+            k,
+            k * SLOT_S,
+            team.owner(k),
+            seen.team,
+            k == seen.slots,
+            slots=seen.slots,
+            lockstep=seen.lockstep,
+            run=run,
+        )
+
+    for _ in range(5):
+        rogue.put(keys.tx(3), protocol.encode(row, run), congestion_control=BLOCK)
+        rogue.put(keys.estimate(3), protocol.encode(est, run), congestion_control=BLOCK)
+        rogue.put(keys.clock, protocol.encode(clock(seen.slot + 500)), congestion_control=BLOCK)
+        rogue.put(keys.clock, protocol.encode(clock(seen.slots)), congestion_control=BLOCK)
+        rogue.put(keys.truth, protocol.encode(truth), congestion_control=BLOCK)
+    token = rogue.liveliness().declare_token(keys.agent_token(3, "01"))
+    time.sleep(0.3)
+    token.undeclare()
