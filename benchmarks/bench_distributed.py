@@ -8,6 +8,9 @@
   wall-clock time in realtime mode: slot pacing error, latency from clock(k+1) to each agent's
   estimate(k) (median, p99; target p99 <= 10 ms), late estimates (after the next clock) and
   missed ones, CPU time and peak RSS per process.
+* **Plain TCP against mutual TLS with access control**, one after the other in the same run
+  (``--secure`` seconds each, realtime): estimate latency (median, p99) and a client's connect
+  time (``zenoh.open`` to the emulator's router, median and p90 of 10). Reported, no target.
 
 Prints tables and exits non-zero when a target is missed.
 
@@ -20,6 +23,7 @@ import argparse
 import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,18 +40,38 @@ ROBOTS = (1, 2, 3, 4, 5)
 RANGE_TIMEOUT_S = {"lockstep": 2.0, "realtime": 0.04}
 
 
+CONNECTS = 10
+"""Client connections timed per transport."""
+
+
 def run_team(
-    mode: str, duration_s: float, workdir: Path, profile: str = DEFAULT_PROFILE
+    mode: str,
+    duration_s: float,
+    workdir: Path,
+    profile: str = DEFAULT_PROFILE,
+    tls_dir: Path | None = None,
+    connect_times: list[float] | None = None,
 ) -> tuple[dict, dict]:
-    """Run the emulator and 5 agents; returns the emulator's stats and per-process usage."""
+    """Run the emulator and 5 agents (under mutual TLS with ``tls_dir``); returns the
+    emulator's stats and per-process usage. With ``connect_times``, time :data:`CONNECTS`
+    client connections to the router during the run into it [ms]."""
     emulator = EmulatorOptions(
-        scenario="paper", duration_s=duration_s, mode=mode, log_level="error"
+        scenario="paper", duration_s=duration_s, mode=mode, log_level="error", tls_dir=tls_dir
     )
     agents = [
-        AgentOptions(rid, profile=profile, range_timeout_s=RANGE_TIMEOUT_S[mode], log_level="error")
+        AgentOptions(
+            rid,
+            profile=profile,
+            range_timeout_s=RANGE_TIMEOUT_S[mode],
+            log_level="error",
+            tls_dir=tls_dir,
+        )
         for rid in ROBOTS
     ]
-    with Team(workdir / mode, emulator, agents, cwd=ROOT) as team:
+    name = mode if tls_dir is None else f"{mode}-mtls"
+    with Team(workdir / name, emulator, agents, cwd=ROOT) as team:
+        if connect_times is not None:
+            connect_times += time_connects(team.endpoint, tls_dir)
         done = team.wait(120 + 30 * duration_s)
     if done.failed or done.emulator_stats is None:
         raise RuntimeError(f"the run failed: {done.exit_codes}; see {workdir / mode}")
@@ -55,11 +79,69 @@ def run_team(
     return done.emulator_stats, usage
 
 
+def time_connects(endpoint: str, tls_dir: Path | None) -> list[float]:
+    """Time :data:`CONNECTS` client sessions opened to the router at ``endpoint`` [ms] (the
+    first, which waits for the router to start, is not counted)."""
+    import zenoh
+
+    from rfloc_agent.transport import client_config
+
+    deadline = time.monotonic() + 60
+    while True:  # the router is starting
+        try:
+            zenoh.open(client_config([endpoint], tls_dir)).close()
+            break
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+    times = []
+    for _ in range(CONNECTS):
+        config = client_config([endpoint], tls_dir)
+        start = time.perf_counter()
+        session = zenoh.open(config)
+        times.append(1e3 * (time.perf_counter() - start))
+        session.close()
+    return times
+
+
+def compare_transports(seconds: float, work: Path) -> None:
+    """Realtime over plain TCP, then under mutual TLS with access control (the team's
+    certificates made here), and a table of both."""
+    from rfloc_agent.protocol import Keys
+    from rfloc_agent.security import create_team_certificates
+
+    certs = work / "certs"
+    create_team_certificates(certs, ROBOTS, ["127.0.0.1"], Keys())
+    print(
+        f"Plain TCP against mutual TLS + access control, realtime, 5 robots, {seconds:.0f} s each"
+    )
+    print(
+        f"{'transport':>10} {'latency med [ms]':>17} {'p99':>7} {'late':>5} "
+        f"{'connect med [ms]':>17} {'p90':>7}"
+    )
+    for label, tls_dir in (("tcp", None), ("mtls+acl", certs)):
+        connects: list[float] = []
+        s, _ = run_team("realtime", seconds, work, tls_dir=tls_dir, connect_times=connects)
+        lat = s["latency"]["all"]
+        late = s.get("late_estimates_realtime", 0)
+        p90 = statistics.quantiles(connects, n=10)[-1]
+        print(
+            f"{label:>10} {lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f} {late:>5} "
+            f"{statistics.median(connects):>17.2f} {p90:>7.2f}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="lockstep virtual seconds")
     parser.add_argument("--realtime", type=float, default=60.0, help="realtime wall seconds")
     parser.add_argument("--repeat", type=int, default=3, help="lockstep runs (median counts)")
+    parser.add_argument(
+        "--secure",
+        type=float,
+        default=30.0,
+        help="realtime wall seconds of each of the TCP and mTLS runs (0: skip them)",
+    )
     args = parser.parse_args(argv)
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"{u['max_rss_mb']:>14.0f}"
             )
         print("\n(CPU includes start-up: imports and loading the compiled kernels)")
+        if args.secure > 0:
+            print()
+            compare_transports(args.secure, work)
     return 0 if ok else 1
 
 

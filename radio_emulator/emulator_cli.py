@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         spec = specs[args.run_index]
         channel = ChannelConfig(delivery=args.delivery)
         keys = protocol.Keys.for_team(args.team, args.prefix)
-        use_lean_runtime()
+        if args.clock_mode == "lockstep":  # in realtime, Zenoh's own pools (use_lean_runtime)
+            use_lean_runtime()
         zconf = zenoh_config(
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )
@@ -187,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                     "slots": stats.slots,
                     "wall_s": wall,
                     "run_wall_s": stats.run_wall_s,
+                    "first_clock_unix": stats.first_clock_unix,
                     "speed_x": stats.slots * spec.slot_s / stats.run_wall_s
                     if stats.run_wall_s
                     else None,

@@ -33,7 +33,12 @@ from radio_emulator.medium import Exchange, Medium, Ranging
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from rfloc_agent import protocol
 from rfloc_agent.messages import Clock, MessageError, Row, format_run
-from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
+from rfloc_agent.transport import (
+    DropCounter,
+    congestion_control,
+    direct,
+    freeze_startup_heap,
+)
 
 log = logging.getLogger("rfloc.emulator")
 
@@ -67,6 +72,8 @@ class EmulatorStats:
     late_after_next_clock: int = 0
     """Estimates of slot k that arrived after clock(k + 2) had been sent."""
     first_clock: float = 0.0
+    first_clock_unix: float = 0.0
+    """When clock(0) was sent, as a Unix time [s] (to place outside events in slots)."""
     run_wall_s: float = 0.0
     """Wall time from clock(0) to the final clock [s]."""
 
@@ -164,14 +171,13 @@ class EmulatorRuntime:
 
     # ------------------------------------------------------------------------------ the run
     def run(self) -> RunResult:
-        import zenoh
 
         s = self.session
-        block = zenoh.CongestionControl.BLOCK
-        self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=block)
-        self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=block)
+        cc = self._cc = congestion_control(self.mode == "lockstep")
+        self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=cc)
+        self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=cc)
         self._rx_pub = {
-            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=block)
+            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=cc)
             for rid in self.medium.team
         }
         declared = [
@@ -267,6 +273,7 @@ class EmulatorRuntime:
     def _start_slot(self, k: int) -> Clock:
         if k == 0:
             self.stats.first_clock = time.perf_counter()
+            self.stats.first_clock_unix = time.time()
         clock, released = self.medium.start_slot(k)
         self._live_at_clock = set(self.medium.live)
         self._clock_wall[k] = time.perf_counter()
@@ -443,7 +450,7 @@ class EmulatorRuntime:
                 if outcome.exchange is Exchange.ANSWERED:
                     reply = outcome.reply
                     key = self.keys.range(reply.src, reply.dst)
-                    query.reply(key, protocol.encode(reply))
+                    query.reply(key, protocol.encode(reply), congestion_control=self._cc)
                     self.stats.ranging_replies += 1
                 elif outcome.exchange is Exchange.LOST:
                     self.stats.ranging_lost += 1

@@ -31,7 +31,12 @@ from rfloc_agent.session import (
     SessionStats,
     Stop,
 )
-from rfloc_agent.transport import DropCounter, direct, freeze_startup_heap
+from rfloc_agent.transport import (
+    DropCounter,
+    congestion_control,
+    direct,
+    freeze_startup_heap,
+)
 
 log = logging.getLogger("rfloc.agent")
 
@@ -114,8 +119,10 @@ class AgentRuntime:
         """The earliest of the deadlines."""
         self._do = {
             SendRangeQuery: self._send_range_query,
-            PublishRow: lambda a: self._tx.put(protocol.encode(a.row, a.run)),
-            PublishEstimate: lambda a: self._est.put(protocol.encode(a.estimate, a.run)),
+            PublishRow: lambda a: self._tx[self.agent.lockstep].put(protocol.encode(a.row, a.run)),
+            PublishEstimate: lambda a: self._est[self.agent.lockstep].put(
+                protocol.encode(a.estimate, a.run)
+            ),
             Log: lambda a: log.log(a.level, "robot %d: %s", self.robot_id, a.message),
             Stop: self._on_stop,
         }
@@ -144,7 +151,6 @@ class AgentRuntime:
 
     # ------------------------------------------------------------------------------ main loop
     def run(self) -> AgentStats:
-        import zenoh
 
         # load this profile's compiled kernels before listening: no backlog of clocks, and no
         # compilation in the middle of a slot (which would miss the emulator's deadline)
@@ -159,7 +165,6 @@ class AgentRuntime:
                 " refusing to start a second one"
             )
             return AgentStats(**vars(self.agent.stats), status=2, message=message)
-        block = zenoh.CongestionControl.BLOCK
         declared = [
             # the emulators' tokens first: the router then sends a run's token before its
             # clocks, and the session follows only runs whose emulator it knows live
@@ -172,8 +177,19 @@ class AgentRuntime:
                 keys.agent_token(me), self._on_token(AGENT), history=True
             ),
         ]
-        self._tx = s.declare_publisher(keys.tx(me), congestion_control=block)
-        self._est = s.declare_publisher(keys.estimate(me), congestion_control=block)
+        # a publisher of each kind per key: the run's pacing chooses (congestion_control)
+        self._tx = {
+            lockstep: s.declare_publisher(
+                keys.tx(me), congestion_control=congestion_control(lockstep)
+            )
+            for lockstep in (True, False)
+        }
+        self._est = {
+            lockstep: s.declare_publisher(
+                keys.estimate(me), congestion_control=congestion_control(lockstep)
+            )
+            for lockstep in (True, False)
+        }
         # Declared last: once the emulator sees the token, the subscribers above exist.
         token = s.liveliness().declare_token(keys.agent_token(me, self.session_id))
         self.agent.on_token_declared(time.monotonic())
@@ -192,8 +208,8 @@ class AgentRuntime:
             token.undeclare()
             for d in declared:
                 d.undeclare()
-            self._tx.undeclare()
-            self._est.undeclare()
+            for publisher in (*self._tx.values(), *self._est.values()):
+                publisher.undeclare()
         stats = self.agent.stats
         status, message = self._status
         return AgentStats(
@@ -277,7 +293,6 @@ class AgentRuntime:
 
     def _send_range_query(self, action: SendRangeQuery) -> None:
         """A Zenoh query whose end comes back through the event queue, with its replies."""
-        import zenoh
         from zenoh.handlers import Callback
 
         key = self.keys.range(self.robot_id, action.target)
@@ -298,7 +313,7 @@ class AgentRuntime:
             Callback(on_reply, on_end, indirect=False),
             payload=protocol.encode(RangeQuery(action.slot), self.agent.run),
             timeout=action.timeout_s,
-            congestion_control=zenoh.CongestionControl.BLOCK,
+            congestion_control=congestion_control(self.agent.lockstep),
         )
 
     def _wait_s(self) -> float:

@@ -208,6 +208,11 @@ class AgentSession:
         self._reset(None)
 
     @property
+    def lockstep(self) -> bool:
+        """The pacing of the run followed (lockstep before any run)."""
+        return self._lockstep
+
+    @property
     def emulator_present(self) -> bool:
         """Whether the emulator of the run followed (or, before any run, any emulator) is
         live."""

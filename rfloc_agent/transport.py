@@ -31,7 +31,12 @@ median 22.3x -> 25.1x) and no latency is lost."""
 
 def use_lean_runtime() -> None:
     """Use :data:`LEAN_RUNTIME` unless ``ZENOH_RUNTIME`` is already set (the user's choice
-    wins). Call before the first Zenoh session is opened: Zenoh reads it once."""
+    wins). Call before the first Zenoh session is opened: Zenoh reads it once.
+
+    Not for the emulator's router in realtime: with one worker for every link, closing the
+    link of a robot whose Wi-Fi died stalled the router -- and every other robot's clock and
+    estimates -- for about 10 s (p99 latency 9.6 s in the netns LAN test; within a slot with
+    Zenoh's default pools)."""
     os.environ.setdefault("ZENOH_RUNTIME", LEAN_RUNTIME)
 
 
@@ -46,6 +51,20 @@ def freeze_startup_heap() -> None:
     """
     gc.collect()
     gc.freeze()
+
+
+def congestion_control(lockstep: bool):
+    """What a put does when a link's queue is full (``docs/design.md`` §1), for every key:
+
+    * **lockstep**: ``BLOCK`` -- nothing is lost, so a lockstep run reproduces the simulator;
+      a link that stays blocked for Zenoh's ``wait_before_close`` (5 s) is closed.
+    * **realtime**: ``DROP`` -- a robot whose link stalls or dies (Wi-Fi), or a slow viewer,
+      loses its own messages after Zenoh's ``wait_before_drop`` (1 ms) and holds up no one
+      else's clock, frames or estimates; a late message in realtime is worth little anyway.
+    """
+    import zenoh
+
+    return zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
 
 
 def direct(callback):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import time
 import uuid
 
 import numpy as np
@@ -96,3 +97,69 @@ def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path, s
     np.testing.assert_array_equal(k1, k2)
     np.testing.assert_allclose(e1, e2, rtol=0, atol=SAME)
     np.testing.assert_allclose(m1, m2, rtol=1e-9)
+
+
+LINK_DOWN_S = 15.0
+REALTIME_S = 45.0
+DOWN_AT_S = 12.0
+"""When robot 3's link goes down, after the emulator has started [s] (the team joins first)."""
+ONE_SLOT_MS = 50.0
+BACK_WITHIN_S = 2.0
+
+
+@pytest.mark.skipif(REASON is not None, reason=REASON or "")
+def test_one_robots_link_down_holds_up_no_one_else_in_realtime(tmp_path):
+    """Robot 3's interface down for 15 s in its namespace, in realtime: the other robots'
+    estimate latency p99 stays under one slot, and robot 3 estimates again within 2 s of its
+    link coming back."""
+    prefix = f"rf{uuid.uuid4().hex[:4]}"
+    env = dict(os.environ, RFLOC_NETNS_PREFIX=prefix, RFLOC_NETNS_SUBNET=SUBNET)
+    prepare()
+    namespaces = {EMULATOR: f"{prefix}-emu"}
+    namespaces.update({agent_name(rid): f"{prefix}-r{rid}" for rid in ROBOTS})
+    lease = ("--lease-s", "3")  # the LAN guide's lease
+    emulator = EmulatorOptions(
+        scenario="paper", duration_s=REALTIME_S, seed=SEED, mode="realtime", extra=lease
+    )
+    agents = [AgentOptions(rid, seed=SEED, range_timeout_s=0.03, extra=lease) for rid in ROBOTS]
+    try:
+        subprocess.run(
+            ["bash", str(SCRIPT), "up", str(len(ROBOTS))],
+            env=env,
+            check=True,
+            capture_output=True,
+            timeout=60,
+        )
+        endpoint = f"tcp/{SUBNET}.1:7447"
+        link = ["ip", "-n", f"{prefix}-r3", "link", "set", "eth0"]
+        with Team(
+            tmp_path, emulator, agents, endpoint=endpoint, namespaces=namespaces, cwd=ROOT
+        ) as team:
+            time.sleep(DOWN_AT_S)
+            assert team.emulator.poll() is None
+            subprocess.run([*link, "down"], check=True, timeout=10)
+            down = time.time()
+            time.sleep(LINK_DOWN_S)
+            subprocess.run([*link, "up"], check=True, timeout=10)
+            up = time.time()
+            done = team.wait(PROCESS_TIMEOUT_S)
+    finally:
+        subprocess.run(
+            ["bash", str(SCRIPT), "down"], env=env, check=False, capture_output=True, timeout=60
+        )
+    assert set(done.exit_codes.values()) == {0}, (done.exit_codes, team.emulator.log.read_text())
+    s = done.emulator_stats
+    t0 = s["first_clock_unix"]
+    assert t0 < down, "the link went down before the run began"
+    for rid in (1, 2, 4, 5):
+        assert s["latency"][str(rid)]["p99_ms"] < ONE_SLOT_MS, (rid, s["latency"][str(rid)])
+    spec = build_runs("paper", 1, REALTIME_S, SEED)[0]
+    samples = load_run(done.samples, spec).samples
+    up_slot = (up - t0) / spec.slot_s
+    down_slot = (down - t0) / spec.slot_s
+    mine = np.unique(samples.slot[samples.agent == 3])
+    assert mine.size and mine.min() < down_slot  # robot 3 estimated before
+    after = mine[mine > up_slot]
+    assert after.size, "robot 3 never estimated again"
+    back_s = (after.min() - up_slot) * spec.slot_s
+    assert back_s <= BACK_WITHIN_S, back_s
