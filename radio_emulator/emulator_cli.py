@@ -29,6 +29,7 @@ from rfloc_agent.transport import (
     add_team_arguments,
     add_zenoh_arguments,
     configure_logging,
+    realtime_router,
     use_lean_runtime,
     zenoh_config,
 )
@@ -121,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         zconf = zenoh_config(
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )
+        if args.clock_mode == "realtime":
+            realtime_router(zconf)
         if args.tls_dir is not None:
             from rfloc_agent import security
 

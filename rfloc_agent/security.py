@@ -266,17 +266,7 @@ def apply_router_tls(config, folder: Path, acl: dict | None) -> None:
     """Make the ``zenoh.Config`` of the router (the emulator) require mutual TLS with the
     team's CA, with the emulator's certificate, and apply ``acl`` (None: no access
     control)."""
-    folder = Path(folder).resolve()
-    me = Identity.of(folder, EMULATOR)
-    _need(folder / f"{CA}.pem", me.certificate, me.private_key)
-    tls = {
-        "root_ca_certificate": str(folder / f"{CA}.pem"),
-        "listen_certificate": str(me.certificate),
-        "listen_private_key": str(me.private_key),
-        "enable_mtls": True,
-        "close_link_on_expiration": True,
-    }
-    config.insert_json5("transport/link/tls", json.dumps(tls))
+    _apply_tls(config, folder, EMULATOR, "listen")
     if acl is not None:
         config.insert_json5("access_control", json.dumps(acl))
 
@@ -284,13 +274,19 @@ def apply_router_tls(config, folder: Path, acl: dict | None) -> None:
 def apply_client_tls(config, folder: Path, name: str) -> None:
     """Make a client's ``zenoh.Config`` authenticate as ``name`` (``robot-<id>``, ``viewer``)
     with the team's CA over mutual TLS."""
+    _apply_tls(config, folder, name, "connect")
+
+
+def _apply_tls(config, folder: Path, name: str, side: str) -> None:
+    """Zenoh's ``transport/link/tls`` for identity ``name`` on the ``listen`` or ``connect``
+    side. Paths are absolute: Zenoh resolves them against the working directory."""
     folder = Path(folder).resolve()
     me = Identity.of(folder, name)
     _need(folder / f"{CA}.pem", me.certificate, me.private_key)
     tls = {
         "root_ca_certificate": str(folder / f"{CA}.pem"),
-        "connect_certificate": str(me.certificate),
-        "connect_private_key": str(me.private_key),
+        f"{side}_certificate": str(me.certificate),
+        f"{side}_private_key": str(me.private_key),
         "enable_mtls": True,
         "close_link_on_expiration": True,
     }

@@ -9,11 +9,13 @@ Needs root and iproute2; skipped with the reason otherwise. The namespaces are r
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
 import time
 import uuid
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -49,20 +51,15 @@ def _namespaces_available() -> str | None:
 REASON = _namespaces_available()
 
 
-@pytest.mark.skipif(REASON is not None, reason=REASON or "")
-@pytest.mark.parametrize("secure", [False, True], ids=["tcp", "mtls-acl"])
-def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path, secure):
+@contextlib.contextmanager
+def namespaced_lan() -> Iterator[tuple[dict[str, str], str]]:
+    """A namespace per process on one bridge (``netns-lan.sh up``), removed afterwards in every
+    path; yields the namespace of each process name and the emulator's address."""
     prefix = f"rf{uuid.uuid4().hex[:4]}"
     env = dict(os.environ, RFLOC_NETNS_PREFIX=prefix, RFLOC_NETNS_SUBNET=SUBNET)
     prepare()
     namespaces = {EMULATOR: f"{prefix}-emu"}
     namespaces.update({agent_name(rid): f"{prefix}-r{rid}" for rid in ROBOTS})
-    certs = None
-    if secure:
-        certs = tmp_path / "certs"
-        create_team_certificates(certs, ROBOTS, [f"{SUBNET}.1"], Keys())
-    emulator = EmulatorOptions(scenario="paper", duration_s=DURATION_S, seed=SEED, tls_dir=certs)
-    agents = [AgentOptions(rid, seed=SEED, tls_dir=certs) for rid in ROBOTS]
     try:
         subprocess.run(
             ["bash", str(SCRIPT), "up", str(len(ROBOTS))],
@@ -71,15 +68,28 @@ def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path, s
             capture_output=True,
             timeout=60,
         )
-        endpoint = f"{'tls' if secure else 'tcp'}/{SUBNET}.1:7447"
-        with Team(
-            tmp_path, emulator, agents, endpoint=endpoint, namespaces=namespaces, cwd=ROOT
-        ) as team:
-            done = team.wait(PROCESS_TIMEOUT_S)
+        yield namespaces, f"{SUBNET}.1"
     finally:
         subprocess.run(
             ["bash", str(SCRIPT), "down"], env=env, check=False, capture_output=True, timeout=60
         )
+
+
+@pytest.mark.skipif(REASON is not None, reason=REASON or "")
+@pytest.mark.parametrize("secure", [False, True], ids=["tcp", "mtls-acl"])
+def test_agents_in_their_own_namespaces_reproduce_the_in_process_run(tmp_path, secure):
+    certs = None
+    if secure:
+        certs = tmp_path / "certs"
+        create_team_certificates(certs, ROBOTS, [f"{SUBNET}.1"], Keys())
+    emulator = EmulatorOptions(scenario="paper", duration_s=DURATION_S, seed=SEED, tls_dir=certs)
+    agents = [AgentOptions(rid, seed=SEED, tls_dir=certs) for rid in ROBOTS]
+    with namespaced_lan() as (namespaces, address):
+        endpoint = f"{'tls' if secure else 'tcp'}/{address}:7447"
+        with Team(
+            tmp_path, emulator, agents, endpoint=endpoint, namespaces=namespaces, cwd=ROOT
+        ) as team:
+            done = team.wait(PROCESS_TIMEOUT_S)
     assert set(done.exit_codes.values()) == {0}, (done.exit_codes, team.emulator.log.read_text())
     spec = build_runs("paper", 1, DURATION_S, SEED)[0]
     lan = load_run(done.samples, spec).samples
@@ -112,28 +122,20 @@ def test_one_robots_link_down_holds_up_no_one_else_in_realtime(tmp_path):
     """Robot 3's interface down for 15 s in its namespace, in realtime: the other robots'
     estimate latency p99 stays under one slot, and robot 3 estimates again within 2 s of its
     link coming back."""
-    prefix = f"rf{uuid.uuid4().hex[:4]}"
-    env = dict(os.environ, RFLOC_NETNS_PREFIX=prefix, RFLOC_NETNS_SUBNET=SUBNET)
-    prepare()
-    namespaces = {EMULATOR: f"{prefix}-emu"}
-    namespaces.update({agent_name(rid): f"{prefix}-r{rid}" for rid in ROBOTS})
     lease = ("--lease-s", "3")  # the LAN guide's lease
     emulator = EmulatorOptions(
         scenario="paper", duration_s=REALTIME_S, seed=SEED, mode="realtime", extra=lease
     )
     agents = [AgentOptions(rid, seed=SEED, range_timeout_s=0.03, extra=lease) for rid in ROBOTS]
-    try:
-        subprocess.run(
-            ["bash", str(SCRIPT), "up", str(len(ROBOTS))],
-            env=env,
-            check=True,
-            capture_output=True,
-            timeout=60,
-        )
-        endpoint = f"tcp/{SUBNET}.1:7447"
-        link = ["ip", "-n", f"{prefix}-r3", "link", "set", "eth0"]
+    with namespaced_lan() as (namespaces, address):
+        link = ["ip", "-n", namespaces[agent_name(3)], "link", "set", "eth0"]
         with Team(
-            tmp_path, emulator, agents, endpoint=endpoint, namespaces=namespaces, cwd=ROOT
+            tmp_path,
+            emulator,
+            agents,
+            endpoint=f"tcp/{address}:7447",
+            namespaces=namespaces,
+            cwd=ROOT,
         ) as team:
             time.sleep(DOWN_AT_S)
             assert team.emulator.poll() is None
@@ -143,10 +145,6 @@ def test_one_robots_link_down_holds_up_no_one_else_in_realtime(tmp_path):
             subprocess.run([*link, "up"], check=True, timeout=10)
             up = time.time()
             done = team.wait(PROCESS_TIMEOUT_S)
-    finally:
-        subprocess.run(
-            ["bash", str(SCRIPT), "down"], env=env, check=False, capture_output=True, timeout=60
-        )
     assert set(done.exit_codes.values()) == {0}, (done.exit_codes, team.emulator.log.read_text())
     s = done.emulator_stats
     t0 = s["first_clock_unix"]
