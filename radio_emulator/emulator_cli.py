@@ -29,7 +29,6 @@ from rfloc_agent.transport import (
     add_team_arguments,
     add_zenoh_arguments,
     configure_logging,
-    realtime_router,
     use_lean_runtime,
     zenoh_config,
 )
@@ -122,8 +121,6 @@ def main(argv: list[str] | None = None) -> int:
         zconf = zenoh_config(
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )
-        if args.clock_mode == "realtime":
-            realtime_router(zconf)
         if args.tls_dir is not None:
             from rfloc_agent import security
 

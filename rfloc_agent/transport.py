@@ -33,10 +33,10 @@ def use_lean_runtime() -> None:
     """Use :data:`LEAN_RUNTIME` unless ``ZENOH_RUNTIME`` is already set (the user's choice
     wins). Call before the first Zenoh session is opened: Zenoh reads it once.
 
-    Not for the emulator's router in realtime: there one robot whose Wi-Fi died stalled the
-    router -- and every other robot's clock and estimates -- for about 10 s (p99 latency 9.6 s
-    in the netns LAN test); with Zenoh's own pools and :func:`realtime_router` the others
-    stay within a slot."""
+    Not for the emulator's router in realtime: there, with one worker for every link, one
+    robot whose Wi-Fi died stalled the router -- and every other robot's clock and estimates
+    -- for about 10 s (p99 latency 9.6 s in the netns LAN test); with Zenoh's own pools the
+    others stay within a slot."""
     os.environ.setdefault("ZENOH_RUNTIME", LEAN_RUNTIME)
 
 
@@ -65,22 +65,6 @@ def congestion_control(lockstep: bool):
     import zenoh
 
     return zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
-
-
-REALTIME_BLOCK_CLOSE_US = 100_000
-"""In realtime, how long the emulator's router lets one link block a message that cannot be
-dropped (declarations, liveliness, the end of a query) before it closes that link [us].
-Zenoh's default, 5 s, let one robot's dead Wi-Fi stall the router's routing -- and every
-other robot's clock, frames and estimates -- for 5 s at a time (twice in the netns LAN test:
-p99 latency 9.6 s); a link closed this way is noticed by its agent, which reconnects."""
-
-
-def realtime_router(config) -> None:
-    """Set :data:`REALTIME_BLOCK_CLOSE_US` in the emulator's ``zenoh.Config`` (realtime)."""
-    config.insert_json5(
-        "transport/link/tx/queue/congestion_control/block/wait_before_close",
-        str(REALTIME_BLOCK_CLOSE_US),
-    )
 
 
 def direct(callback):

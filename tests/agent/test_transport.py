@@ -11,6 +11,8 @@ import pytest
 
 from rfloc_agent import transport
 
+RUNTIME_AT_IMPORT = os.environ.get("ZENOH_RUNTIME")
+
 
 def _args(*argv: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
@@ -49,12 +51,22 @@ def test_options_override_and_bad_lease_is_refused():
 
 
 def test_lean_runtime_is_the_default_and_the_users_choice_wins(monkeypatch):
-    monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    # set, then delete: monkeypatch then restores the variable's state from before the test
+    # (a delenv of an absent variable records nothing, and the value set below would leak
+    # into every process the later tests start)
+    monkeypatch.setenv("ZENOH_RUNTIME", "placeholder")
+    monkeypatch.delenv("ZENOH_RUNTIME")
     transport.use_lean_runtime()
     assert os.environ["ZENOH_RUNTIME"] == transport.LEAN_RUNTIME
     monkeypatch.setenv("ZENOH_RUNTIME", "(app: (worker_threads: 2))")
     transport.use_lean_runtime()
     assert os.environ["ZENOH_RUNTIME"] == "(app: (worker_threads: 2))"
+
+
+def test_no_zenoh_runtime_leaks_from_the_test_above():
+    # the system tests' processes inherit this process's environment: the emulator's router
+    # in realtime must get Zenoh's own pools unless the user chose otherwise
+    assert os.environ.get("ZENOH_RUNTIME") == RUNTIME_AT_IMPORT
 
 
 def test_frozen_start_up_heap_is_not_scanned_and_new_garbage_is_still_collected():
