@@ -141,33 +141,13 @@ class Medium:
         if not self.slot < slot < self.slots or self.ended:
             raise ValueError(f"slot {slot} cannot start after slot {self.slot}")
         self.slot = slot
-        clock = Clock(
-            slot,
-            self.schedule.slot_time(slot),
-            self.schedule.owner(slot),
-            self.team,
-            slots=self.slots,
-            lockstep=self.lockstep,
-            run=self.run,
-        )
-        return clock, self._release(slot)
+        return self._clock(slot), self._release(slot)
 
     def finish(self) -> tuple[Clock, list[Ranging]]:
         """End the run: the final clock (``end``), which finishes the last slot, and every
         held query ended."""
-        end = self.slots
         self.ended = True
-        clock = Clock(
-            end,
-            self.schedule.slot_time(end),
-            self.schedule.owner(end),
-            self.team,
-            True,
-            slots=self.slots,
-            lockstep=self.lockstep,
-            run=self.run,
-        )
-        return clock, self._release(None)
+        return self._clock(self.slots, end=True), self._release(None)
 
     def release_all(self) -> list[Ranging]:
         """Every held query, ended (the run stops)."""
@@ -197,7 +177,7 @@ class Medium:
             the current nor the next one, or ``dst`` is not ``src``'s round-robin target in it.
         """
         if run is not None:
-            self.check_run(run, f"ranging query of robot {src}")
+            self.check_run(run, "ranging query", src)
         early = slot == self.slot + 1
         if (slot != self.slot and not early) or self.schedule.owner(slot) != src:
             raise OutOfPlaceError(f"robot {src} may not range in slot {slot}")
@@ -230,8 +210,7 @@ class Medium:
             For a row of another run, a robot outside the run, a slot not begun, or a robot
             that does not own the row's slot.
         """
-        if row.run != self.run:
-            self.check_run(row.run, f"row of robot {src}")
+        self.check_run(row.run, "row", src)
         if src not in self.index or row.slot > self.slot or row.slot < 0:
             raise OutOfPlaceError(f"row of robot {src} for slot {row.slot} out of place")
         if self.schedule.owner(row.slot) != src:
@@ -264,19 +243,20 @@ class Medium:
         ------
         OutOfPlaceError
         """
-        if estimate.run != self.run:
-            self.check_run(estimate.run, f"estimate of robot {estimate.src}")
+        self.check_run(estimate.run, "estimate", estimate.src)
         finished = self.slot if self.ended else self.slot - 1
         if estimate.slot > finished:
             raise OutOfPlaceError(
                 f"estimate of robot {estimate.src} for slot {estimate.slot}, which has not finished"
             )
 
-    def check_run(self, run: int, what: str) -> None:
-        """Raise :class:`~rfloc_agent.messages.OutOfPlaceError` unless ``run`` is this run."""
+    def check_run(self, run: int, what: str, src: int) -> None:
+        """Raise :class:`~rfloc_agent.messages.OutOfPlaceError` unless ``run``, the run of
+        robot ``src``'s message ``what`` ("row", "estimate", ...), is this run."""
         if run != self.run:
             raise OutOfPlaceError(
-                f"{what} is of run {format_run(run)}, not of this run ({format_run(self.run)})"
+                f"{what} of robot {src} is of run {format_run(run)}, not of this run "
+                f"({format_run(self.run)})"
             )
 
     # ----------------------------------------------------------------------------- the team
@@ -310,6 +290,19 @@ class Medium:
     def _check_member(self, rid: int) -> None:
         if rid not in self.index:
             raise OutOfPlaceError(f"robot {rid} is not in the team {self.team}")
+
+    def _clock(self, slot: int, end: bool = False) -> Clock:
+        s = self.schedule
+        return Clock(
+            slot,
+            s.slot_time(slot),
+            s.owner(slot),
+            self.team,
+            end,
+            slots=self.slots,
+            lockstep=self.lockstep,
+            run=self.run,
+        )
 
     def _exchange(self, slot: int, src: int, dst: int, handle: Any) -> Ranging:
         reply = self.exchange(slot, src, dst)

@@ -171,7 +171,6 @@ class EmulatorRuntime:
 
     # ------------------------------------------------------------------------------ the run
     def run(self) -> RunResult:
-
         s = self.session
         cc = self._cc = congestion_control(self.mode == "lockstep")
         self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=cc)

@@ -116,17 +116,25 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.log_level)
     if args.robot_id < 0 or args.seed < 0:
         parser.error("--robot-id and --seed must be >= 0")
+
+    def make_config():
+        config = zenoh_config(
+            args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
+        )
+        if args.tls_dir is not None:
+            from rfloc_agent.security import apply_client_tls, robot_name
+
+            apply_client_tls(config, args.tls_dir, robot_name(args.robot_id))
+        return config
+
     try:
         config = load_agent_config(args.config, args.profile, args.mc_draws)
         keys = protocol.Keys.for_team(args.team, args.prefix)
         # validates the Zenoh options now, so that mistakes exit with status 2
-        zconf = zenoh_config(
-            args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
-        )
+        make_config()
         if args.tls_dir is not None:
-            from rfloc_agent.security import apply_client_tls, check_identity, robot_name
+            from rfloc_agent.security import check_identity, robot_name
 
-            apply_client_tls(zconf, args.tls_dir, robot_name(args.robot_id))
             problems = check_identity(args.tls_dir, robot_name(args.robot_id))
             if problems:
                 raise ValueError("; ".join(problems))
@@ -149,16 +157,6 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, on_signal)
 
     use_lean_runtime()
-
-    def make_config():
-        config = zenoh_config(
-            args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
-        )
-        if args.tls_dir is not None:
-            from rfloc_agent.security import apply_client_tls, robot_name
-
-            apply_client_tls(config, args.tls_dir, robot_name(args.robot_id))
-        return config
 
     def why_refused(endpoints: list[str]) -> str | None:
         if args.tls_dir is None:

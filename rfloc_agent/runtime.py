@@ -151,7 +151,6 @@ class AgentRuntime:
 
     # ------------------------------------------------------------------------------ main loop
     def run(self) -> AgentStats:
-
         # load this profile's compiled kernels before listening: no backlog of clocks, and no
         # compilation in the middle of a slot (which would miss the emulator's deadline)
         warm_up(self.config)

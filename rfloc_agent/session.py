@@ -240,7 +240,8 @@ class AgentSession:
                 f"clock {clock.slot} of run {format_run(clock.run)} after its end"
             )
         last_slot, last_received = self._last
-        team = self._team
+        assert self._schedule is not None
+        team = self._schedule.team
         if clock.team != team and tuple(sorted(clock.team)) != team:
             raise OutOfPlaceError(
                 f"clock {clock.slot}: the team of run {format_run(clock.run)} is {list(team)}, "
@@ -410,8 +411,8 @@ class AgentSession:
         """Clocks and frames that arrived while the row waited."""
         self._last: tuple[int, float] = (-1, 0.0)
         """Slot and reception time of the last clock accepted."""
-        self._team: tuple[int, ...] = ()
         self._schedule: Schedule | None = None
+        """The run's TDMA schedule (its team, sorted)."""
         self._slots = 0
         self._lockstep = True
         self._closing = False
@@ -460,8 +461,7 @@ class AgentSession:
             team = sorted(clock.team)
             return [Stop(2, f"robot {me} is not in the team {team} of run {format_run(run)}")]
         self._reset(run)
-        self._team = tuple(sorted(clock.team))
-        self._schedule = Schedule(self._team, self.slot_s)
+        self._schedule = Schedule(clock.team, self.slot_s)
         self._slots = clock.slots
         self._lockstep = clock.lockstep
         self.stats.runs += 1
@@ -518,7 +518,7 @@ class AgentSession:
         if clock.end:
             return actions + self._end_run(clock)
         if core is None:
-            core = self.core = AgentCore(me, self._team, self.config, self.seed, self.slot_s)
+            core = self.core = AgentCore(me, schedule.team, self.config, self.seed, self.slot_s)
         core.start_slot(clock.slot, clock.t)
         self.stats.slots += 1
         if mine is not None:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from radio_emulator.harness import AgentOptions, EmulatorOptions, Team, prepare_kernels
 from rfloc_agent import protocol
-from rfloc_agent.messages import Estimate, Truth
+from rfloc_agent.messages import Clock, Estimate, Truth
 from rfloc_agent.profiles import PROFILES
 from rfloc_agent.transport import client_config
 
@@ -24,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[2]
 PROCESS_TIMEOUT_S = 240.0
 """Longest a test waits for a run of its team to finish [s]."""
 CONNECT_TIMEOUT_S = 30.0
+WAIT_S = 60.0
+"""Longest wait for something a test expects of a running team [s]."""
 
 
 def prepare() -> None:
@@ -60,6 +62,26 @@ def client(
             if gone or time.monotonic() > deadline:
                 raise
             time.sleep(0.2)
+
+
+def wait_for(condition, what: str, timeout_s: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def last_clock(fuzzer, keys: protocol.Keys) -> Clock:
+    """The first clock heard by ``fuzzer`` from now on (the forger learns the run's id)."""
+    sub = fuzzer.declare_subscriber(keys.clock)
+    try:
+        deadline = time.monotonic() + WAIT_S
+        while (sample := sub.try_recv()) is None:
+            assert time.monotonic() < deadline, "no clock heard"
+            time.sleep(0.005)
+        return protocol.decode_clock(sample.payload.to_bytes())
+    finally:
+        sub.undeclare()
 
 
 class Listener:

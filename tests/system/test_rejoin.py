@@ -3,10 +3,8 @@ estimates again within two TDMA rounds."""
 
 from __future__ import annotations
 
-import time
-
 from reference import ROBOTS
-from teams import PROCESS_TIMEOUT_S, running_team
+from teams import PROCESS_TIMEOUT_S, running_team, wait_for
 
 from radio_emulator.harness import AgentOptions, EmulatorOptions
 from rfloc_agent.tdma import SLOT_S
@@ -19,11 +17,8 @@ def test_a_robot_dies_and_rejoins(tmp_path):
     emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=SEED, deadline_s=0.5)
     with running_team(tmp_path, emulator, ROBOTS) as (team, heard):
 
-        def wait_slot(slot: int, timeout_s: float = 120) -> None:
-            deadline = time.monotonic() + timeout_s
-            while heard.latest_slot() < slot:
-                assert time.monotonic() < deadline, f"slot {slot} not reached"
-                time.sleep(0.02)
+        def wait_slot(slot: int) -> None:
+            wait_for(lambda: heard.latest_slot() >= slot, f"slot {slot}", timeout_s=120)
 
         wait_slot(300)
         team.kill(3)

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import zenoh
 from reference import ROBOTS, assert_same_estimates, in_process
-from teams import PROCESS_TIMEOUT_S, client, running_team
+from teams import PROCESS_TIMEOUT_S, WAIT_S, client, last_clock, running_team, wait_for
 
 from radio_emulator.harness import AgentOptions, EmulatorOptions
 from rfloc_agent import protocol
@@ -17,32 +17,10 @@ from rfloc_agent.messages import Clock, Estimate
 from rfloc_agent.tdma import SLOT_S, Schedule
 
 BLOCK = zenoh.CongestionControl.BLOCK
-WAIT_S = 60.0
-"""Longest wait for something a test expects of a running team [s]."""
 FORGED_EACH = 5
 """How many times each forged message is sent."""
 OTHER_RUN = 0x0BAD_0000_0000_0001
 UNSEEN_RUN = 0x0BAD_0000_0000_0002
-
-
-def wait_for(condition, what: str, timeout_s: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
-
-
-def last_clock(fuzzer, keys: protocol.Keys) -> Clock:
-    """The first clock heard by ``fuzzer`` from now on (the forger learns the run's id)."""
-    sub = fuzzer.declare_subscriber(keys.clock)
-    try:
-        deadline = time.monotonic() + WAIT_S
-        while (sample := sub.try_recv()) is None:
-            assert time.monotonic() < deadline, "no clock heard"
-            time.sleep(0.005)
-        return protocol.decode_clock(sample.payload.to_bytes())
-    finally:
-        sub.undeclare()
 
 
 def forge(fuzzer, keys: protocol.Keys, seen: Clock) -> int:

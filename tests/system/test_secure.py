@@ -11,8 +11,7 @@ import time
 import pytest
 import zenoh
 from reference import ROBOTS, assert_same_estimates, in_process
-from teams import PROCESS_TIMEOUT_S, client, running_team, unique_prefix
-from test_runs import last_clock, wait_for
+from teams import PROCESS_TIMEOUT_S, client, last_clock, running_team, unique_prefix, wait_for
 
 from radio_emulator.harness import EmulatorOptions
 from rfloc_agent import protocol, security
