@@ -10,7 +10,9 @@
   missed ones, CPU time and peak RSS per process.
 * **Plain TCP against mutual TLS with access control**, one after the other in the same run
   (``--secure`` seconds each, realtime): estimate latency (median, p99) and a client's connect
-  time (``zenoh.open`` to the emulator's router, median and p90 of 10). Reported, no target.
+  time (``zenoh.open`` to the emulator's router, median and p90 of 10), and the emulator's CPU
+  per slot (mTLS, access control and the reading of its denials, ``docs/design.md`` §8).
+  Reported, no target.
 
 Prints tables and exits non-zero when a target is missed.
 
@@ -117,17 +119,18 @@ def compare_transports(seconds: float, work: Path) -> None:
     )
     print(
         f"{'transport':>10} {'latency med [ms]':>17} {'p99':>7} {'late':>5} "
-        f"{'connect med [ms]':>17} {'p90':>7}"
+        f"{'connect med [ms]':>17} {'p90':>7} {'emulator CPU [ms/slot]':>23}"
     )
     for label, tls_dir in (("tcp", None), ("mtls+acl", certs)):
         connects: list[float] = []
-        s, _ = run_team("realtime", seconds, work, tls_dir=tls_dir, connect_times=connects)
+        s, usage = run_team("realtime", seconds, work, tls_dir=tls_dir, connect_times=connects)
         lat = s["latency"]["all"]
         late = s.get("late_estimates_realtime", 0)
         p90 = statistics.quantiles(connects, n=10)[-1]
+        cpu = 1e3 * usage["emulator"]["cpu_s"] / s["slots"]
         print(
             f"{label:>10} {lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f} {late:>5} "
-            f"{statistics.median(connects):>17.2f} {p90:>7.2f}"
+            f"{statistics.median(connects):>17.2f} {p90:>7.2f} {cpu:>23.2f}"
         )
 
 

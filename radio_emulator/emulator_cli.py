@@ -8,6 +8,7 @@ failure; 2 on bad options, configuration or trajectory.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import signal
@@ -29,6 +30,7 @@ from rfloc_agent.transport import (
     add_team_arguments,
     add_zenoh_arguments,
     configure_logging,
+    spare_the_team_from_viewers,
     use_lean_runtime,
     zenoh_config,
 )
@@ -92,6 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --tls-dir: authenticate links but apply no access control",
     )
     parser.add_argument(
+        "--no-denial-log",
+        action="store_true",
+        help="under access control: do not read Zenoh's decisions to log and count what it "
+        "denies (they cost the router some CPU per message; docs/design.md §8)",
+    )
+    parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
     add_team_arguments(parser)
@@ -121,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         zconf = zenoh_config(
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )
+        spare_the_team_from_viewers(zconf, keys)
         if args.tls_dir is not None:
             from rfloc_agent import security
 
@@ -134,12 +143,23 @@ def main(argv: list[str] | None = None) -> int:
 
     from radio_emulator.runtime import EmulatorRuntime
 
-    # refused TLS handshakes (unknown CA, expired, no certificate) are Zenoh warnings: shown
-    zenoh.init_log_from_env_or("error" if args.tls_dir is None else "error,zenoh_link_tls=warn")
+    # refused TLS handshakes (unknown CA, expired, no certificate) are Zenoh warnings: shown;
+    # under access control its decisions are read back and the denials counted (design §8)
+    zenoh_log, denials = "error", contextlib.nullcontext(None)
+    if args.tls_dir is not None:
+        zenoh_log += ",zenoh_link_tls=warn"
+        if not (args.no_acl or args.no_denial_log):
+            from radio_emulator.zenoh_log import AccessDenials
+            from rfloc_agent.security import ACL_TRACE
+
+            zenoh_log += "," + ACL_TRACE
+            denials = AccessDenials(keys)
+    zenoh.init_log_from_env_or(zenoh_log)
     show = not args.no_progress and sys.stderr.isatty()
     start = time.perf_counter()
     try:
         with (
+            denials as denied,
             zenoh.open(zconf) as session,
             tqdm(total=spec.slots, unit="slot", disable=not show, desc="emulating") as bar,
         ):
@@ -169,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
         stats.ranging_lost,
         sum(stats.drops.values()),
     )
+    if denied is not None and denied.total:
+        log.warning("access control denied %d messages or declarations in all", denied.total)
     if args.samples_out:
         from radio_emulator.results_io import save_run
 
@@ -201,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
                     "late_estimates": {str(k): v for k, v in stats.late_estimates.items()},
                     "drops": stats.drops,
                     "drops_total": sum(stats.drops.values()),
+                    "acl_denials": None if denied is None else denied.snapshot(),
                     "latency": latency_summary(stats),
                     "pacing_error_ms": None
                     if pacing is None

@@ -148,6 +148,7 @@ class AgentOptions:
     range_timeout_s: float | None = None
     exit_at_end: bool = True
     """Exit after the run's end (False: wait for the next run, as on a robot computer)."""
+    claim_wait_s: float | None = None
     log_level: str = "warning"
     tls_dir: Path | None = None
     """The team's certificates: the agent authenticates as ``robot-<id>``."""
@@ -165,6 +166,7 @@ class AgentOptions:
             *_flag("--mc-draws", self.mc_draws),
             *_flag("--range-timeout-s", self.range_timeout_s),
             *(["--exit-at-end"] if self.exit_at_end else []),
+            *_flag("--claim-wait-s", self.claim_wait_s),
             "--connect",
             connect,
             *_flag("--prefix", prefix),

@@ -21,7 +21,7 @@ from pathlib import Path
 from rfloc_agent import protocol
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
-from rfloc_agent.runtime import AgentRuntime
+from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
 from rfloc_agent.session import EARLY_QUERY_WAIT_S
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
@@ -98,6 +98,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--exit-at-end",
         action="store_true",
         help="exit after the first run's end (default: wait for the next run)",
+    )
+    parser.add_argument(
+        "--claim-wait-s",
+        type=float,
+        default=CLAIM_WAIT_S,
+        help="how long to wait for another live agent of this robot to go before refusing to "
+        "start with status 2 [s] (a computer that lost power leaves its token at the router "
+        "until the transport lease ends)",
     )
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
@@ -181,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.seed,
                 args.range_timeout_s,
                 exit_at_end=args.exit_at_end,
+                claim_wait_s=args.claim_wait_s,
             )
             if stop.is_set():
                 runtime.stop()

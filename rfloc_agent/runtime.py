@@ -53,6 +53,12 @@ QUERY_END_MARGIN_S = 1.0
 """How long after a ranging query's own timeout the loop ends it itself [s], should Zenoh not
 report its end."""
 CLAIM_CHECK_TIMEOUT_S = 2.0
+CLAIM_WAIT_S = 12.0
+"""How long a starting agent waits for a live token of its robot to go before it refuses to
+start [s]: a computer that lost power leaves its agent's token at the router until the
+transport lease ends (10 s by Zenoh's default, 3 s in ``deploy/zenoh/``), and its replacement,
+restarted by systemd, must not be refused for it."""
+CLAIM_RECHECK_S = 0.5
 """How long the agent asks the router for another agent's token of its robot at start [s]."""
 
 
@@ -83,6 +89,9 @@ class AgentRuntime:
         (:class:`AgentSession`).
     exit_at_end : bool
         Stop after the first run's end instead of waiting for the next run.
+    claim_wait_s : float
+        How long to wait for another live agent token of this robot to go before refusing to
+        start [s] (:data:`CLAIM_WAIT_S`).
     """
 
     def __init__(
@@ -94,6 +103,7 @@ class AgentRuntime:
         seed: int,
         range_timeout_s: float = 2.0,
         exit_at_end: bool = False,
+        claim_wait_s: float = CLAIM_WAIT_S,
     ) -> None:
         self.session = session
         self.robot_id = robot_id
@@ -108,6 +118,7 @@ class AgentRuntime:
             exit_at_end=exit_at_end,
             session_id=self.session_id,
         )
+        self.claim_wait_s = claim_wait_s
         self._status = (0, "")
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
@@ -157,11 +168,11 @@ class AgentRuntime:
         freeze_startup_heap()
         s = self.session
         me, keys = self.robot_id, self.keys
-        rival = self._claimed_by()
+        rival = self._wait_for_claim()
         if rival is not None:
             message = (
-                f"robot {me} already has an agent (liveliness token {keys.agent_token(me, rival)});"
-                " refusing to start a second one"
+                f"robot {me} already has an agent (liveliness token {keys.agent_token(me, rival)}"
+                f", still live after {self.claim_wait_s:g} s); refusing to start a second one"
             )
             return AgentStats(**vars(self.agent.stats), status=2, message=message)
         declared = [
@@ -214,6 +225,24 @@ class AgentRuntime:
         return AgentStats(
             **vars(stats), drops=dict(self.drops.by_key), status=status, message=message
         )
+
+    def _wait_for_claim(self) -> str | None:
+        """The session of another live agent of this robot still live after
+        ``claim_wait_s``, or None."""
+        deadline = time.monotonic() + self.claim_wait_s
+        rival = self._claimed_by()
+        if rival is not None and self.claim_wait_s > 0:
+            log.warning(
+                "robot %d has a live agent token (session %s): waiting up to %g s for it to go "
+                "(a computer that lost power leaves its token until the router's lease ends)",
+                self.robot_id,
+                rival,
+                self.claim_wait_s,
+            )
+        while rival is not None and time.monotonic() < deadline and not self._stop.is_set():
+            self._stop.wait(CLAIM_RECHECK_S)
+            rival = self._claimed_by()
+        return rival
 
     def _claimed_by(self) -> str | None:
         """The session of another live agent of this robot, if the router knows one."""

@@ -22,6 +22,7 @@ from __future__ import annotations
 import datetime as dt
 import ipaddress
 import json
+import re
 import socket
 import ssl
 from collections.abc import Iterable, Sequence
@@ -373,3 +374,159 @@ def why_refused(folder: Path, name: str, endpoint: str, timeout_s: float = 3.0) 
         return f"TLS error: {exc.reason or exc}"
     except OSError as exc:
         return f"cannot reach {host}:{port}: {exc}"
+
+
+# ------------------------------------------------------------------------------ denials
+ACL_TRACE = "zenoh::net::routing::interceptor::access_control=trace"
+"""The Zenoh log directive under which the router writes each access-control decision; the
+emulator enables it under access control and counts the denials (``radio_emulator.zenoh_log``)."""
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_DECISION = re.compile(
+    r"ThreadId\((?P<thread>\d+)\).* (?P<zid>[0-9a-f]+) on (?P<subject>\S+) is "
+    r"(?P<verdict>authorized|unauthorized) to (?P<action>.+?) on (?P<key>\S+)\s*$"
+)
+_CACHING = re.compile(
+    r"ThreadId\((?P<thread>\d+)\).*ACL \((?P<flow>ingress|egress)\): caching permissions "
+    r"for `(?P<key>[^`]*)`"
+)
+_CN = re.compile(r"CertCommonName\(([^)]*)\)")
+_INTERFACE = re.compile(r"Interface\(([^)]*)\)")
+
+
+@dataclass(frozen=True)
+class Denial:
+    """What the router's access control refused a peer.
+
+    Attributes
+    ----------
+    peer : str
+        The certificate's common name (``robot-2``), or the Zenoh id of a peer without one.
+    action : str
+        Zenoh's name of what was refused and its direction, e.g. ``Put (ingress)``; for a
+        declared key, ``"use"``.
+    key : str
+        The key expression.
+    interface : str
+        The network interface of the link (empty if Zenoh did not name one).
+    declared : bool
+        True when the peer declared ``key`` (a publisher, a subscriber, a key name) and may do
+        nothing with it from its side: Zenoh then decides once for the declaration and writes
+        nothing for the messages that use it.
+    """
+
+    peer: str
+    action: str
+    key: str
+    interface: str = ""
+    declared: bool = False
+
+    def __str__(self) -> str:
+        who = f"{self.peer} (interface {self.interface})" if self.interface else self.peer
+        if self.declared:
+            return f"{who} declared {self.key} but may not use it"
+        return f"{who} may not {self.action} on {self.key}"
+
+
+class AccessDecisions:
+    """The denials in Zenoh's access-control trace (:data:`ACL_TRACE`), read line by line.
+
+    Zenoh 1.x writes one line per decision, e.g. (colour codes removed)::
+
+        ... ThreadId(11) ...access_control: 5e0f on Interface(lo)+CertCommonName(robot-2)
+        +Transport(Tls)+5e0f is unauthorized to Put (ingress) on rfloc/default/air/tx/3
+
+    A message on a key given in full is decided, and written, one by one. A key the peer
+    declares is decided once for every action (``ACL (ingress): caching permissions for `K`
+    ...`` and one line per action from the same thread); its messages are then not written.
+    Such a declaration is a denial when the peer may do nothing from its side (no ingress
+    action allowed) on a key that is not a part of the team's keys (a client declares
+    ``<prefix>/robot`` to name ``<prefix>/robot/*/estimate`` shortly, say).
+
+    Parameters
+    ----------
+    team_keys : sequence of str
+        The team's key expressions (with ``*`` chunks); a declared key whose chunks begin
+        one of them, and are fewer, is such a part.
+    """
+
+    def __init__(self, team_keys: Sequence[str]) -> None:
+        self._team = [k.split("/") for k in team_keys]
+        self._caching: dict[str, _Caching] = {}
+
+    @property
+    def caching(self) -> bool:
+        """True while a declaration's decisions are being read."""
+        return bool(self._caching)
+
+    def feed(self, line: str) -> Denial | None:
+        """The denial ``line`` completes, if any."""
+        line = _ANSI.sub("", line)
+        m = _DECISION.search(line)
+        if m is None:
+            c = _CACHING.search(line)
+            if c is None:
+                return None
+            done = self._caching.pop(c["thread"], None)
+            self._caching[c["thread"]] = _Caching(c["key"], ingress=c["flow"] == "ingress")
+            return self._close(done)
+        denial = _denial(m)
+        block = self._caching.get(m["thread"])
+        if block is not None:
+            if m["key"] == block.key:
+                block.peer = denial
+                block.allowed |= m["verdict"] == "authorized"
+                return None
+            return self._close(self._caching.pop(m["thread"])) or self._message(m, denial)
+        return self._message(m, denial)
+
+    @staticmethod
+    def _message(m: re.Match, denial: Denial) -> Denial | None:
+        return denial if m["verdict"] == "unauthorized" else None
+
+    def _close(self, block: _Caching | None) -> Denial | None:
+        if block is None or not block.ingress or block.allowed or block.peer is None:
+            return None
+        if self._part(block.key):
+            return None
+        p = block.peer
+        return Denial(p.peer, "use", block.key, p.interface, declared=True)
+
+    def _part(self, key: str) -> bool:
+        chunks = key.split("/")
+        return any(
+            len(chunks) < len(team)
+            and all(a == b or b == "*" for a, b in zip(chunks, team, strict=False))
+            for team in self._team
+        )
+
+
+@dataclass
+class _Caching:
+    key: str
+    ingress: bool
+    allowed: bool = False
+    peer: Denial | None = None
+
+
+def _denial(m: re.Match) -> Denial:
+    cn, interface = _CN.search(m["subject"]), _INTERFACE.search(m["subject"])
+    return Denial(
+        peer=cn.group(1) if cn else m["zid"],
+        action=m["action"],
+        key=m["key"],
+        interface=interface.group(1) if interface else "",
+    )
+
+
+def team_key_expressions(keys: Keys) -> list[str]:
+    """Every key expression a team uses (with ``*`` chunks)."""
+    return [
+        keys.clock,
+        keys.truth,
+        keys.tx("*"),
+        keys.rx("*"),
+        keys.estimate("*"),
+        keys.range("*", "*"),
+        keys.emulator_token(),
+        keys.agent_token("*"),
+    ]

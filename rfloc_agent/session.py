@@ -200,8 +200,9 @@ class AgentSession:
         """Live emulator tokens per run: counted, so that a stray token that comes and goes
         does not make an emulator look gone."""
         self._ended_runs: deque[int] = deque(maxlen=ENDED_RUNS_KEPT)
-        self._reported: set[tuple[int, int]] = set()
-        """Pairs of runs already reported as two emulators on the team."""
+        self._reported: deque[tuple[int, int]] = deque(maxlen=ENDED_RUNS_KEPT)
+        """Pairs of runs already reported as two emulators on the team (the latest ones: a
+        forger of many runs makes it report again, not grow)."""
         self._rivals: set[str] = set()
         self._declared_s: float | None = None
         """When this agent's own token was declared (monotonic [s])."""
@@ -438,7 +439,7 @@ class AgentSession:
                     raise OutOfPlaceError(
                         f"clock of run {format_run(run)} while run {format_run(current)} goes on"
                     )
-                self._reported.add((current, run))
+                self._reported.append((current, run))
                 return [
                     Log(
                         logging.ERROR,

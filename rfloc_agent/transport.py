@@ -67,6 +67,33 @@ def congestion_control(lockstep: bool):
     return zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
 
 
+def spare_the_team_from_viewers(config, keys) -> None:
+    """Router QoS (``docs/design.md`` §1): what the router forwards of the estimates and the
+    truth -- the keys viewers and recorders subscribe to, and no agent does -- is ``DROP`` in
+    every mode, so a viewer that stalls loses its own copies after ``wait_before_drop`` and
+    never holds up the team. The emulator's own subscribers are in its process (no link) and
+    still get every estimate; the agents' puts into the router keep their pacing's rule.
+
+    Parameters
+    ----------
+    config : zenoh.Config
+        The router's configuration; rules already under ``qos/network`` are kept.
+    keys : rfloc_agent.protocol.Keys
+        The team's keys.
+    """
+    rules = json.loads(config.get_json("qos/network") or "[]")
+    rules.append(
+        {
+            "id": "viewers-never-hold-up-the-team",
+            "messages": ["put"],
+            "flows": ["egress"],
+            "key_exprs": [keys.estimate("*"), keys.truth],
+            "overwrite": {"congestion_control": "drop"},
+        }
+    )
+    config.insert_json5("qos/network", json.dumps(rules))
+
+
 def direct(callback):
     """A Zenoh callback that runs ``callback`` on Zenoh's receiving thread.
 

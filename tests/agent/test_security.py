@@ -132,3 +132,87 @@ def test_rfloc_certs_writes_the_folder_and_rejects_bad_options(tmp_path, capsys)
     with pytest.raises(SystemExit):
         certs_cli.main([str(out), "--robots", "a-b", "--address", "127.0.0.1"])
     assert certs_cli.robot_ids("1-3,7") == [1, 2, 3, 7]
+
+
+# --------------------------------------------------------------------- denials in Zenoh's log
+ZID = "5e0fbd2c"
+SUBJECT = f"Interface(lo)+CertCommonName(robot-2)+Transport(Tls)+{ZID}"
+HEAD = "2026-12-16T16:48:17.597670Z TRACE rx-1 ThreadId(11) "
+TARGET = "zenoh::net::routing::interceptor::access_control: "
+
+
+def decision(verdict: str, action: str, key: str, thread: int = 11) -> str:
+    head = HEAD.replace("ThreadId(11)", f"ThreadId({thread})")
+    return f"{head}{TARGET}{ZID} on {SUBJECT} is {verdict} to {action} on {key}\n"
+
+
+def caching(flow: str, key: str, thread: int = 11) -> str:
+    head = HEAD.replace("ThreadId(11)", f"ThreadId({thread})")
+    return f"{head}{TARGET}ACL ({flow}): caching permissions for `{key}` ...\n"
+
+
+def feed_all(lines) -> list[str]:
+    decisions = security.AccessDecisions(security.team_key_expressions(KEYS))
+    return [str(d) for d in map(decisions.feed, lines) if d is not None]
+
+
+def test_a_refused_message_names_the_peer_what_and_where():
+    line = decision("unauthorized", "Put (ingress)", KEYS.tx(3))
+    coloured = "\x1b[2m" + line.replace(TARGET, TARGET + "\x1b[0m")
+    for text in (line, coloured):
+        denial = security.AccessDecisions([]).feed(text)
+        assert denial == security.Denial("robot-2", "Put (ingress)", KEYS.tx(3), "lo")
+    assert str(denial) == f"robot-2 (interface lo) may not Put (ingress) on {KEYS.tx(3)}"
+
+
+def test_allowed_messages_and_other_lines_are_no_denials():
+    assert (
+        feed_all(
+            [
+                decision("authorized", "Put (ingress)", KEYS.tx(2)),
+                f"{HEAD}{TARGET}Access control is enabled\n",
+                decision("unauthorized", "Put (ingress)", KEYS.tx(3))[:120],  # a line cut short
+                "",
+            ]
+        )
+        == []
+    )
+
+
+def test_a_declared_key_the_peer_may_not_use_is_one_denial():
+    """Zenoh decides every action once for a declared key; nothing allowed from the peer's
+    side (ingress) on a key of the team is one denial, reported when the block ends."""
+    key = KEYS.estimate(3)
+    block = [caching("ingress", key)]
+    block += [decision("unauthorized", f"{a} (ingress)", key) for a in ("Put", "Query")]
+    block += [caching("egress", key), decision("unauthorized", "Put (egress)", key)]
+    block += [decision("authorized", "Declare/Undeclare Subscriber (egress)", key)]
+    after = decision("authorized", "Declare Subscriber (egress)", KEYS.estimate("*"))
+    declared = f"robot-2 (interface lo) declared {key} but may not use it"
+    assert feed_all(block + [after]) == [declared]
+
+
+def test_declarations_with_a_use_or_of_a_part_of_a_key_are_no_denials():
+    own = KEYS.tx(2)
+    allowed = [caching("ingress", own), decision("unauthorized", "Query (ingress)", own)]
+    allowed += [decision("authorized", "Put (ingress)", own), caching("egress", own)]
+    part = f"{KEYS.prefix}/robot"  # a client's short name for <prefix>/robot/*/estimate
+    named = [caching("ingress", part), decision("unauthorized", "Put (ingress)", part)]
+    named += [caching("egress", part), decision("unauthorized", "Put (egress)", part)]
+    end = decision("authorized", "Put (ingress)", own)
+    assert feed_all(allowed + named + [end]) == []
+
+
+def test_blocks_of_other_threads_do_not_mix():
+    key = KEYS.rx(3)
+    lines = [
+        caching("ingress", key, thread=11),
+        decision("authorized", "Put (ingress)", KEYS.tx(2), thread=12),  # another link's
+        decision("unauthorized", "Declare/Undeclare Subscriber (ingress)", key, thread=11),
+        decision("unauthorized", "Put (ingress)", KEYS.tx(4), thread=12),
+        caching("egress", key, thread=11),
+    ]
+    assert feed_all(lines) == [
+        f"robot-2 (interface lo) may not Put (ingress) on {KEYS.tx(4)}",
+        f"robot-2 (interface lo) declared {key} but may not use it",
+    ]

@@ -21,6 +21,10 @@ FORGED_EACH = 5
 """How many times each forged message is sent."""
 OTHER_RUN = 0x0BAD_0000_0000_0001
 UNSEEN_RUN = 0x0BAD_0000_0000_0002
+CLAIM_WAIT_S = 1.0
+"""How long the tests' late agents wait for another agent of their robot to go [s]."""
+STALE_TOKEN_S = 2.0
+"""How long a stale token of robot 3 outlives the start of robot 3's new agent [s]."""
 
 
 def forge(fuzzer, keys: protocol.Keys, seen: Clock) -> int:
@@ -123,16 +127,46 @@ def test_a_second_agent_for_a_robot_and_an_agent_outside_the_team_exit_with_stat
     emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=seed)
     with running_team(tmp_path, emulator, ROBOTS) as (team, heard):
         wait_for(lambda: heard.latest_slot() >= 20, "estimates")
-        second = team.start_agent(AgentOptions(3, seed=seed), name="second-3")
+        second = team.start_agent(
+            AgentOptions(3, seed=seed, claim_wait_s=CLAIM_WAIT_S), name="second-3"
+        )
         outsider = team.start_agent(AgentOptions(9, seed=seed), name="outsider-9")
         assert second.wait(WAIT_S) == 2 and outsider.wait(WAIT_S) == 2
         assert team.emulator.poll() is None  # the team goes on meanwhile
         done = team.wait(PROCESS_TIMEOUT_S)
     assert "robot 3 already has an agent" in second.log.read_text()
+    assert f"still live after {CLAIM_WAIT_S:g} s" in second.log.read_text()
     assert "robot 9 is not in the team [1, 2, 3, 4, 5]" in outsider.log.read_text()
     team_codes = [done.exit_codes[name] for name in ("emulator", *(f"agent {r}" for r in ROBOTS))]
     assert set(team_codes) == {0}, done.exit_codes
     assert_same_estimates(heard.estimates, in_process(duration, seed), round(duration / SLOT_S))
+
+
+def test_an_agent_waits_for_a_stale_token_of_its_robot_to_go(tmp_path):
+    """Robot 3's computer lost power: its agent's token stays at the router until the lease
+    ends. The agent started in its place (by systemd) waits for it instead of exiting 2."""
+    emulator = EmulatorOptions(scenario="paper", duration_s=20.0, seed=2, mode="realtime")
+    others = tuple(r for r in ROBOTS if r != 3)
+    with running_team(tmp_path, emulator, others, range_timeout_s=0.03) as (team, heard):
+        keys = protocol.Keys(team.prefix)
+        ghost = client(team.endpoint, team)
+        try:
+            stale = ghost.liveliness().declare_token(keys.agent_token(3, "0dead"))
+            wait_for(lambda: heard.latest_slot() >= 20, "estimates")
+            late = team.start_agent(
+                AgentOptions(3, seed=2, range_timeout_s=0.03, claim_wait_s=3 * STALE_TOKEN_S),
+                name="replacement-3",
+            )
+            wait_for(lambda: "waiting up to" in late.log.read_text(), "the replacement to wait")
+            time.sleep(STALE_TOKEN_S)
+            stale.undeclare()
+            wait_for(lambda: any(r == 3 for r, _ in heard.estimates), "robot 3's estimates")
+            done = team.wait(PROCESS_TIMEOUT_S)
+            assert late.wait(WAIT_S) == 0
+        finally:
+            ghost.close()
+    assert set(done.exit_codes.values()) == {0}, done.exit_codes
+    assert "waiting up to 6 s for it to go" in late.log.read_text()
 
 
 def test_of_two_agents_started_at_once_for_one_robot_exactly_one_runs(tmp_path):

@@ -20,6 +20,8 @@ from rfloc_agent.tdma import SLOT_S, Schedule
 
 BLOCK = zenoh.CongestionControl.BLOCK
 REFUSED_WITHIN_S = 3.0
+FORGED_EACH = 5
+"""How many times each forged message is put."""
 
 
 class Counter:
@@ -77,6 +79,20 @@ def test_a_team_under_mtls_and_acl(tmp_path):
         assert sum(stats["drops"].values()) == 0 and stats["foreign_clocks"] == 0, (rid, stats)
         assert stats["runs"] == 1
     assert "another agent claims robot 3" not in team.agent(3).log.read_text()
+    # what was refused is counted and named by the emulator (design §8); the forged clocks are
+    # not: robot 2 had subscribed to the clock, so Zenoh decided once for its declared key
+    # and writes nothing for the puts on it
+    p = keys.prefix
+    assert done.emulator_stats["acl_denials"] == {
+        f"robot-2 (interface lo) may not Put (ingress) on {p}/air/tx/3": FORGED_EACH,
+        f"robot-2 (interface lo) may not Put (ingress) on {p}/robot/3/estimate": FORGED_EACH,
+        f"robot-2 (interface lo) may not Put (ingress) on {p}/truth": FORGED_EACH,
+        f"robot-2 (interface lo) declared {p}/air/rx/3 but may not use it": 1,
+        f"robot-2 (interface lo) declared {p}/alive/agent/3/01 but may not use it": 1,
+        f"viewer (interface lo) declared {p}/clock but may not use it": 1,  # the listener's
+    }
+    log = team.emulator.log.read_text()
+    assert f"denied: robot-2 (interface lo) may not Put (ingress) on {p}/truth" in log
 
 
 def forge_as_robot_2(rogue, keys: protocol.Keys, seen: Clock) -> None:
@@ -101,7 +117,7 @@ def forge_as_robot_2(rogue, keys: protocol.Keys, seen: Clock) -> None:
             run=run,
         )
 
-    for _ in range(5):
+    for _ in range(FORGED_EACH):
         rogue.put(keys.tx(3), protocol.encode(row, run), congestion_control=BLOCK)
         rogue.put(keys.estimate(3), protocol.encode(est, run), congestion_control=BLOCK)
         rogue.put(keys.clock, protocol.encode(clock(seen.slot + 500)), congestion_control=BLOCK)
