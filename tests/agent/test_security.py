@@ -3,8 +3,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
+import socket
+import ssl
+import threading
 
 import pytest
 from cryptography import x509
@@ -216,3 +220,57 @@ def test_blocks_of_other_threads_do_not_mix():
         f"robot-2 (interface lo) may not Put (ingress) on {KEYS.tx(4)}",
         f"robot-2 (interface lo) declared {key} but may not use it",
     ]
+
+
+# --------------------------------------------------------------------- why a link is refused
+class TlsRouter:
+    """A one-connection TLS server on loopback with a team's emulator certificate, asking for
+    a client certificate of the team's CA (or of ``client_ca``), as the router does."""
+
+    def __init__(self, folder, client_ca=None) -> None:
+        self.context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+        self.context.load_cert_chain(folder / "emulator.pem", folder / "emulator.key")
+        self.context.load_verify_locations(client_ca or folder / "ca.pem")
+        self.context.verify_mode = ssl.CERT_REQUIRED
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.endpoint = f"tls/127.0.0.1:{self.listener.getsockname()[1]}"
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        self.listener.settimeout(5.0)
+        with contextlib.suppress(OSError), self.listener.accept()[0] as raw:
+            with contextlib.suppress(ssl.SSLError, OSError):
+                with self.context.wrap_socket(raw, server_side=True) as tls:
+                    tls.settimeout(1.0)
+                    with contextlib.suppress(OSError):
+                        tls.recv(1)
+
+    def close(self) -> None:
+        self.thread.join(5.0)
+        self.listener.close()
+
+
+def test_a_router_certificate_that_does_not_name_the_dialled_address_is_said(tmp_path):
+    folder = tmp_path / "certs"  # the emulator's certificate names emu.lan only
+    security.create_team_certificates(folder, ROBOTS, ["emu.lan"], KEYS)
+    router = TlsRouter(folder)
+    try:
+        why = security.why_refused(folder, "robot-2", router.endpoint)
+    finally:
+        router.close()
+    assert why.startswith("the router's certificate is not accepted"), why
+    assert "127.0.0.1" in why, why
+
+
+def test_a_client_certificate_the_router_does_not_trust_is_said_refused(tmp_path, team):
+    """The robot's own files agree (its certificate is of the CA it trusts), but the router
+    trusts another CA for its clients (a half-done rotation, say)."""
+    other = tmp_path / "other"
+    security.create_team_certificates(other, ROBOTS, ["127.0.0.1"], KEYS)
+    router = TlsRouter(team, client_ca=other / "ca.pem")
+    try:
+        why = security.why_refused(team, "robot-2", router.endpoint)
+    finally:
+        router.close()
+    assert why.startswith("the router refused this certificate (robot-2)"), why

@@ -173,7 +173,8 @@ def test_of_two_agents_started_at_once_for_one_robot_exactly_one_runs(tmp_path):
     emulator = EmulatorOptions(scenario="paper", duration_s=10.0, seed=1)
     others = tuple(r for r in ROBOTS if r != 3)
     with running_team(tmp_path, emulator, others) as (team, heard):
-        twins = [team.start_agent(AgentOptions(3, seed=1), name=f"twin-{k}") for k in (1, 2)]
+        twin = AgentOptions(3, seed=1, claim_wait_s=0.0)  # the run lasts less than 1 s
+        twins = [team.start_agent(twin, name=f"twin-{k}") for k in (1, 2)]
         wait_for(lambda: any(t.poll() is not None for t in twins), "one twin to yield")
         done = team.wait(PROCESS_TIMEOUT_S)
         codes = sorted(t.wait(WAIT_S) for t in twins)
