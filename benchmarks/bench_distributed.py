@@ -11,7 +11,8 @@
 * **Plain TCP against mutual TLS with access control**, one after the other in the same run
   (``--secure`` seconds each, realtime): estimate latency (median, p99) and a client's connect
   time (``zenoh.open`` to the emulator's router, median and p90 of 10), and the emulator's CPU
-  per slot (mTLS, access control and the reading of its denials, ``docs/design.md`` §8).
+  time (the difference: mTLS, access control and the reading of its denials,
+  ``docs/design.md`` §8).
   Reported, no target.
 
 Prints tables and exits non-zero when a target is missed.
@@ -32,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
 from rfloc_agent.profiles import DEFAULT_PROFILE  # noqa: E402
+from rfloc_agent.tdma import SLOT_S  # noqa: E402
 
 THROUGHPUT_TARGET_X = {"paper": 20.0}
 """The throughput target holds for the paper profile's agents (issue 3); the improved profile's
@@ -119,7 +121,7 @@ def compare_transports(seconds: float, work: Path) -> None:
     )
     print(
         f"{'transport':>10} {'latency med [ms]':>17} {'p99':>7} {'late':>5} "
-        f"{'connect med [ms]':>17} {'p90':>7} {'emulator CPU [ms/slot]':>23}"
+        f"{'connect med [ms]':>17} {'p90':>7} {'emulator CPU [s]':>17}"
     )
     for label, tls_dir in (("tcp", None), ("mtls+acl", certs)):
         connects: list[float] = []
@@ -127,18 +129,26 @@ def compare_transports(seconds: float, work: Path) -> None:
         lat = s["latency"]["all"]
         late = s.get("late_estimates_realtime", 0)
         p90 = statistics.quantiles(connects, n=10)[-1]
-        cpu = 1e3 * usage["emulator"]["cpu_s"] / s["slots"]
+        cpu = usage["emulator"]["cpu_s"]
         print(
             f"{label:>10} {lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f} {late:>5} "
-            f"{statistics.median(connects):>17.2f} {p90:>7.2f} {cpu:>23.2f}"
+            f"{statistics.median(connects):>17.2f} {p90:>7.2f} {cpu:>17.2f}"
         )
+    print(
+        f"(emulator CPU includes its start-up; the difference between the rows is what mTLS, "
+        f"access control and reading its denials cost over {seconds / SLOT_S:.0f} slots)"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="lockstep virtual seconds")
-    parser.add_argument("--realtime", type=float, default=60.0, help="realtime wall seconds")
-    parser.add_argument("--repeat", type=int, default=3, help="lockstep runs (median counts)")
+    parser.add_argument(
+        "--realtime", type=float, default=60.0, help="realtime wall seconds (0: skip)"
+    )
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="lockstep runs (median counts; 0: skip)"
+    )
     parser.add_argument(
         "--secure",
         type=float,
@@ -149,54 +159,58 @@ def main(argv: list[str] | None = None) -> int:
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        print("Lockstep throughput, 5 agents + emulator, loopback Zenoh")
-        print(
-            f"{'profile':>9} {'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7}"
-            f" {'max':>6} {'target':>7}  verdict"
-        )
-        for profile in PROFILES:
-            speeds = [
-                run_team("lockstep", args.duration, work, profile)[0]["speed_x"]
-                for _ in range(args.repeat)
-            ]
-            speed = statistics.median(speeds)
-            target = THROUGHPUT_TARGET_X.get(profile)
-            hit = target is None or speed >= target
+        if args.repeat > 0:
+            print("Lockstep throughput, 5 agents + emulator, loopback Zenoh")
+            print(
+                f"{'profile':>9} {'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7}"
+                f" {'max':>6} {'target':>7}  verdict"
+            )
+            for profile in PROFILES:
+                speeds = [
+                    run_team("lockstep", args.duration, work, profile)[0]["speed_x"]
+                    for _ in range(args.repeat)
+                ]
+                speed = statistics.median(speeds)
+                target = THROUGHPUT_TARGET_X.get(profile)
+                hit = target is None or speed >= target
+                ok &= hit
+                verdict = "(no target)" if target is None else ("ok" if hit else "MISSED")
+                print(
+                    f"{profile:>9} {len(speeds):>5} {args.duration:>12.0f} {min(speeds):>12.1f}"
+                    f" {speed:>7.1f} {max(speeds):>6.1f} {target or '-':>7}  {verdict}"
+                )
+        if args.realtime > 0:
+            print()
+            s, usage = run_team("realtime", args.realtime, work)
+            lat = s["latency"]["all"]
+            slots = s["slots"]
+            expected = slots * len(ROBOTS)
+            late = s.get("late_estimates_realtime", 0)
+            hit = lat["p99_ms"] <= LATENCY_P99_TARGET_MS
             ok &= hit
-            verdict = "(no target)" if target is None else ("ok" if hit else "MISSED")
+            pacing = s["pacing_error_ms"]
+            print(f"Real time, 5 robots, {args.realtime:.0f} s of 50 ms slots")
+            print(f"{'slots':>6} {'pacing med [ms]':>16} {'p99':>7} {'max':>7}")
             print(
-                f"{profile:>9} {len(speeds):>5} {args.duration:>12.0f} {min(speeds):>12.1f}"
-                f" {speed:>7.1f} {max(speeds):>6.1f} {target or '-':>7}  {verdict}"
+                f"{slots:>6} {pacing['median']:>16.3f} {pacing['p99']:>7.3f} {pacing['max']:>7.3f}"
             )
-        print()
-        s, usage = run_team("realtime", args.realtime, work)
-        lat = s["latency"]["all"]
-        slots = s["slots"]
-        expected = slots * len(ROBOTS)
-        late = s.get("late_estimates_realtime", 0)
-        hit = lat["p99_ms"] <= LATENCY_P99_TARGET_MS
-        ok &= hit
-        pacing = s["pacing_error_ms"]
-        print(f"Real time, 5 robots, {args.realtime:.0f} s of 50 ms slots")
-        print(f"{'slots':>6} {'pacing med [ms]':>16} {'p99':>7} {'max':>7}")
-        print(f"{slots:>6} {pacing['median']:>16.3f} {pacing['p99']:>7.3f} {pacing['max']:>7.3f}")
-        print(
-            f"{'estimates':>10} {'missed':>7} {'late':>5} {'latency med [ms]':>17} {'p99':>7}"
-            f" {'target':>7}  verdict"
-        )
-        print(
-            f"{lat['count']:>10} {expected - lat['count']:>7} {late:>5} "
-            f"{lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f} {LATENCY_P99_TARGET_MS:>7.0f}  "
-            f"{'ok' if hit else 'MISSED'}"
-        )
-        print(f"\n{'process':>10} {'CPU [s]':>8} {'CPU [%]':>8} {'peak RSS [MB]':>14}")
-        wall = s["wall_s"]
-        for name, u in usage.items():
             print(
-                f"{name:>10} {u['cpu_s']:>8.2f} {100 * u['cpu_s'] / wall:>8.1f} "
-                f"{u['max_rss_mb']:>14.0f}"
+                f"{'estimates':>10} {'missed':>7} {'late':>5} {'latency med [ms]':>17} {'p99':>7}"
+                f" {'target':>7}  verdict"
             )
-        print("\n(CPU includes start-up: imports and loading the compiled kernels)")
+            print(
+                f"{lat['count']:>10} {expected - lat['count']:>7} {late:>5} "
+                f"{lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f} {LATENCY_P99_TARGET_MS:>7.0f}  "
+                f"{'ok' if hit else 'MISSED'}"
+            )
+            print(f"\n{'process':>10} {'CPU [s]':>8} {'CPU [%]':>8} {'peak RSS [MB]':>14}")
+            wall = s["wall_s"]
+            for name, u in usage.items():
+                print(
+                    f"{name:>10} {u['cpu_s']:>8.2f} {100 * u['cpu_s'] / wall:>8.1f} "
+                    f"{u['max_rss_mb']:>14.0f}"
+                )
+            print("\n(CPU includes start-up: imports and loading the compiled kernels)")
         if args.secure > 0:
             print()
             compare_transports(args.secure, work)
