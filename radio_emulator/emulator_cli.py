@@ -20,11 +20,12 @@ from tqdm import tqdm
 
 from radio_emulator.arena import ArenaError
 from radio_emulator.channel import ChannelConfig
-from radio_emulator.report import build_report, present
+from radio_emulator.report import build_report, present, versions
 from radio_emulator.scenarios import build_runs
 from radio_emulator.sim_cli import add_scenario_arguments
 from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent import protocol
+from rfloc_agent.messages import RunInfo
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -143,6 +144,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from radio_emulator.runtime import EmulatorRuntime
 
+    report_config = {
+        "seed": args.seed,
+        "run_index": args.run_index,
+        "delivery": args.delivery,
+        "mode": args.clock_mode,
+        "channel": dataclasses.asdict(channel),
+    }
+
     # refused TLS handshakes (unknown CA, expired, no certificate) are Zenoh warnings: shown;
     # under access control its decisions are read back and the denials counted (design §8)
     zenoh_log, denials = "error", contextlib.nullcontext(None)
@@ -172,6 +181,19 @@ def main(argv: list[str] | None = None) -> int:
                 deadline_s=args.deadline_s,
                 join_timeout_s=args.join_timeout_s,
                 progress=bar.update,
+                run_info=RunInfo(
+                    scenario,
+                    spec.label,
+                    spec.seed,
+                    spec.duration_s,
+                    spec.slot_s,
+                    args.warmup,
+                    {
+                        **report_config,
+                        "versions": versions(),
+                        "trajectory": spec.trajectory.source,
+                    },
+                ),
             )
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: runtime.stop())
@@ -246,13 +268,7 @@ def main(argv: list[str] | None = None) -> int:
             else "unknown",
             warmup_s=args.warmup,
             wall_s=wall,
-            config={
-                "seed": args.seed,
-                "run_index": args.run_index,
-                "delivery": args.delivery,
-                "mode": args.clock_mode,
-                "channel": dataclasses.asdict(channel),
-            },
+            config=report_config,
         )
         present(report, [result], args.report_json, args.plots)
     return 0

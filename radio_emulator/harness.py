@@ -33,6 +33,9 @@ from pathlib import Path
 
 EMULATOR = "emulator"
 """The emulator's name in a team's process table; agents are named ``agent <id>``."""
+RECORDER = "recorder"
+READY_TIMEOUT_S = 30.0
+"""Longest wait for a started recorder to hear the team [s]."""
 STOP_GRACE_S = 10.0
 """How long stopped processes get to exit after SIGTERM before SIGKILL [s]."""
 POLL_S = 0.02
@@ -315,6 +318,9 @@ class Team:
     start_agents : bool
         Whether entering the ``with`` block starts the agents too (False: call
         :meth:`start_agents` when ready, e.g. after connecting a listener).
+    recording : path, optional
+        Record the run to this MCAP file (``rfloc-record``, started after the emulator and
+        heard subscribed before the agents start; process name ``"recorder"``).
 
     Attributes
     ----------
@@ -335,8 +341,10 @@ class Team:
         env: Mapping[str, str] | None = None,
         cwd: str | Path | None = None,
         start_agents: bool = True,
+        recording: str | Path | None = None,
     ) -> None:
         self.workdir = Path(workdir)
+        self.recording = None if recording is None else Path(recording)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.emulator_options = emulator
         self.agent_options = list(agents)
@@ -371,6 +379,8 @@ class Team:
         they use in this process."""
         prepare_kernels({a.profile or _default_profile() for a in self.agent_options})
         self._start_emulator()
+        if self.recording is not None:
+            self.start_recorder(self.recording)
         if self._start_agents:
             self.start_agents()
 
@@ -381,6 +391,28 @@ class Team:
             self.endpoint, self.prefix, self.stats_path, self.samples_path
         )
         return self._spawn(EMULATOR, argv)
+
+    def start_recorder(self, path: Path, name: str = RECORDER) -> ManagedProcess:
+        """Start ``rfloc-record`` of the team's next run into ``path`` and wait (up to
+        :data:`READY_TIMEOUT_S`) until it hears the team."""
+        from radio_emulator.record_cli import READY
+
+        argv = [
+            "radio_emulator.record_cli",
+            str(Path(path).resolve()),
+            "--connect",
+            self.endpoint,
+            "--no-progress",
+            *_flag("--prefix", self.prefix),
+            *_flag("--tls-dir", self.emulator_options.tls_dir),
+        ]
+        proc = self._spawn(name, argv)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while READY not in proc.log.read_text():
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the recorder did not start; see {proc.log}")
+            time.sleep(POLL_S)
+        return proc
 
     def start_agents(self) -> None:
         """Start every agent of the team's options."""

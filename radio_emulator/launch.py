@@ -54,6 +54,13 @@ def main(argv: list[str] | None = None) -> int:
         "--log-level", default="warning", choices=("debug", "info", "warning", "error")
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="record each run to DIR/run<k>.mcap (rfloc-record; needs the 'view' extra); "
+        "rfloc-report DIR/*.mcap gives the same report from the recordings",
+    )
     args = parser.parse_args(argv)
     scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
     try:
@@ -65,6 +72,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rfloc-launch: error: {exc}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.record is not None:
+        try:
+            import foxglove  # noqa: F401  (rfloc-record's writer)
+        except ImportError:
+            print(
+                "rfloc-launch: error: --record needs foxglove-sdk: pip install 'rfloc[view]'",
+                file=sys.stderr,
+            )
+            return 2
 
     def on_term(*_) -> None:
         raise KeyboardInterrupt  # leaves the team's with block, which stops every process
@@ -104,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         workdir = args.out / f"run{r}"
         endpoint = f"tcp/127.0.0.1:{args.port}" if args.port else None
         try:
-            with Team(workdir, emulator, agents, endpoint=endpoint) as team:
+            recording = None if args.record is None else args.record / f"run{r}.mcap"
+            with Team(workdir, emulator, agents, endpoint=endpoint, recording=recording) as team:
                 print(
                     f"run {r + 1}/{len(specs)}: {spec.label}, {len(agents)} agents + "
                     f"emulator on {team.endpoint}",
@@ -114,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("\nrfloc-launch: interrupted; stopping the processes", file=sys.stderr)
             return 130
-        except TimeoutError as exc:
+        except (TimeoutError, RuntimeError) as exc:  # RuntimeError: the recorder did not start
             print(f"rfloc-launch: {exc}; stopping; see {workdir}", file=sys.stderr)
             return 1
         if done.failed:
@@ -134,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"rfloc-launch: the emulator wrote no scores; see {workdir}", file=sys.stderr)
             return 1
         results.append(load_run(done.samples, spec))
+        if recording is not None:
+            print(f"recording: {recording}", flush=True)
     wall = time.perf_counter() - start
     report = build_report(
         results,

@@ -96,6 +96,21 @@ def build_report(
     return report
 
 
+def versions() -> dict[str, str]:
+    """The versions a run's results depend on (rfloc, Python, numpy, scipy, Zenoh), for its
+    metadata."""
+    import platform
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for dist in ("rfloc", "numpy", "scipy", "eclipse-zenoh", "numba"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
 def _clean(obj):
     """JSON-safe copy: non-finite floats become null."""
     if isinstance(obj, float):

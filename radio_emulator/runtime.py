@@ -26,13 +26,13 @@ import threading
 import time
 from collections import defaultdict, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from radio_emulator.channel import ChannelConfig, warm_up_draws
 from radio_emulator.medium import Exchange, Medium, Ranging
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from rfloc_agent import protocol
-from rfloc_agent.messages import Clock, MessageError, Row, format_run
+from rfloc_agent.messages import Clock, MessageError, Row, RunInfo, format_run
 from rfloc_agent.transport import (
     DropCounter,
     congestion_control,
@@ -97,6 +97,9 @@ class EmulatorRuntime:
         Called with the number of slots done since the last call.
     run_id : int, optional
         The run's id (default: 64 random bits).
+    run_info : RunInfo, optional
+        What the run is (its ``run`` is set to the run's id): put on ``keys.run_info`` before
+        the first clock and answered to queries on it, for recorders and viewers.
 
     Attributes
     ----------
@@ -116,6 +119,7 @@ class EmulatorRuntime:
         join_timeout_s: float = 30.0,
         progress: Callable[[int], None] | None = None,
         run_id: int | None = None,
+        run_info: RunInfo | None = None,
     ) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
@@ -127,6 +131,9 @@ class EmulatorRuntime:
         self.join_timeout_s = join_timeout_s
         self.progress = progress
         self.run_id = secrets.randbits(64) if run_id is None else run_id
+        self._run_info = (
+            None if run_info is None else protocol.encode(replace(run_info, run=self.run_id))
+        )
         self.medium = Medium(spec, channel_config, run=self.run_id, lockstep=mode == "lockstep")
         self.recorder = RunRecorder(spec, self.medium.truth_m)
         self.events: queue.SimpleQueue = queue.SimpleQueue()
@@ -159,6 +166,9 @@ class EmulatorRuntime:
     def _on_query(self, query) -> None:
         self.events.put((QUERY, str(query.key_expr), None, query))
 
+    def _on_run_query(self, query) -> None:
+        query.reply(self.keys.run_info, self._run_info)
+
     def _on_token(self, kind: str):
         def callback(sample) -> None:
             self.events.put((kind, str(sample.key_expr), None, sample.kind))
@@ -190,6 +200,8 @@ class EmulatorRuntime:
                 self.keys.emulator_token(), direct(self._on_token(EMULATOR)), history=True
             ),
         ]
+        if self._run_info is not None:
+            declared.append(s.declare_queryable(self.keys.run_info, direct(self._on_run_query)))
         token = s.liveliness().declare_token(self.keys.emulator_token(self.run_id))
         log.info("run %s", format_run(self.run_id))
         warm_up_draws()
@@ -197,6 +209,8 @@ class EmulatorRuntime:
         start = time.perf_counter()
         try:
             self._wait_for_agents()
+            if self._run_info is not None:
+                s.put(self.keys.run_info, self._run_info, congestion_control=cc)
             if self.mode == "lockstep":
                 self._run_lockstep()
             else:

@@ -223,5 +223,39 @@ class Truth:
         object.__setattr__(self, "pos_m", frozen_array(self.pos_m))
 
 
-Message = Clock | Row | RxFrame | RangeQuery | RangeReply | Estimate | Truth
+@dataclass(frozen=True)
+class RunInfo:
+    """What a run is, for recorders and viewers: the emulator publishes it before the run's
+    first clock and answers it to a query on its key at any time.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's name (``paper``, ``mrclam6``, a trajectory file's).
+    label : str
+        The run's label in tables and figures.
+    seed : int
+        The run's seed (channel and agents' keyed draws).
+    duration_s : float
+        Virtual time of the run [s].
+    slot_s : float
+        TDMA slot [s].
+    warmup_s : float
+        Time not scored at the start of the run [s].
+    config : dict
+        The rest of the emulator's configuration (JSON-compatible: run index, delivery, mode,
+        channel parameters, the trajectory's source, versions of rfloc and Zenoh).
+    """
+
+    scenario: str
+    label: str
+    seed: int
+    duration_s: float
+    slot_s: float
+    warmup_s: float
+    config: dict
+    run: int = field(default=0, kw_only=True)
+
+
+Message = Clock | Row | RxFrame | RangeQuery | RangeReply | Estimate | Truth | RunInfo
 """Any message of the wire protocol."""

@@ -17,6 +17,7 @@ This module is an adapter: the estimation core never imports it.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -33,6 +34,7 @@ from rfloc_agent.messages import (
     RangeQuery,
     RangeReply,
     Row,
+    RunInfo,
     RxFrame,
     Truth,
     format_run,
@@ -66,7 +68,7 @@ def _floats(a: NDArray[np.float64]) -> list:
 
 
 def encode(
-    message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate | Truth,
+    message: Clock | RangeQuery | RangeReply | Row | RxFrame | Estimate | Truth | RunInfo,
     run: int | None = None,
 ) -> bytes:
     """The msgpack payload of a message, of run ``run`` (default: the message's own)."""
@@ -127,6 +129,19 @@ def encode(
             "ids": list(message.ids),
             "pos_m": _floats(message.pos_m),
         }
+    elif isinstance(message, RunInfo):
+        body = {
+            "v": v,
+            "type": "run_info",
+            "run": run,
+            "scenario": message.scenario,
+            "label": message.label,
+            "seed": message.seed,
+            "duration_s": message.duration_s,
+            "slot_s": message.slot_s,
+            "warmup_s": message.warmup_s,
+            "config": json.dumps(message.config, sort_keys=True),
+        }
     else:
         raise TypeError(f"not a protocol message: {type(message).__name__}")
     return msgpack.packb(body, use_bin_type=True)
@@ -158,7 +173,7 @@ def _row_body(row: Row, run: int) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------------ decode
-def _unpack(payload: bytes, expected_type: str) -> dict[str, Any]:
+def _unpack(payload: bytes, expected_type: str, max_str_len: int = 256) -> dict[str, Any]:
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise ProtocolError(f"payload must be bytes, got {type(payload).__name__}")
     if len(payload) > MAX_PAYLOAD_BYTES:
@@ -171,7 +186,7 @@ def _unpack(payload: bytes, expected_type: str) -> dict[str, Any]:
             use_list=True,
             max_array_len=MAX_ROBOTS * 4,
             max_map_len=32,
-            max_str_len=256,
+            max_str_len=max_str_len,
             max_bin_len=0,
             max_ext_len=0,
         )
@@ -409,6 +424,36 @@ def decode_truth(payload: bytes) -> Truth:
     return Truth(slot, _float(body, "t", 0.0, 1e12), ids, pos, run=_run(body))
 
 
+MAX_CONFIG_CHARS = 8192
+"""Longest JSON text of a run's configuration (:class:`RunInfo`)."""
+
+
+def decode_run_info(payload: bytes) -> RunInfo:
+    body = _unpack(payload, "run_info", max_str_len=MAX_CONFIG_CHARS)
+    text = {}
+    for name in ("scenario", "label", "config"):
+        value = _field(body, name)
+        if not isinstance(value, str) or (name != "config" and len(value) > 256):
+            raise ProtocolError(f"field {name!r} must be a string, got {value!r:.80}")
+        text[name] = value
+    try:
+        config = json.loads(text["config"])
+    except ValueError as exc:
+        raise ProtocolError(f"field 'config' is not JSON: {exc}") from None
+    if not isinstance(config, dict):
+        raise ProtocolError("field 'config' must be a JSON object")
+    return RunInfo(
+        text["scenario"],
+        text["label"],
+        _int(body, "seed", 0, 2**64 - 1),
+        _float(body, "duration_s", 0.0, 1e9),
+        _float(body, "slot_s", 1e-6, 3600.0),
+        _float(body, "warmup_s", 0.0, 1e9),
+        config,
+        run=_run(body),
+    )
+
+
 # -------------------------------------------------------------------------------------- keys
 _PREFIX_RE = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
 _SESSION_RE = re.compile(r"^[0-9a-f]{1,32}$")
@@ -459,6 +504,11 @@ class Keys:
     @property
     def truth(self) -> str:
         return f"{self.prefix}/truth"
+
+    @property
+    def run_info(self) -> str:
+        """The current run's :class:`~rfloc_agent.messages.RunInfo` (put and queryable)."""
+        return f"{self.prefix}/run"
 
     def agent_token(self, robot: int | str, session: str = "*") -> str:
         """Liveliness token of robot ``robot``'s agent, one per Zenoh session (``*``: any);

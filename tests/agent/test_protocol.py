@@ -9,7 +9,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rfloc_agent import protocol as p
-from rfloc_agent.messages import Clock, Estimate, RangeQuery, RangeReply, Row, RxFrame, Truth
+from rfloc_agent.messages import (
+    Clock,
+    Estimate,
+    RangeQuery,
+    RangeReply,
+    Row,
+    RunInfo,
+    RxFrame,
+    Truth,
+)
 from rfloc_agent.tdma import SLOT_S
 
 ids_st = st.lists(st.integers(0, 2**31 - 1), min_size=2, max_size=12, unique=True)
@@ -108,6 +117,49 @@ def test_range_and_truth_round_trip(run):
     back = p.decode_truth(p.encode(truth))
     np.testing.assert_array_equal(back.pos_m, truth.pos_m)
     assert back.run == run
+
+
+json_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**53), 2**53)
+    | st.text(max_size=20)
+    | st.floats(allow_nan=False, allow_infinity=False),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+    ),
+    max_leaves=20,
+)
+
+
+@given(
+    st.text(max_size=40),
+    st.text(max_size=40),
+    st.integers(0, 2**64 - 1),
+    st.floats(0, 1e6),
+    st.dictionaries(st.text(max_size=10), json_values, max_size=8),
+    runs,
+)
+def test_run_info_round_trips(scenario, label, seed, duration, config, run):
+    info = RunInfo(scenario, label, seed, duration, SLOT_S, 10.0, config, run=run)
+    assert p.decode_run_info(p.encode(info)) == info
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"config": "[1, 2]"}, "must be a JSON object"),
+        ({"config": "{not json"}, "is not JSON"),
+        ({"scenario": 3}, "'scenario' must be a string"),
+        ({"label": "x" * 300}, "'label' must be a string"),
+        ({"slot_s": 0.0}, "'slot_s'"),
+        ({"seed": -1}, "'seed'"),
+    ],
+)
+def test_a_bad_run_info_is_refused(change, message):
+    body = msgpack.unpackb(p.encode(RunInfo("paper", "run 1", 1, 60.0, SLOT_S, 10.0, {})))
+    with pytest.raises(p.ProtocolError, match=message):
+        p.decode_run_info(msgpack.packb({**body, **change}))
 
 
 def test_the_run_given_to_encode_replaces_the_messages_own():

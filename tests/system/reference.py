@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radio_emulator.scenarios import build_runs
 from radio_emulator.simulation import Simulation
@@ -41,3 +42,27 @@ def assert_same_estimates(
             np.testing.assert_allclose(got.cov_m2, ref.cov_m2, rtol=0, atol=SAME)
             assert got.profile == ref.profile
             np.testing.assert_allclose(got.link_var_m2, ref.link_var_m2, rtol=0, atol=SAME)
+
+
+SAME_SCORE_REL = 1e-9
+"""Relative tolerance between two reports of the same estimates (summed in the order each
+process received them)."""
+WALL_FIELDS = {"wall_s", "speed_x"}
+
+
+def assert_same_report(live, recorded, path: str = "") -> None:
+    """Equal but for wall-clock fields, numbers to :data:`SAME_SCORE_REL`."""
+    assert type(live) is type(recorded), path
+    if isinstance(live, dict):
+        assert set(live) == set(recorded), (path, set(live) ^ set(recorded))
+        for k in live:
+            if k not in WALL_FIELDS:
+                assert_same_report(live[k], recorded[k], f"{path}.{k}")
+    elif isinstance(live, list):
+        assert len(live) == len(recorded), path
+        for i, (a, b) in enumerate(zip(live, recorded, strict=True)):
+            assert_same_report(a, b, f"{path}[{i}]")
+    elif isinstance(live, float):
+        assert recorded == pytest.approx(live, rel=SAME_SCORE_REL, abs=1e-12), path
+    else:
+        assert live == recorded, path

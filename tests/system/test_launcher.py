@@ -10,15 +10,19 @@ import subprocess
 import sys
 
 import pytest
+from reference import assert_same_report
 from teams import ROOT, prepare
 
+from radio_emulator.report_cli import main as report_main
 from radio_emulator.sim_cli import main as sim_main
 
 LAUNCH_TIMEOUT_S = 900.0
 
 
-def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):
-    """The whole paper scenario (9 runs x 300 s, 5 robots) as processes, in lockstep."""
+def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsys):
+    """The whole paper scenario (9 runs x 300 s, 5 robots) as processes, in lockstep, each run
+    recorded: the report equals the in-process simulator's, and the report of the 9
+    recordings alone equals the launcher's."""
     prepare()
     common = ["--scenario", "paper", "--seed", "5"]
     launched = tmp_path / "launch.json"
@@ -32,6 +36,8 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):
             str(launched),
             "--out",
             str(tmp_path / "launch"),
+            "--record",
+            str(tmp_path / "recordings"),
             "--no-progress",
         ],
         cwd=ROOT,
@@ -68,3 +74,12 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path):
         assert ra["all_links_measured_s"] == rb["all_links_measured_s"]
         assert ra["samples"] == rb["samples"]
     assert sorted(p.name for p in (tmp_path / "launch").iterdir()) == [f"run{r}" for r in range(9)]
+    recordings = [tmp_path / "recordings" / f"run{r}.mcap" for r in range(9)]
+    recorded = tmp_path / "recorded.json"
+    assert report_main([*map(str, recordings), "--report-json", str(recorded)]) == 0
+    capsys.readouterr()
+    from_recordings = json.loads(recorded.read_text())
+    # the same numbers; the configuration is the emulator's (the agents' draws and the
+    # launcher's process count are not on the wire), and the run index is per run
+    assert from_recordings.pop("config")["seed"] == a.pop("config")["seed"] == 5
+    assert_same_report(a, from_recordings)

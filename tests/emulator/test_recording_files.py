@@ -1,0 +1,98 @@
+"""Recordings without a network (``radio_emulator/recording.py``): a simulated run written with
+the writer and read back with the ``mcap`` package scores exactly as the simulator scored it;
+what is not a recording is refused with the file's name."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from radio_emulator.recording import (
+    RecordingError,
+    RecordingWriter,
+    read_recording,
+    schema_name,
+    score_recording,
+)
+from radio_emulator.runs import RunRecorder
+from radio_emulator.scenarios import build_runs
+from radio_emulator.simulation import Simulation
+from rfloc_agent import protocol
+from rfloc_agent.messages import RunInfo
+
+KEYS = protocol.Keys("rfloc/test")
+RUN = 0x1234_5678_9ABC_DEF0
+DURATION_S = 20.0
+
+
+def record_simulation(path, slots_recorded=None):
+    """A 20-s run of the paper scenario, simulated; written as the recorder would have heard
+    it. Returns the simulator's own result."""
+    spec = build_runs("paper", 1, DURATION_S, 3)[0]
+    sim = Simulation(spec)
+    live = RunRecorder(spec, sim.medium.truth_m)
+    writer = RecordingWriter(path, KEYS.prefix)
+    info = RunInfo("paper", spec.label, 3, DURATION_S, spec.slot_s, 10.0, {"delivery": 0.94})
+    writer.write_run_info(RunInfo(**{**vars(info), "run": RUN}))
+    writer.write(KEYS.run_info, protocol.encode(info, RUN))
+    for k in range(spec.slots if slots_recorded is None else slots_recorded):
+        writer.advance(k * spec.slot_s)
+        writer.write(KEYS.truth, protocol.encode(sim.medium.truth(k), RUN))
+        for est in sim.step(k):
+            live.add(est)
+            writer.write(KEYS.estimate(est.src), protocol.encode(est, RUN))
+    writer.close()
+    return live.result(spec.slots, 0.0), spec
+
+
+def test_a_recorded_simulation_scores_as_the_simulator(tmp_path):
+    path = tmp_path / "sim.mcap"
+    live, spec = record_simulation(path)
+    rec = read_recording(path)
+    assert rec.info.run == RUN and rec.info.config == {"delivery": 0.94}
+    assert len(rec.truth) == spec.slots and rec.undecodable == 0
+    assert rec.end_ns - rec.start_ns == round((spec.slots - 1) * spec.slot_s * 1e9)
+    result, params = score_recording(rec)
+    assert params == {
+        "scenario": "paper",
+        "profile": "improved",
+        "warmup_s": 10.0,
+        "config": {"delivery": 0.94},
+    }
+    assert result.estimates == live.estimates > 0
+    for name in ("error_m", "mahalanobis2", "paper_error_m", "crb_m2", "slot"):
+        np.testing.assert_array_equal(getattr(result.samples, name), getattr(live.samples, name))
+    assert result.all_links_measured_s == live.all_links_measured_s
+
+
+def test_schema_names_follow_the_keys():
+    assert schema_name(KEYS.clock, KEYS.prefix) == "rfloc.clock"
+    assert schema_name(KEYS.tx(3), KEYS.prefix) == "rfloc.row"
+    assert schema_name(KEYS.rx(3), KEYS.prefix) == "rfloc.rx_frame"
+    assert schema_name(KEYS.estimate(3), KEYS.prefix) == "rfloc.estimate"
+    assert schema_name(KEYS.run_info, KEYS.prefix) == "rfloc.run_info"
+    assert schema_name(f"{KEYS.prefix}/other/thing", KEYS.prefix) == "rfloc.unknown"
+
+
+def test_a_recording_without_every_slots_truth_is_refused(tmp_path):
+    path = tmp_path / "short.mcap"
+    record_simulation(path, slots_recorded=100)
+    with pytest.raises(RecordingError, match=r"short\.mcap: no truth for 300 of 400 slots"):
+        score_recording(read_recording(path))
+
+
+def test_files_that_are_not_recordings_are_named(tmp_path):
+    plain = tmp_path / "plain.mcap"
+    writer = RecordingWriter(plain, KEYS.prefix)  # an MCAP file, but no run in it
+    writer.write(KEYS.clock, b"\x80")
+    writer.close()
+    with pytest.raises(RecordingError, match=r"plain\.mcap: no rfloc\.run metadata"):
+        read_recording(plain)
+    text = tmp_path / "text.mcap"
+    text.write_text(json.dumps({"not": "mcap"}))
+    with pytest.raises(RecordingError, match=r"text\.mcap: not a readable MCAP file"):
+        read_recording(text)
+    with pytest.raises(RecordingError, match=r"absent\.mcap: cannot read"):
+        read_recording(tmp_path / "absent.mcap")
