@@ -7,8 +7,8 @@ schema name ``rfloc.<type>`` with no schema data: the payloads are the protocol'
 key and ``put``/``delete``), and the run's :class:`~rfloc_agent.messages.RunInfo` as MCAP
 metadata ``rfloc.run``. Each message's log time is the run's virtual time of the latest clock
 heard [ns] (0 before the first), so a recording's time span is the run's virtual duration,
-in lockstep as in realtime; the wall clock of the first and the last clock heard is kept as metadata
-``rfloc.recording``.
+in lockstep as in realtime; the team's prefix and the wall clock of the first and the last
+clock heard are kept as metadata ``rfloc.recording``.
 
 Writing (:class:`RecordingWriter`) uses foxglove-sdk's MCAP writer in a context of its own,
 so that the live view's scene channels can be logged to the same file; reading
@@ -36,7 +36,8 @@ from rfloc_agent.messages import Estimate, MessageError, RunInfo, Truth, format_
 ENCODING = "msgpack"
 RUN_METADATA = "rfloc.run"
 WALL_METADATA = "rfloc.recording"
-"""Metadata written at the end: wall clock of the first and the last clock heard [ns]."""
+"""Metadata written at the end: the team's key prefix, and the wall clock of the first and the
+last clock heard [ns]."""
 LIVELINESS = "@liveliness"
 """Last chunk of the channel of liveliness tokens."""
 
@@ -163,12 +164,11 @@ class RecordingWriter:
         with self._lock:
             if not self.closed:
                 self.closed = True
+                meta = {"prefix": self.prefix}
                 if self._wall_ns:
-                    first, last = self._wall_ns[0], self._wall_ns[-1]
-                    self._writer.write_metadata(
-                        WALL_METADATA,
-                        {"first_clock_unix_ns": str(first), "last_clock_unix_ns": str(last)},
-                    )
+                    meta["first_clock_unix_ns"] = str(self._wall_ns[0])
+                    meta["last_clock_unix_ns"] = str(self._wall_ns[-1])
+                self._writer.write_metadata(WALL_METADATA, meta)
                 self._writer.close()
 
 
@@ -201,6 +201,8 @@ class Recording:
     undecodable: int = 0
     wall_s: float = 0.0
     """Wall-clock time from the first to the last clock heard [s]."""
+    prefix: str = ""
+    """The team's key prefix when it was recorded."""
 
 
 def read_recording(path: Path) -> Recording:
@@ -225,6 +227,7 @@ def read_recording(path: Path) -> Recording:
                 )
             out = Recording(path, _run_info(path, meta[RUN_METADATA]))
             wall = meta.get(WALL_METADATA, {})
+            out.prefix = wall.get("prefix", "")
             with contextlib.suppress(KeyError, ValueError):
                 first, last = int(wall["first_clock_unix_ns"]), int(wall["last_clock_unix_ns"])
                 out.wall_s = (last - first) / 1e9
