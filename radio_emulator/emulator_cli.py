@@ -192,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
                         **report_config,
                         "versions": versions(),
                         "trajectory": spec.trajectory.source,
+                        "team": list(spec.trajectory.ids),
                     },
                 ),
             )

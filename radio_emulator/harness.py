@@ -392,9 +392,12 @@ class Team:
         )
         return self._spawn(EMULATOR, argv)
 
-    def start_recorder(self, path: Path, name: str = RECORDER) -> ManagedProcess:
-        """Start ``rfloc-record`` of the team's next run into ``path`` and wait (up to
-        :data:`READY_TIMEOUT_S`) until it hears the team."""
+    def start_recorder(
+        self, path: Path, name: str = RECORDER, scenes: bool = False
+    ) -> ManagedProcess:
+        """Start ``rfloc-record`` of the team's next run into ``path`` (with the live view's
+        scene channels if ``scenes``) and wait (up to :data:`READY_TIMEOUT_S`) until it hears
+        the team."""
         from radio_emulator.record_cli import READY
 
         argv = [
@@ -403,6 +406,7 @@ class Team:
             "--connect",
             self.endpoint,
             "--no-progress",
+            *(["--scenes"] if scenes else []),
             *_flag("--prefix", self.prefix),
             *_flag("--tls-dir", self.emulator_options.tls_dir),
         ]

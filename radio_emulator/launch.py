@@ -18,7 +18,15 @@ from pathlib import Path
 
 from radio_emulator.arena import ArenaError
 from radio_emulator.channel import ChannelConfig
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team, prepare_kernels
+from radio_emulator.harness import (
+    AgentOptions,
+    EmulatorOptions,
+    ManagedProcess,
+    Team,
+    free_port,
+    prepare_kernels,
+    stop_processes,
+)
 from radio_emulator.report import build_report, present
 from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
@@ -26,6 +34,8 @@ from radio_emulator.sim_cli import add_scenario_arguments
 from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
 
+VIEW_PORT = 8765
+VIEW_READY_S = 30.0
 AGENT_EXIT_S = 15.0
 """How long the agents may take to exit after the emulator has finished a run [s]."""
 
@@ -54,6 +64,16 @@ def main(argv: list[str] | None = None) -> int:
         "--log-level", default="warning", choices=("debug", "info", "warning", "error")
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--view",
+        type=int,
+        nargs="?",
+        const=VIEW_PORT,
+        default=None,
+        metavar="PORT",
+        help=f"serve a Foxglove live view of the runs (rfloc-view) on ws://127.0.0.1:PORT "
+        f"(default {VIEW_PORT}) and print the address to open; needs the 'view' extra",
+    )
     parser.add_argument(
         "--record",
         type=Path,
@@ -92,67 +112,80 @@ def main(argv: list[str] | None = None) -> int:
         print(f"compiled in {took:.0f} s (cached for the next runs)", flush=True)
     results = []
     start = time.perf_counter()
-    for r, spec in enumerate(specs):
-        emulator = EmulatorOptions(
-            scenario=None if args.trajectory else (args.scenario or "paper"),
-            trajectory=args.trajectory,
-            duration_s=args.duration,
-            robots=args.robots,
-            delivery=args.delivery,
-            warmup_s=args.warmup,
-            run_index=r,
-            seed=args.seed,
-            mode=args.mode,
-            deadline_s=args.deadline_s,
-            log_level=args.log_level,
-            progress=not args.no_progress,
-        )
-        agents = [
-            AgentOptions(
-                rid,
-                seed=spec.seed,
-                profile=args.profile,
-                mc_draws=args.mc_draws,
+    port = args.port
+    viewer = None
+    if args.view is not None:
+        port = port or free_port()  # one router port for every run: the viewer stays connected
+        viewer = _start_viewer(args.view, port, args.out)
+        if viewer is None:
+            return 2
+    try:
+        for r, spec in enumerate(specs):
+            emulator = EmulatorOptions(
+                scenario=None if args.trajectory else (args.scenario or "paper"),
+                trajectory=args.trajectory,
+                duration_s=args.duration,
+                robots=args.robots,
+                delivery=args.delivery,
+                warmup_s=args.warmup,
+                run_index=r,
+                seed=args.seed,
+                mode=args.mode,
+                deadline_s=args.deadline_s,
                 log_level=args.log_level,
+                progress=not args.no_progress,
             )
-            for rid in spec.trajectory.ids
-        ]
-        workdir = args.out / f"run{r}"
-        endpoint = f"tcp/127.0.0.1:{args.port}" if args.port else None
-        try:
-            recording = None if args.record is None else args.record / f"run{r}.mcap"
-            with Team(workdir, emulator, agents, endpoint=endpoint, recording=recording) as team:
-                print(
-                    f"run {r + 1}/{len(specs)}: {spec.label}, {len(agents)} agents + "
-                    f"emulator on {team.endpoint}",
-                    flush=True,
+            agents = [
+                AgentOptions(
+                    rid,
+                    seed=spec.seed,
+                    profile=args.profile,
+                    mc_draws=args.mc_draws,
+                    log_level=args.log_level,
                 )
-                done = team.wait(120.0 + 20.0 * spec.duration_s, AGENT_EXIT_S, fail_fast=True)
-        except KeyboardInterrupt:
-            print("\nrfloc-launch: interrupted; stopping the processes", file=sys.stderr)
-            return 130
-        except (TimeoutError, RuntimeError) as exc:  # RuntimeError: the recorder did not start
-            print(f"rfloc-launch: {exc}; stopping; see {workdir}", file=sys.stderr)
-            return 1
-        if done.failed:
-            codes = ", ".join(
-                f"{name} exited with status {done.exit_codes[name]}" for name in done.failed
-            )
-            print(f"rfloc-launch: {codes}; see {workdir}", file=sys.stderr)
-            return 1
-        late = [name for name, code in done.exit_codes.items() if code is None]
-        if late:
-            print(
-                f"rfloc-launch: {', '.join(late)} did not exit in time; see {workdir}",
-                file=sys.stderr,
-            )
-            return 1
-        if done.samples is None:
-            print(f"rfloc-launch: the emulator wrote no scores; see {workdir}", file=sys.stderr)
-            return 1
-        results.append(load_run(done.samples, spec))
-        if recording is not None:
-            print(f"recording: {recording}", flush=True)
+                for rid in spec.trajectory.ids
+            ]
+            workdir = args.out / f"run{r}"
+            endpoint = f"tcp/127.0.0.1:{port}" if port else None
+            try:
+                recording = None if args.record is None else args.record / f"run{r}.mcap"
+                with Team(
+                    workdir, emulator, agents, endpoint=endpoint, recording=recording
+                ) as team:
+                    print(
+                        f"run {r + 1}/{len(specs)}: {spec.label}, {len(agents)} agents + "
+                        f"emulator on {team.endpoint}",
+                        flush=True,
+                    )
+                    done = team.wait(120.0 + 20.0 * spec.duration_s, AGENT_EXIT_S, fail_fast=True)
+            except KeyboardInterrupt:
+                print("\nrfloc-launch: interrupted; stopping the processes", file=sys.stderr)
+                return 130
+            except (TimeoutError, RuntimeError) as exc:  # RuntimeError: the recorder did not start
+                print(f"rfloc-launch: {exc}; stopping; see {workdir}", file=sys.stderr)
+                return 1
+            if done.failed:
+                codes = ", ".join(
+                    f"{name} exited with status {done.exit_codes[name]}" for name in done.failed
+                )
+                print(f"rfloc-launch: {codes}; see {workdir}", file=sys.stderr)
+                return 1
+            late = [name for name, code in done.exit_codes.items() if code is None]
+            if late:
+                print(
+                    f"rfloc-launch: {', '.join(late)} did not exit in time; see {workdir}",
+                    file=sys.stderr,
+                )
+                return 1
+            if done.samples is None:
+                print(f"rfloc-launch: the emulator wrote no scores; see {workdir}", file=sys.stderr)
+                return 1
+            results.append(load_run(done.samples, spec))
+            if recording is not None:
+                print(f"recording: {recording}", flush=True)
+    finally:
+        if viewer is not None:
+            stop_processes([viewer])
     wall = time.perf_counter() - start
     report = build_report(
         results,
@@ -176,3 +209,29 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def _start_viewer(ws_port: int, router_port: int, out: Path) -> ManagedProcess | None:
+    """Start ``rfloc-view`` of the runs' router and print the address to open (None, with an
+    error printed, if it does not come up)."""
+    import subprocess
+
+    from radio_emulator.view_cli import READY
+
+    log = out / "view.log"
+    argv = [sys.executable, "-m", "radio_emulator.view_cli", "--port", str(ws_port)]
+    argv += ["--connect", f"tcp/127.0.0.1:{router_port}"]
+    with log.open("w") as handle:
+        proc = ManagedProcess(
+            "viewer", subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT), log
+        )
+    deadline = time.monotonic() + VIEW_READY_S
+    while READY not in log.read_text():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            stop_processes([proc])
+            print(f"rfloc-launch: the live view did not start; see {log}", file=sys.stderr)
+            return None
+        time.sleep(0.05)
+    line = next(x for x in log.read_text().splitlines() if READY in x)
+    print(line[line.index(READY) :], flush=True)
+    return proc

@@ -68,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="how long to keep recording after the final clock, for the last estimates [s]",
     )
+    parser.add_argument(
+        "--scenes",
+        action="store_true",
+        help="add the live view's scene channels (ellipses, truth, transforms, figures); they "
+        "cost about 1 ms of CPU per estimate, so a lockstep team outruns the recorder",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
@@ -81,8 +87,13 @@ class Recorder:
     """Feeds what a Zenoh session hears into a :class:`RecordingWriter` and follows the run's
     clock (thread-safe: Zenoh's callbacks call it)."""
 
-    def __init__(self, writer, keys: protocol.Keys, progress=None) -> None:
+    def __init__(self, writer, keys: protocol.Keys, progress=None, scenes: bool = False) -> None:
         self.writer = writer
+        self.view = None
+        if scenes:  # the live view's channels, into the same file
+            from radio_emulator.view_cli import LiveView
+
+            self.view = LiveView(writer.context)
         self.keys = keys
         self.progress = progress
         self.run: int | None = None
@@ -92,15 +103,38 @@ class Recorder:
         self.started = threading.Event()
         self.heard_s = time.monotonic()
         self._infos: set[int] = set()
+        self._clock_heard = False
+        self._scene_lock = threading.Lock()
+        self._last_slot: int | None = None
+        """The run's last slot (from its description)."""
         self._lock = threading.Lock()
 
     def on_sample(self, sample) -> None:
         key, payload = str(sample.key_expr), sample.payload.to_bytes()
         if key == self.keys.clock:
             self._on_clock(payload)
+        elif key == self.keys.truth:
+            self._on_truth(payload)
         elif key == self.keys.run_info:
             self._on_run_info(payload)
         self.writer.write(key, payload)
+        if self.view is not None:
+            self._scene(key, payload)
+
+    def _scene(self, key: str, payload: bytes) -> None:
+        """Feed the live view's scenes (an estimate whose slot's truth has not come yet, from
+        another subscriber's thread, is not shown)."""
+        with self._scene_lock:
+            self._scene_locked(key, payload)
+
+    def _scene_locked(self, key: str, payload: bytes) -> None:
+        try:
+            if key == self.keys.truth:
+                self.view.on_truth(protocol.decode_truth(payload))
+            elif key.startswith(self.keys.prefix + "/robot/") and key.endswith("/estimate"):
+                self.view.on_estimate(protocol.decode_estimate(payload))
+        except MessageError:
+            return
 
     def on_token(self, sample) -> None:
         import zenoh
@@ -113,6 +147,7 @@ class Recorder:
         except MessageError:
             return  # recorded as it was; not followed
         with self._lock:
+            self._clock_heard = True
             if self.run is None:
                 self.run, self.slots = clock.run, clock.slots
                 self.started.set()
@@ -126,6 +161,29 @@ class Recorder:
         if clock.end:
             self.ended.set()
 
+    def _on_truth(self, payload: bytes) -> None:
+        """The truth keeps the time where the clock is not heard (a viewer's certificate under
+        access control): its slot's time, and the run's end at its last slot."""
+        try:
+            truth = protocol.decode_truth(payload)
+        except MessageError:
+            return
+        with self._lock:
+            if self._clock_heard or (self.run is not None and truth.run != self.run):
+                return
+            if self.run is None:
+                self.run = truth.run
+                self.started.set()
+            self.heard_s = time.monotonic()
+            done = truth.slot - max(self.last_slot, 0)
+            self.last_slot = max(self.last_slot, truth.slot)
+            last = self._last_slot
+        self.writer.advance(truth.t)
+        if self.progress is not None and done > 0:
+            self.progress(done)
+        if last is not None and truth.slot >= last:
+            self.ended.set()
+
     def _on_run_info(self, payload: bytes) -> None:
         try:
             info = protocol.decode_run_info(payload)
@@ -135,7 +193,14 @@ class Recorder:
             if info.run in self._infos:
                 return
             self._infos.add(info.run)
+            self.slots = self.slots or round(info.duration_s / info.slot_s)
+            self._last_slot = round(info.duration_s / info.slot_s) - 1
         self.writer.write_run_info(info)
+        if self.view is not None:
+            self.view.figures.warmup_s = info.warmup_s
+            for rid in info.config.get("team", []):
+                if isinstance(rid, int):
+                    self.view.scene_channel(rid)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -181,13 +246,16 @@ def main(argv: list[str] | None = None) -> int:
         if session is None:
             return 0
         with session, tqdm(unit="slot", disable=not show, desc="recording") as bar:
-            recorder = Recorder(writer, keys, progress=bar.update)
+            recorder = Recorder(writer, keys, progress=bar.update, scenes=args.scenes)
             subs = [
-                session.declare_subscriber(f"{keys.prefix}/**", recorder.on_sample),
-                session.liveliness().declare_subscriber(
-                    f"{keys.prefix}/alive/**", recorder.on_token, history=True
-                ),
+                session.declare_subscriber(k, recorder.on_sample) for k in heard_keys(keys, args)
             ]
+            if args.tls_dir is None:
+                subs.append(
+                    session.liveliness().declare_subscriber(
+                        f"{keys.prefix}/alive/**", recorder.on_token, history=True
+                    )
+                )
             for reply in session.get(keys.run_info, timeout=2.0):  # a run already going
                 if reply.ok is not None:
                     recorder._on_run_info(reply.ok.payload.to_bytes())
@@ -208,6 +276,15 @@ def main(argv: list[str] | None = None) -> int:
         args.out,
     )
     return status
+
+
+def heard_keys(keys: protocol.Keys, args) -> list[str]:
+    """What the recorder subscribes to: every key of the team; under TLS only what the viewer
+    certificate may receive (estimates, truth, the run's description): the router denies a
+    subscription wider than the rules, it does not narrow it."""
+    if args.tls_dir is not None:
+        return [keys.estimate("*"), keys.truth, keys.run_info]
+    return [f"{keys.prefix}/**"]
 
 
 def _follow(recorder: Recorder, bar, stop: threading.Event, args) -> int:

@@ -42,7 +42,7 @@ LIVELINESS = "@liveliness"
 """Last chunk of the channel of liveliness tokens."""
 
 
-RUN_ONLY = ("versions", "trajectory")
+RUN_ONLY = ("versions", "trajectory", "team")
 """Entries of a :class:`RunInfo`'s config that describe the run, not the report's config."""
 
 

@@ -1,6 +1,7 @@
 """``rfloc-replay``: publish a recorded run back onto Zenoh (``docs/design.md`` §6.1).
 
-Every recorded message goes out on its key, in the order it was recorded, paced by its log
+Every recorded message of the team goes out on its key (the live view's scene channels in the
+file are not published), in the order it was recorded, paced by its log
 time (the run's virtual time) at ``--speed`` times real time, or as fast as the subscribers
 take it (``--speed 0``: every put waits for a full queue, nothing is lost); liveliness tokens
 come and go as recorded, and the run's description is answered to queries on
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     cc = zenoh.CongestionControl.BLOCK if args.speed == 0 else zenoh.CongestionControl.DROP
-    total = sum(rec.counts.values())
+    total = sum(n for t, n in rec.counts.items() if t.startswith(old + "/"))
     show = not args.no_progress and sys.stderr.isatty()
     sent = 0
     with zenoh.open(zconf) as session, args.recording.open("rb") as f:
@@ -112,9 +113,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{new}/run",
             lambda q: [q.reply(f"{new}/run", p) for p in run_info[-1:]],
         )
+        team_topics = [t for t in rec.counts if t.startswith(old + "/")]  # not the scenes
         publishers = {
             topic: session.declare_publisher(key_of(topic), congestion_control=cc)
-            for topic in rec.counts
+            for topic in team_topics
             if not topic.endswith(LIVELINESS)
         }
         if args.wait_s > 0 and not _wait_for_subscriber(publishers.values(), args.wait_s, stop):
@@ -133,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                     if stop.wait(max(due - time.monotonic(), 0.0)):
                         break
                 topic = channel.topic
+                if not topic.startswith(old + "/"):
+                    continue  # the live view's scene channels: not the team's messages
                 if topic.endswith(LIVELINESS):
                     _replay_token(session, tokens, key_of, json.loads(message.data))
                 else:

@@ -150,6 +150,13 @@ def format_table(report: dict) -> str:
         f"{report['wall_s']:.1f} s ({report['speed_x']:.0f}x real time); "
         f"warm-up {report['warmup_s']:g} s excluded; {report['samples']} samples"
     )
+    if report["samples"] == 0:
+        per_run = report["simulated_s"] / max(report["runs"], 1)
+        return f"{head}\n\nnothing to score: each run's {per_run:g} s " + (
+            f"lie within the {report['warmup_s']:g}-s warm-up (--warmup, or a longer --duration)"
+            if per_run <= report["warmup_s"]
+            else "gave no estimate with a team mate in it"
+        )
     lines = [head, "", f"{'metric':<22}{'LS frame':>10}{'paper frame':>13}{'paper':>9}{'ideal':>9}"]
     lines.append("-" * 63)
     for key, label in (

@@ -244,7 +244,8 @@ class RunInfo:
         Time not scored at the start of the run [s].
     config : dict
         The rest of the emulator's configuration (JSON-compatible: run index, delivery, mode,
-        channel parameters, the trajectory's source, versions of rfloc and Zenoh).
+        channel parameters, the trajectory's source, the team's robot ids, versions of rfloc and
+        Zenoh).
     """
 
     scenario: str

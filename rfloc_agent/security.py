@@ -195,7 +195,8 @@ def access_control(keys: Keys, robots: Iterable[int], viewers: Sequence[str] = (
     (certificate CN ``robot-i``) may publish only its own row and estimate, declare only its
     own liveliness token, query only its own ranging keys and receive their replies, and
     subscribe only to the clock, its own received frames, the emulators' tokens and its own
-    robot's tokens; a viewer may only subscribe to estimates and truth. The emulator is the
+    robot's tokens; a viewer may only subscribe to estimates, truth and the run's description
+    (and query the latter). The emulator is the
     router: its own deliveries are not checked."""
     rules: list[dict] = []
     policies: list[dict] = []
@@ -244,11 +245,13 @@ def access_control(keys: Keys, robots: Iterable[int], viewers: Sequence[str] = (
         ]
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": f"{name}-policy", "rules": ids, "subjects": [name]})
-    watched = [keys.estimate("*"), keys.truth]
+    watched = [keys.estimate("*"), keys.truth, keys.run_info]
     if viewers:
         ids = [
             rule("viewer-subscribe", ["declare_subscriber"], ["ingress"], watched),
             rule("viewer-receive", ["put"], ["egress"], watched),
+            rule("viewer-run-info", ["query"], ["ingress"], [keys.run_info]),
+            rule("viewer-run-info-reply", ["reply"], ["egress"], [keys.run_info]),
         ]
         for v in viewers:
             subjects.append({"id": v, "cert_common_names": [v]})

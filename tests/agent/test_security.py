@@ -109,7 +109,9 @@ def test_access_control_denies_by_default_and_gives_each_robot_its_own_keys():
     assert allowed(acl, "viewer", "declare_subscriber", "ingress") == {
         f"{p}/robot/*/estimate",
         f"{p}/truth",
+        f"{p}/run",
     }
+    assert allowed(acl, "viewer", "query", "ingress") == {f"{p}/run"}  # the run's description
     assert allowed(acl, "viewer", "put", "ingress") == set()  # read-only
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
     assert subjects == {

@@ -128,3 +128,10 @@ def test_bad_arguments_exit_with_usage_error():
     with pytest.raises(SystemExit) as exc:
         main(["--delivery", "1.5"])
     assert exc.value.code == 2
+
+
+def test_a_run_inside_the_warm_up_says_there_is_nothing_to_score(capsys):
+    assert main(["--scenario", "paper", "--runs", "1", "--duration", "5", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "nothing to score: each run's 5 s lie within the 10-s warm-up" in out
+    assert "coverage 1 sigma" not in out

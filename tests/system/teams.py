@@ -159,12 +159,14 @@ def running_team(
     robots: Sequence[int],
     listen: bool = True,
     prefix: str | None = None,
+    start_agents: bool = True,
     **agent_options,
 ) -> Iterator[tuple[Team, Listener | None]]:
     """The emulator and one agent per robot (every agent with the emulator's seed and
     ``agent_options``, and its certificates if the emulator has a ``tls_dir``) on a private
     port and prefix (default: a new one), with a listener of estimates and truth (the viewer,
-    under TLS); everything is stopped afterwards."""
+    under TLS); with ``start_agents=False`` the caller starts them (``team.start_agents()``);
+    everything is stopped afterwards."""
     prepare()
     agent_options.setdefault("tls_dir", emulator.tls_dir)
     agents = [AgentOptions(rid, seed=emulator.seed, **agent_options) for rid in robots]
@@ -176,7 +178,8 @@ def running_team(
             if listen:  # before the agents: it hears every slot
                 session = client(team.endpoint, team)
                 listener = Listener(session, team.prefix)
-            team.start_agents()
+            if start_agents:
+                team.start_agents()
             yield team, listener
         finally:
             if listener is not None:

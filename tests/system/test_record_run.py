@@ -15,7 +15,7 @@ from teams import PROCESS_TIMEOUT_S, ROOT, prepare, unique_prefix
 
 from radio_emulator import report_cli
 from radio_emulator.harness import AgentOptions, EmulatorOptions, Team
-from radio_emulator.recording import RecordingError, read_recording
+from radio_emulator.recording import RecordingError, read_recording, score_recording
 from rfloc_agent import protocol
 from rfloc_agent.tdma import SLOT_S, Schedule
 
@@ -69,6 +69,37 @@ def test_a_recorded_run_holds_every_message_and_scores_as_the_live_run(tmp_path,
     assert report_cli.main([str(recording), "--report-json", str(from_recording)]) == 0
     assert "median" in capsys.readouterr().out  # the table
     assert_same_report(json.loads(live.read_text()), json.loads(from_recording.read_text()))
+
+
+def test_a_realtime_recording_with_the_live_views_scenes(tmp_path):
+    """``rfloc-record --scenes``: the raw messages and the live view's channels in one file,
+    at the slots' virtual times, for a realtime run."""
+    duration, seed = 10.0, 2
+    recording = tmp_path / "scenes.mcap"
+    emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=seed, mode="realtime")
+    agents = [AgentOptions(rid, seed=seed, range_timeout_s=0.03) for rid in ROBOTS]
+    prepare()
+    with Team(
+        tmp_path / "team", emulator, agents, prefix=unique_prefix(), cwd=ROOT, start_agents=False
+    ) as team:
+        team.start_recorder(recording, scenes=True)
+        team.start_agents()
+        done = team.wait(PROCESS_TIMEOUT_S)
+    assert set(done.exit_codes.values()) == {0}, done.exit_codes
+    slots = round(duration / SLOT_S)
+    with recording.open("rb") as f:
+        reader = make_reader(f)
+        schemas, counts = {}, Counter()
+        for schema, channel, _ in reader.iter_messages():
+            schemas[channel.topic] = schema.name
+            counts[channel.topic] += 1
+    assert schemas["/truth"] == "foxglove.SceneUpdate" and counts["/truth"] == slots
+    assert schemas["/tf"] == "foxglove.FrameTransforms"
+    for rid in ROBOTS:
+        assert schemas[f"/robot_{rid}/estimate"] == "foxglove.SceneUpdate"
+        assert counts[f"/robot_{rid}/estimate"] > slots // 2, rid
+    assert counts["/rfloc/figures"] == slots
+    assert score_recording(read_recording(recording))[0].estimates > 0  # raw messages too
 
 
 def test_a_file_that_is_not_a_recording_is_named(tmp_path, capsys):

@@ -14,6 +14,7 @@ from reference import ROBOTS, assert_same_estimates, in_process
 from teams import PROCESS_TIMEOUT_S, client, last_clock, running_team, unique_prefix, wait_for
 
 from radio_emulator.harness import EmulatorOptions
+from radio_emulator.recording import read_recording
 from rfloc_agent import protocol, security
 from rfloc_agent.messages import Clock, Estimate, Row, Truth
 from rfloc_agent.tdma import SLOT_S, Schedule
@@ -41,7 +42,12 @@ def test_a_team_under_mtls_and_acl(tmp_path):
     security.create_team_certificates(other, ROBOTS, ["127.0.0.1"], keys)
     duration, seed = 120.0, 11
     emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=seed, tls_dir=certs)
-    with running_team(tmp_path / "run", emulator, ROBOTS, prefix=keys.prefix) as (team, heard):
+    recording = tmp_path / "secure.mcap"
+    with running_team(
+        tmp_path / "run", emulator, ROBOTS, prefix=keys.prefix, start_agents=False
+    ) as (team, heard):
+        team.start_recorder(recording)  # as the viewer: estimates, truth, the run
+        team.start_agents()
         assert team.endpoint.startswith("tls/")
         plain = team.endpoint.replace("tls/", "tcp/")
         with pytest.raises(zenoh.ZError):  # no certificate: plain TCP to the TLS port
@@ -79,6 +85,12 @@ def test_a_team_under_mtls_and_acl(tmp_path):
         assert sum(stats["drops"].values()) == 0 and stats["foreign_clocks"] == 0, (rid, stats)
         assert stats["runs"] == 1
     assert "another agent claims robot 3" not in team.agent(3).log.read_text()
+    # the recording made with the viewer's certificate: what it may receive, whole
+    rec = read_recording(recording)
+    slots = round(duration / SLOT_S)
+    assert rec.counts[keys.truth] == slots and keys.clock not in rec.counts
+    assert all(rec.counts[keys.estimate(r)] == slots for r in ROBOTS)
+    assert rec.end_ns - rec.start_ns == round((slots - 1) * SLOT_S * 1e9)  # the truth's times
     # what was refused is counted and named by the emulator (design §8); the forged clocks are
     # not: robot 2 had subscribed to the clock, so Zenoh decided once for its declared key
     # and writes nothing for the puts on it
