@@ -38,6 +38,8 @@ from rfloc_agent.transport import (
     zenoh_config,
 )
 
+CONNECT_TIMEOUT_S = 60.0
+"""Default longest wait for the team's router [s]."""
 log = logging.getLogger("rfloc.record")
 
 READY = "recording"
@@ -75,6 +77,13 @@ def build_parser() -> argparse.ArgumentParser:
         "cost about 1 ms of CPU per estimate, so a lockstep team outruns the recorder",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--connect-timeout-s",
+        type=float,
+        default=CONNECT_TIMEOUT_S,
+        help="give up (exit 1) if the team's router is not reachable within this long [s]; "
+        "0: wait for ever",
+    )
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
@@ -242,9 +251,17 @@ def main(argv: list[str] | None = None) -> int:
     show = not args.no_progress and sys.stderr.isatty()
     status = 0
     try:
-        session = open_session(make_config, stop, log, "recorder")
+        session = open_session(
+            make_config, stop, log, "recorder", timeout_s=args.connect_timeout_s or None
+        )
         if session is None:
-            return 0
+            if stop.is_set():
+                return 0
+            endpoints = ", ".join(args.connect) or DEFAULT_ENDPOINT
+            log.error(
+                "no team's router reachable at %s within %g s", endpoints, args.connect_timeout_s
+            )
+            return 1
         with session, tqdm(unit="slot", disable=not show, desc="recording") as bar:
             recorder = Recorder(writer, keys, progress=bar.update, scenes=args.scenes)
             subs = [

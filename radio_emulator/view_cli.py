@@ -44,6 +44,8 @@ from rfloc_agent.transport import (
     zenoh_config,
 )
 
+CONNECT_TIMEOUT_S = 60.0
+"""Default longest wait for the team's router [s]."""
 log = logging.getLogger("rfloc.view")
 
 READY = "foxglove live view on"
@@ -67,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="WebSocket port (0: any)")
     parser.add_argument(
         "--exit-at-end", action="store_true", help="exit after the final clock's estimates"
+    )
+    parser.add_argument(
+        "--connect-timeout-s",
+        type=float,
+        default=CONNECT_TIMEOUT_S,
+        help="give up (exit 1) if the team's router is not reachable within this long [s]; "
+        "0: wait for ever",
     )
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
@@ -279,9 +288,17 @@ def main(argv: list[str] | None = None) -> int:
     # served from now on; the team's router may come later (it is retried)
     log.info("%s ws://%s:%d  open %s", READY, args.host, server.port, app_url(server.port))
     try:
-        session = open_session(make_config, stop, log, "viewer")
+        session = open_session(
+            make_config, stop, log, "viewer", timeout_s=args.connect_timeout_s or None
+        )
         if session is None:
-            return 0
+            if stop.is_set():
+                return 0
+            endpoints = ", ".join(args.connect) or DEFAULT_ENDPOINT
+            log.error(
+                "no team's router reachable at %s within %g s", endpoints, args.connect_timeout_s
+            )
+            return 1
         with session:
             subs = [
                 session.declare_subscriber(keys.truth, lambda s: events.put(("truth", s))),

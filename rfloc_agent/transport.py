@@ -236,19 +236,28 @@ def client_config(connect: list[str], tls_dir: Path | None = None, name: str | N
     return config
 
 
-def open_session(config_factory, stop, log: logging.Logger, what: str, why_refused=None):
+def open_session(
+    config_factory,
+    stop,
+    log: logging.Logger,
+    what: str,
+    why_refused=None,
+    timeout_s: float | None = None,
+):
     """Open a Zenoh session, retrying while the router is not reachable yet.
 
     ``config_factory()`` builds a fresh config for each try; ``stop`` (a ``threading.Event``)
-    ends the wait early, in which case None is returned. ``why_refused(endpoints)``, if given,
-    says in words why a connection does not come up (Zenoh only says "Unable to connect"):
-    it is asked after each failure, and its answer logged as a warning whenever it changes.
+    ends the wait early, and so does ``timeout_s`` [s] if given; None is returned then.
+    ``why_refused(endpoints)``, if given, says in words why a connection does not come up
+    (Zenoh only says "Unable to connect"): it is asked after each failure, and its answer
+    logged as a warning whenever it changes.
     """
     import zenoh
 
     waited = False
     said = None
-    while not stop.is_set():
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
         config = config_factory()
         try:
             return zenoh.open(config)

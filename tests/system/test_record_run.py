@@ -109,3 +109,15 @@ def test_a_file_that_is_not_a_recording_is_named(tmp_path, capsys):
         read_recording(bad)
     assert report_cli.main([str(tmp_path / "missing.mcap")]) == 2
     assert "missing.mcap: cannot read" in capsys.readouterr().err
+
+
+def test_an_unreachable_team_is_said_by_the_recorder_and_the_viewer(tmp_path, caplog):
+    from radio_emulator import record_cli, view_cli
+    from radio_emulator.harness import free_port
+
+    nowhere = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
+    common = ["--connect", nowhere, "--connect-timeout-s", "2"]
+    assert record_cli.main([str(tmp_path / "r.mcap"), *common, "--no-progress"]) == 1
+    assert view_cli.main([*common, "--port", "0"]) == 1
+    said = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert said == [f"no team's router reachable at {nowhere} within 2 s"] * 2
