@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import struct
 import threading
 import time
 from collections import Counter
@@ -249,7 +250,7 @@ def read_recording(path: Path) -> Recording:
             out.start_ns = first or 0
     except OSError as exc:
         raise RecordingError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (McapError, ValueError, EOFError) as exc:
+    except (McapError, ValueError, EOFError, struct.error) as exc:
         raise RecordingError(f"{path}: not a readable MCAP file: {exc}") from None
     return out
 

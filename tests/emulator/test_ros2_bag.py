@@ -1,0 +1,75 @@
+"""``rfloc-bag``: a recording exported as a ROS 2 bag and read back with rosbags gives the live
+view's positions and covariances, the truth and the transforms (``radio_emulator/ros2_bag.py``)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+from test_recording_files import record_simulation
+
+from radio_emulator import ros2_bag
+from radio_emulator.recording import read_recording
+from radio_emulator.view import view_of
+
+SAME = 1e-12
+"""Positions and covariances after a CDR round trip [m, m²] (float64 on both sides)."""
+
+
+def test_a_bag_read_back_gives_the_estimates_covariances_truth_and_transforms(tmp_path):
+    path = tmp_path / "sim.mcap"
+    record_simulation(path)
+    assert ros2_bag.main([str(path), str(tmp_path / "bag")]) == 0
+    rec = read_recording(path)
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    got = defaultdict(list)
+    with Reader(tmp_path / "bag") as reader:
+        for conn, timestamp, raw in reader.messages():
+            got[conn.topic].append((conn.msgtype, timestamp, ts.deserialize_cdr(raw, conn.msgtype)))
+    # truth: every slot, in world
+    assert len(got["/truth"]) == len(rec.truth)
+    msgtype, stamp, truth0 = got["/truth"][0]
+    assert msgtype == "geometry_msgs/msg/PoseArray" and truth0.header.frame_id == "world"
+    np.testing.assert_allclose(
+        [[p.position.x, p.position.y] for p in truth0.poses], rec.truth[0].pos_m, atol=SAME
+    )
+    # robot 2's estimates: poses and each mate's covariance, as the live view places them
+    placed = [e for e in rec.estimates if e.src == 2 and len(e.ids) >= 2]
+    arrays = got["/robot_2/estimate"]
+    assert len(arrays) == len(placed) > 0
+    est = placed[-1]
+    view = view_of(est, rec.truth[est.slot])
+    _, stamp, arr = arrays[-1]
+    assert stamp == round(est.t * 1e9) and arr.header.frame_id == "robot_2"
+    np.testing.assert_allclose(
+        [[p.position.x, p.position.y] for p in arr.poses], view.pos_m, atol=SAME
+    )
+    for k, rid in enumerate(view.ids):
+        if rid == 2:
+            continue
+        msgtype, _, mate = got[f"/robot_2/mates/robot_{rid}"][-1]
+        assert msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped"
+        cov = np.asarray(mate.pose.covariance).reshape(6, 6)
+        np.testing.assert_allclose(cov[:2, :2], view.cov_m2[k], atol=SAME)
+        assert np.all(np.diag(cov)[2:] == ros2_bag.UNOBSERVED_VAR)  # never zeros
+        assert mate.pose.pose.position.x == view.pos_m[k][0]
+    # one /tf: world -> robot_<id> at each placed estimate
+    transforms = [m.transforms[0] for _, _, m in got["/tf"]]
+    assert len(transforms) == sum(len(e.ids) >= 2 for e in rec.estimates)
+    last = [t for t in transforms if t.child_frame_id == "robot_2"][-1]
+    assert last.header.frame_id == "world"
+    assert abs(last.transform.translation.x - view.translation_m[0]) < SAME
+    assert (
+        abs(2 * np.arctan2(last.transform.rotation.z, last.transform.rotation.w) - view.yaw_rad)
+        % (2 * np.pi)
+        < 1e-9
+    )
+
+
+def test_a_bad_recording_is_named(tmp_path, capsys):
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("no")
+    assert ros2_bag.main([str(bad), str(tmp_path / "bag")]) == 2
+    assert "bad.mcap: not a readable MCAP file" in capsys.readouterr().err
