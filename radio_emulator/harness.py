@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -34,6 +35,7 @@ from pathlib import Path
 EMULATOR = "emulator"
 """The emulator's name in a team's process table; agents are named ``agent <id>``."""
 RECORDER = "recorder"
+VIEWER = "viewer"
 READY_TIMEOUT_S = 30.0
 """Longest wait for a started recorder to hear the team [s]."""
 STOP_GRACE_S = 10.0
@@ -417,6 +419,26 @@ class Team:
                 raise RuntimeError(f"the recorder did not start; see {proc.log}")
             time.sleep(POLL_S)
         return proc
+
+    def start_viewer(self, ws_port: int = 0, name: str = VIEWER) -> tuple[ManagedProcess, int]:
+        """Start ``rfloc-view`` of the team's run (it exits after the run's last estimates) on
+        WebSocket port ``ws_port`` (0: any) and wait (up to :data:`READY_TIMEOUT_S`) until it
+        serves; returns it and its port."""
+        from radio_emulator.view_cli import READY
+
+        argv = ["radio_emulator.view_cli", "--port", str(ws_port), "--connect", self.endpoint]
+        argv.append("--exit-at-end")
+        argv += [
+            *_flag("--prefix", self.prefix),
+            *_flag("--tls-dir", self.emulator_options.tls_dir),
+        ]
+        proc = self._spawn(name, argv)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while (m := re.search(READY + r" ws://[^:]+:(\d+)", proc.log.read_text())) is None:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the viewer did not start; see {proc.log}")
+            time.sleep(POLL_S)
+        return proc, int(m[1])
 
     def start_agents(self) -> None:
         """Start every agent of the team's options."""

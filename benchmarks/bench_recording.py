@@ -1,0 +1,126 @@
+"""What watching and keeping a run costs: the recorder's and the live viewer's CPU share, and the
+recording's size per robot-hour (``docs/design.md`` §6.1, §6.2).
+
+A realtime team of 5 robots runs for ``--seconds`` with ``rfloc-record`` (raw messages; and,
+in a second run, with ``--scenes``) and ``rfloc-view`` (a WebSocket client subscribed to every
+channel) attached; the table gives each process's CPU time over the run's wall time (share of
+one core), and the recording's size scaled to one robot for one hour. A lockstep run of the
+same length shows how much the recorder slows a lockstep team (its speed with and without).
+
+Targets (realtime, share of one core): recorder <= 10 %, viewer <= 30 %. Exits 1 when one is
+missed.
+
+Usage: ``python benchmarks/bench_recording.py [--seconds S]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
+
+ROBOTS = (1, 2, 3, 4, 5)
+TARGET_SHARE = {"recorder": 0.10, "viewer": 0.30}
+
+
+def subscribe_everything(port: int, stop: threading.Event) -> threading.Thread:
+    """A Foxglove WebSocket client that subscribes to every channel and reads until stopped."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    def run() -> None:
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+            while not stop.is_set():
+                try:
+                    frame = ws.recv(timeout=0.2)
+                except TimeoutError:
+                    continue
+                except ConnectionClosed:
+                    return
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg.get("op") == "advertise":
+                        subs = [{"id": c["id"], "channelId": c["id"]} for c in msg["channels"]]
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+def run(mode: str, seconds: float, work: Path, scenes: bool, view: bool) -> dict:
+    emulator = EmulatorOptions(scenario="paper", duration_s=seconds, mode=mode, log_level="error")
+    timeout = 0.03 if mode == "realtime" else None
+    agents = [AgentOptions(r, range_timeout_s=timeout, log_level="error") for r in ROBOTS]
+    name = f"{mode}-{'scenes' if scenes else 'raw'}-{'view' if view else 'noview'}"
+    path = work / f"{name}.mcap"
+    stop = threading.Event()
+    client = None
+    with Team(work / name, emulator, agents, cwd=ROOT, start_agents=False) as team:
+        team.start_recorder(path, scenes=scenes)
+        if view:
+            _, port = team.start_viewer()
+            client = subscribe_everything(port, stop)
+        team.start_agents()
+        done = team.wait(120 + 30 * seconds, agent_timeout_s=60)
+        stop.set()
+    if client is not None:
+        client.join(5)
+    if done.failed or done.emulator_stats is None:
+        raise RuntimeError(f"the run failed: {done.exit_codes}; see {work / name}")
+    wall = done.emulator_stats["wall_s"]
+    return {
+        "wall_s": wall,
+        "speed_x": done.emulator_stats["speed_x"],
+        "share": {n: u.cpu_s / wall for n, u in done.usage.items()},
+        "bytes_per_robot_hour": path.stat().st_size / (len(ROBOTS) * seconds / 3600),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of each run [s]")
+    args = parser.parse_args(argv)
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        raw = run("realtime", args.seconds, work, scenes=False, view=True)
+        scenes = run("realtime", args.seconds, work, scenes=True, view=False)
+        print(f"Realtime, 5 robots, {args.seconds:.0f} s, recorder and viewer attached")
+        print(f"{'process':>22} {'CPU share of a core':>20} {'target':>7}  verdict")
+        rows = [
+            ("recorder (raw)", raw["share"]["recorder"], "recorder"),
+            ("recorder (--scenes)", scenes["share"]["recorder"], None),
+            ("viewer (all channels)", raw["share"]["viewer"], "viewer"),
+            ("emulator", raw["share"]["emulator"], None),
+            ("agent 1", raw["share"]["agent 1"], None),
+        ]
+        for label, share, target_of in rows:
+            target = TARGET_SHARE.get(target_of) if target_of else None
+            hit = target is None or share <= target
+            ok &= hit
+            verdict = "-" if target is None else ("ok" if hit else "MISSED")
+            shown = "-" if target is None else f"{100 * target:.0f} %"
+            print(f"{label:>22} {100 * share:>18.1f} % {shown:>7}  {verdict}")
+        print("(CPU includes each process's start-up: imports, the kernels' loading)")
+        print()
+        print(f"{'recording':>22} {'MB per robot-hour':>20}")
+        print(f"{'raw':>22} {raw['bytes_per_robot_hour'] / 1e6:>20.1f}")
+        print(f"{'with --scenes':>22} {scenes['bytes_per_robot_hour'] / 1e6:>20.1f}")
+        print()
+        lock_rec = run("lockstep", args.seconds, work, scenes=False, view=False)
+        print(f"Lockstep, {args.seconds:.0f} s of virtual time, with the recorder (raw)")
+        print(f"{'speed_x':>10} {'recorder CPU share':>20}")
+        print(f"{lock_rec['speed_x']:>10.1f} {100 * lock_rec['share']['recorder']:>18.1f} %")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
