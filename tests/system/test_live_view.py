@@ -1,7 +1,7 @@
 """``rfloc-view`` with a real WebSocket client (Foxglove's protocol, ``foxglove.sdk.v1``) during
 a lockstep run: the channels and schemas it advertises, every slot's truth scene and every
-placed estimate's scene received, and the run with the viewer attached is the simulator's
-(docs/design.md §6.2)."""
+placed estimate's scene received, and the run with the viewer and a recorder attached is the
+simulator's (docs/design.md §6.2)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from radio_emulator.harness import EmulatorOptions
+from radio_emulator.recording import read_recording
 from radio_emulator.view_cli import READY
 from rfloc_agent.tdma import SLOT_S
 
@@ -105,6 +106,7 @@ def test_a_live_view_serves_every_slot_and_changes_nothing(tmp_path):
             # the run's description gives the team: every channel is advertised before slot 0
             wait_for(lambda: expected <= set(ws.topics()), "the viewer's channels")
             time.sleep(0.5)  # the subscription reaches the server
+            team.start_recorder(tmp_path / "run.mcap")  # a recorder attached too
             team.start_agents()
             done = team.wait(PROCESS_TIMEOUT_S)
             assert viewer.wait(WAIT_S) == 0
@@ -131,5 +133,8 @@ def test_a_live_view_serves_every_slot_and_changes_nothing(tmp_path):
     for rid in ROBOTS:
         assert len(ws.log_times[f"/robot_{rid}/estimate"]) == placed[rid] > 0, rid
     assert len(ws.log_times["/tf"]) == sum(placed.values())
-    # the run with the viewer attached is the simulator's
-    assert_same_estimates(heard.estimates, in_process(duration, seed), slots)
+    # the run with the viewer and a recorder attached is the simulator's, and so is the recording
+    reference = in_process(duration, seed)
+    assert_same_estimates(heard.estimates, reference, slots)
+    recorded = read_recording(tmp_path / "run.mcap").estimates
+    assert_same_estimates({(e.src, e.slot): e for e in recorded}, reference, slots)
