@@ -85,7 +85,10 @@ def main(argv: list[str] | None = None) -> int:
 
             rec = read_recording(args.recording)
         except ImportError as exc:
-            print(f"rfloc-animate: error: {exc.name} is not installed: pip install 'rfloc[view]'")
+            print(
+                f"rfloc-animate: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+                file=sys.stderr,
+            )
             return 2
         except RecordingError as exc:
             print(f"rfloc-animate: error: {exc}", file=sys.stderr)

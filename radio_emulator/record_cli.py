@@ -233,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rfloc-record: error: {exc}", file=sys.stderr)
         return 2
     try:
+        import foxglove  # noqa: F401  (the MCAP writer)
+
         from radio_emulator.recording import RecordingWriter
     except ImportError as exc:
         print(

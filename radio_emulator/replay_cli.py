@@ -77,11 +77,15 @@ def main(argv: list[str] | None = None) -> int:
         print("rfloc-replay: error: --speed must be >= 0", file=sys.stderr)
         return 2
     try:
+        import mcap  # noqa: F401  (the reader)
         from mcap.reader import make_reader
 
         from radio_emulator.recording import LIVELINESS, RecordingError, read_recording
     except ImportError as exc:
-        print(f"rfloc-replay: error: {exc.name} is not installed: pip install 'rfloc[view]'")
+        print(
+            f"rfloc-replay: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+            file=sys.stderr,
+        )
         return 2
     try:
         rec = read_recording(args.recording)

@@ -30,9 +30,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        import mcap  # noqa: F401  (the reader)
+
         from radio_emulator.recording import RecordingError, read_recording, score_recording
     except ImportError as exc:
-        print(f"rfloc-report: error: {exc.name} is not installed: pip install 'rfloc[view]'")
+        print(
+            f"rfloc-report: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+            file=sys.stderr,
+        )
         return 2
     from radio_emulator.report import build_report, present
 

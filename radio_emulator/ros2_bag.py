@@ -137,11 +137,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out", type=Path, help="the bag's folder (replaced)")
     args = parser.parse_args(argv)
     try:
+        import mcap  # noqa: F401
         import rosbags  # noqa: F401
 
         from radio_emulator.recording import RecordingError
     except ImportError as exc:
-        print(f"rfloc-bag: error: {exc.name} is not installed: pip install 'rfloc[ros2]'")
+        print(
+            f"rfloc-bag: error: {exc.name} is not installed: pip install 'rfloc[ros2]'",
+            file=sys.stderr,
+        )
         return 2
     from tqdm import tqdm
 

@@ -258,7 +258,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import foxglove
     except ImportError:
-        print("rfloc-view: error: foxglove-sdk is not installed: pip install 'rfloc[view]'")
+        print(
+            "rfloc-view: error: foxglove-sdk is not installed: pip install 'rfloc[view]'",
+            file=sys.stderr,
+        )
         return 2
     import zenoh
 

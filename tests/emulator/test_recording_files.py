@@ -5,6 +5,7 @@ what is not a recording is refused with the file's name."""
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -96,3 +97,23 @@ def test_files_that_are_not_recordings_are_named(tmp_path):
         read_recording(text)
     with pytest.raises(RecordingError, match=r"absent\.mcap: cannot read"):
         read_recording(tmp_path / "absent.mcap")
+
+
+@pytest.mark.parametrize(
+    ("module", "argv", "missing"),
+    [
+        ("radio_emulator.record_cli", ["x.mcap"], "foxglove"),
+        ("radio_emulator.view_cli", [], "foxglove"),
+        ("radio_emulator.report_cli", ["x.mcap"], "mcap"),
+        ("radio_emulator.replay_cli", ["x.mcap"], "mcap"),
+        ("radio_emulator.ros2_bag", ["x.mcap", "bag"], "mcap"),
+    ],
+)
+def test_a_missing_extra_is_said(module, argv, missing, monkeypatch, capsys):
+    """Without the 'view' (or 'ros2') extra each command says what to install and exits 2."""
+    import importlib
+
+    monkeypatch.setitem(sys.modules, missing, None)  # import of it raises ImportError
+    assert importlib.import_module(module).main(argv) == 2
+    err = capsys.readouterr().err
+    assert "is not installed: pip install 'rfloc[" in err, err
