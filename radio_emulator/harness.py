@@ -243,6 +243,16 @@ class ManagedProcess:
             time.sleep(POLL_S)
         return code
 
+    def wait_for_log(self, pattern: str, timeout_s: float = READY_TIMEOUT_S) -> re.Match:
+        """Wait up to ``timeout_s`` [s] until the process's log matches ``pattern`` (a regular
+        expression); raises RuntimeError if it exits or the time runs out first."""
+        deadline = time.monotonic() + timeout_s
+        while (m := re.search(pattern, self.log.read_text())) is None:
+            if self.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"{self.name} did not start; see {self.log}")
+            time.sleep(POLL_S)
+        return m
+
     def signal(self, sig: int) -> None:
         """Send ``sig`` if the process still runs."""
         if self.poll() is None:
@@ -413,32 +423,18 @@ class Team:
             *_flag("--tls-dir", self.emulator_options.tls_dir),
         ]
         proc = self._spawn(name, argv)
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while READY not in proc.log.read_text():
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the recorder did not start; see {proc.log}")
-            time.sleep(POLL_S)
+        proc.wait_for_log(re.escape(READY))
         return proc
 
     def start_viewer(self, ws_port: int = 0, name: str = VIEWER) -> tuple[ManagedProcess, int]:
         """Start ``rfloc-view`` of the team's run (it exits after the run's last estimates) on
         WebSocket port ``ws_port`` (0: any) and wait (up to :data:`READY_TIMEOUT_S`) until it
         serves; returns it and its port."""
-        from radio_emulator.view_cli import READY
-
-        argv = ["radio_emulator.view_cli", "--port", str(ws_port), "--connect", self.endpoint]
-        argv.append("--exit-at-end")
-        argv += [
-            *_flag("--prefix", self.prefix),
-            *_flag("--tls-dir", self.emulator_options.tls_dir),
-        ]
+        argv = viewer_argv(
+            self.endpoint, ws_port, self.prefix, self.emulator_options.tls_dir, exit_at_end=True
+        )
         proc = self._spawn(name, argv)
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while (m := re.search(READY + r" ws://[^:]+:(\d+)", proc.log.read_text())) is None:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the viewer did not start; see {proc.log}")
-            time.sleep(POLL_S)
-        return proc, int(m[1])
+        return proc, viewer_port(proc)
 
     def start_agents(self) -> None:
         """Start every agent of the team's options."""
@@ -578,6 +574,34 @@ class Team:
             )
         proc = self.processes[name] = ManagedProcess(name, popen, log)
         return proc
+
+
+def viewer_argv(
+    endpoint: str,
+    ws_port: int = 0,
+    prefix: str | None = None,
+    tls_dir: Path | None = None,
+    exit_at_end: bool = False,
+) -> list[str]:
+    """The command line (after ``python -m``) of ``rfloc-view`` of the team at ``endpoint``,
+    serving on WebSocket port ``ws_port`` (0: any)."""
+    return [
+        "radio_emulator.view_cli",
+        "--port",
+        str(ws_port),
+        "--connect",
+        endpoint,
+        *(["--exit-at-end"] if exit_at_end else []),
+        *_flag("--prefix", prefix),
+        *_flag("--tls-dir", tls_dir),
+    ]
+
+
+def viewer_port(proc: ManagedProcess, timeout_s: float = READY_TIMEOUT_S) -> int:
+    """Wait until the viewer ``proc`` serves; its WebSocket port."""
+    from radio_emulator.view_cli import READY
+
+    return int(proc.wait_for_log(re.escape(READY) + r" ws://[^:\s]+:(\d+)", timeout_s)[1])
 
 
 def agent_name(robot_id: int) -> str:

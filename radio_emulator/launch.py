@@ -26,6 +26,8 @@ from radio_emulator.harness import (
     free_port,
     prepare_kernels,
     stop_processes,
+    viewer_argv,
+    viewer_port,
 )
 from radio_emulator.report import build_report, present
 from radio_emulator.results_io import load_run
@@ -35,7 +37,6 @@ from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
 
 VIEW_PORT = 8765
-VIEW_READY_S = 30.0
 AGENT_EXIT_S = 15.0
 """How long the agents may take to exit after the emulator has finished a run [s]."""
 
@@ -219,19 +220,17 @@ def _start_viewer(ws_port: int, router_port: int, out: Path) -> ManagedProcess |
     from radio_emulator.view_cli import READY
 
     log = out / "view.log"
-    argv = [sys.executable, "-m", "radio_emulator.view_cli", "--port", str(ws_port)]
-    argv += ["--connect", f"tcp/127.0.0.1:{router_port}"]
+    argv = [sys.executable, "-m", *viewer_argv(f"tcp/127.0.0.1:{router_port}", ws_port)]
     with log.open("w") as handle:
         proc = ManagedProcess(
             "viewer", subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT), log
         )
-    deadline = time.monotonic() + VIEW_READY_S
-    while READY not in log.read_text():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            stop_processes([proc])
-            print(f"rfloc-launch: the live view did not start; see {log}", file=sys.stderr)
-            return None
-        time.sleep(0.05)
+    try:
+        viewer_port(proc)
+    except RuntimeError:
+        stop_processes([proc])
+        print(f"rfloc-launch: the live view did not start; see {log}", file=sys.stderr)
+        return None
     line = next(x for x in log.read_text().splitlines() if READY in x)
     print(line[line.index(READY) :], flush=True)
     return proc

@@ -28,18 +28,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from rfloc_agent import protocol
-from rfloc_agent.messages import MessageError
+from rfloc_agent.messages import Clock, Estimate, MessageError, RunInfo, Truth
 from rfloc_agent.transport import (
-    DEFAULT_ENDPOINT,
-    add_team_arguments,
-    add_zenoh_arguments,
+    add_read_only_client_arguments,
     configure_logging,
-    open_session,
-    zenoh_config,
+    open_read_only_session,
+    read_only_config_factory,
 )
 
-CONNECT_TIMEOUT_S = 60.0
-"""Default longest wait for the team's router [s]."""
 log = logging.getLogger("rfloc.record")
 
 READY = "recording"
@@ -78,17 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
-        "--connect-timeout-s",
-        type=float,
-        default=CONNECT_TIMEOUT_S,
-        help="give up (exit 1) if the team's router is not reachable within this long [s]; "
-        "0: wait for ever",
-    )
-    parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
-    add_team_arguments(parser)
-    add_zenoh_arguments(parser, default_mode="client")
+    add_read_only_client_arguments(parser)
     return parser
 
 
@@ -120,84 +108,79 @@ class Recorder:
 
     def on_sample(self, sample) -> None:
         key, payload = str(sample.key_expr), sample.payload.to_bytes()
-        if key == self.keys.clock:
-            self._on_clock(payload)
-        elif key == self.keys.truth:
-            self._on_truth(payload)
-        elif key == self.keys.run_info:
-            self._on_run_info(payload)
+        message = self._decode(key, payload)
+        if isinstance(message, Clock):
+            self._follow(message.run, message.slots, message.slot, message.t, message.end, True)
+        elif isinstance(message, Truth):
+            self._follow(message.run, None, message.slot, message.t, False, False)
+        elif isinstance(message, RunInfo):
+            self._on_run_info(message)
         self.writer.write(key, payload)
-        if self.view is not None:
-            self._scene(key, payload)
+        if self.view is not None and isinstance(message, Truth | Estimate):
+            # an estimate whose slot's truth has not come yet (from another subscriber's
+            # thread) is not shown
+            with self._scene_lock:
+                if isinstance(message, Truth):
+                    self.view.on_truth(message)
+                else:
+                    self.view.on_estimate(message)
 
-    def _scene(self, key: str, payload: bytes) -> None:
-        """Feed the live view's scenes (an estimate whose slot's truth has not come yet, from
-        another subscriber's thread, is not shown)."""
-        with self._scene_lock:
-            self._scene_locked(key, payload)
-
-    def _scene_locked(self, key: str, payload: bytes) -> None:
+    def _decode(self, key: str, payload: bytes):
+        """The message the recorder follows or shows, decoded once; None for the others and
+        for what does not decode (recorded as it was, not followed)."""
+        keys = self.keys
         try:
-            if key == self.keys.truth:
-                self.view.on_truth(protocol.decode_truth(payload))
-            elif key.startswith(self.keys.prefix + "/robot/") and key.endswith("/estimate"):
-                self.view.on_estimate(protocol.decode_estimate(payload))
+            if key == keys.clock:
+                return protocol.decode_clock(payload)
+            if key == keys.truth:
+                return protocol.decode_truth(payload)
+            if key == keys.run_info:
+                return protocol.decode_run_info(payload)
+            estimate = key.startswith(keys.prefix + "/robot/") and key.endswith("/estimate")
+            if self.view is not None and estimate:
+                return protocol.decode_estimate(payload)
         except MessageError:
-            return
+            return None
+        return None
 
     def on_token(self, sample) -> None:
         import zenoh
 
         self.writer.write_token(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-    def _on_clock(self, payload: bytes) -> None:
+    def on_run_info(self, payload: bytes) -> None:
+        """A run's description answered to the recorder's query."""
         try:
-            clock = protocol.decode_clock(payload)
+            self._on_run_info(protocol.decode_run_info(payload))
         except MessageError:
-            return  # recorded as it was; not followed
+            return
+
+    def _follow(
+        self, run: int, slots: int | None, slot: int, t: float, end: bool, by_clock: bool
+    ) -> None:
+        """Follow the run's time: by its clock, or -- where the clock is not heard (a viewer's
+        certificate under access control) -- by its truth, whose last slot ends the run."""
         with self._lock:
-            self._clock_heard = True
-            if self.run is None:
-                self.run, self.slots = clock.run, clock.slots
-                self.started.set()
-            if clock.run != self.run or clock.slot <= self.last_slot:
+            if by_clock:
+                self._clock_heard = True
+            elif self._clock_heard:
                 return
-            done, self.last_slot = clock.slot - max(self.last_slot, 0), clock.slot
+            if self.run is None:
+                self.run, self.slots = run, slots or self.slots
+                self.started.set()
+            if run != self.run or slot <= self.last_slot:
+                return
+            done, self.last_slot = slot - max(self.last_slot, 0), slot
             self.heard_s = time.monotonic()
-        self.writer.advance(clock.t)
+            if not by_clock and self._last_slot is not None:
+                end = slot >= self._last_slot
+        self.writer.advance(t)
         if self.progress is not None:
             self.progress(done)
-        if clock.end:
+        if end:
             self.ended.set()
 
-    def _on_truth(self, payload: bytes) -> None:
-        """The truth keeps the time where the clock is not heard (a viewer's certificate under
-        access control): its slot's time, and the run's end at its last slot."""
-        try:
-            truth = protocol.decode_truth(payload)
-        except MessageError:
-            return
-        with self._lock:
-            if self._clock_heard or (self.run is not None and truth.run != self.run):
-                return
-            if self.run is None:
-                self.run = truth.run
-                self.started.set()
-            self.heard_s = time.monotonic()
-            done = truth.slot - max(self.last_slot, 0)
-            self.last_slot = max(self.last_slot, truth.slot)
-            last = self._last_slot
-        self.writer.advance(truth.t)
-        if self.progress is not None and done > 0:
-            self.progress(done)
-        if last is not None and truth.slot >= last:
-            self.ended.set()
-
-    def _on_run_info(self, payload: bytes) -> None:
-        try:
-            info = protocol.decode_run_info(payload)
-        except MessageError:
-            return
+    def _on_run_info(self, info: RunInfo) -> None:
         with self._lock:
             if info.run in self._infos:
                 return
@@ -217,18 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.log_level)
     try:
         keys = protocol.Keys.for_team(args.team, args.prefix)
-
-        def make_config():
-            config = zenoh_config(
-                args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
-            )
-            if args.tls_dir is not None:
-                from rfloc_agent.security import VIEWER, apply_client_tls
-
-                apply_client_tls(config, args.tls_dir, VIEWER)
-            return config
-
-        make_config()
+        make_config = read_only_config_factory(args)
     except ValueError as exc:
         print(f"rfloc-record: error: {exc}", file=sys.stderr)
         return 2
@@ -253,17 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     show = not args.no_progress and sys.stderr.isatty()
     status = 0
     try:
-        session = open_session(
-            make_config, stop, log, "recorder", timeout_s=args.connect_timeout_s or None
-        )
+        session = open_read_only_session(make_config, stop, log, "recorder", args)
         if session is None:
-            if stop.is_set():
-                return 0
-            endpoints = ", ".join(args.connect) or DEFAULT_ENDPOINT
-            log.error(
-                "no team's router reachable at %s within %g s", endpoints, args.connect_timeout_s
-            )
-            return 1
+            return 0 if stop.is_set() else 1
         with session, tqdm(unit="slot", disable=not show, desc="recording") as bar:
             recorder = Recorder(writer, keys, progress=bar.update, scenes=args.scenes)
             subs = [
@@ -277,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
             for reply in session.get(keys.run_info, timeout=2.0):  # a run already going
                 if reply.ok is not None:
-                    recorder._on_run_info(reply.ok.payload.to_bytes())
+                    recorder.on_run_info(reply.ok.payload.to_bytes())
             log.info("%s %s to %s", READY, keys.prefix, args.out)
             status = _follow(recorder, bar, stop, args)
             if recorder.ended.is_set() and not stop.is_set():

@@ -51,16 +51,14 @@ class RecordingError(Exception):
     """A file that is not a readable recording of a run (the message names the file)."""
 
 
+_TEAM_WIDE = {"clock": "clock", "truth": "truth", "run": "run_info"}
+
+
 def schema_name(key: str, prefix: str) -> str:
     """The schema name of a key's messages: ``rfloc.clock``, ``rfloc.estimate``, …"""
     rest = key[len(prefix) + 1 :].split("/")
-    kinds = {
-        ("clock",): "clock",
-        ("truth",): "truth",
-        ("run",): "run_info",
-    }
-    if tuple(rest) in kinds:
-        return "rfloc." + kinds[tuple(rest)]
+    if len(rest) == 1 and rest[0] in _TEAM_WIDE:
+        return "rfloc." + _TEAM_WIDE[rest[0]]
     if rest[:2] == ["air", "tx"]:
         return "rfloc.row"
     if rest[:2] == ["air", "rx"]:
@@ -103,13 +101,16 @@ class RecordingWriter:
         self.counts: Counter[str] = Counter()
         self.closed = False
 
-    def _channel(self, key: str, schema: str, encoding: str):
+    def _channel(self, key: str, schema: str | None, encoding: str):
+        """The channel of ``key``, made on its first message (schema name: ``schema``, or the
+        key's own)."""
         channel = self._channels.get(key)
         if channel is None:
             fg = self._foxglove
+            name = schema or schema_name(key, self.prefix)
             channel = fg.Channel(
                 key,
-                schema=fg.Schema(name=schema, encoding="", data=b""),
+                schema=fg.Schema(name=name, encoding="", data=b""),
                 message_encoding=encoding,
                 context=self.context,
             )
@@ -121,7 +122,7 @@ class RecordingWriter:
         with self._lock:
             if self.closed:
                 return
-            channel = self._channel(key, schema_name(key, self.prefix), ENCODING)
+            channel = self._channel(key, None, ENCODING)
             when = self.log_time_ns if log_time_ns is None else log_time_ns
             channel.log(payload, log_time=when)
             self.counts[key] += 1

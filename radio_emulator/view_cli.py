@@ -36,16 +36,12 @@ from rfloc_agent import protocol
 from rfloc_agent.ellipse import confidence_ellipse
 from rfloc_agent.messages import MessageError
 from rfloc_agent.transport import (
-    DEFAULT_ENDPOINT,
-    add_team_arguments,
-    add_zenoh_arguments,
+    add_read_only_client_arguments,
     configure_logging,
-    open_session,
-    zenoh_config,
+    open_read_only_session,
+    read_only_config_factory,
 )
 
-CONNECT_TIMEOUT_S = 60.0
-"""Default longest wait for the team's router [s]."""
 log = logging.getLogger("rfloc.view")
 
 READY = "foxglove live view on"
@@ -71,17 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--exit-at-end", action="store_true", help="exit after the final clock's estimates"
     )
     parser.add_argument(
-        "--connect-timeout-s",
-        type=float,
-        default=CONNECT_TIMEOUT_S,
-        help="give up (exit 1) if the team's router is not reachable within this long [s]; "
-        "0: wait for ever",
-    )
-    parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
-    add_team_arguments(parser)
-    add_zenoh_arguments(parser, default_mode="client")
+    add_read_only_client_arguments(parser)
     return parser
 
 
@@ -99,7 +87,6 @@ class LiveView:
 
         from radio_emulator.view import RunningFigures
 
-        self.fg = foxglove
         self.m = foxglove.messages
         self.context = context
         self.truth: dict[int, object] = {}
@@ -240,18 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.log_level)
     try:
         keys = protocol.Keys.for_team(args.team, args.prefix)
-
-        def make_config():
-            config = zenoh_config(
-                args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
-            )
-            if args.tls_dir is not None:
-                from rfloc_agent.security import VIEWER, apply_client_tls
-
-                apply_client_tls(config, args.tls_dir, VIEWER)
-            return config
-
-        make_config()
+        make_config = read_only_config_factory(args)
     except ValueError as exc:
         print(f"rfloc-view: error: {exc}", file=sys.stderr)
         return 2
@@ -291,17 +267,9 @@ def main(argv: list[str] | None = None) -> int:
     # served from now on; the team's router may come later (it is retried)
     log.info("%s ws://%s:%d  open %s", READY, args.host, server.port, app_url(server.port))
     try:
-        session = open_session(
-            make_config, stop, log, "viewer", timeout_s=args.connect_timeout_s or None
-        )
+        session = open_read_only_session(make_config, stop, log, "viewer", args)
         if session is None:
-            if stop.is_set():
-                return 0
-            endpoints = ", ".join(args.connect) or DEFAULT_ENDPOINT
-            log.error(
-                "no team's router reachable at %s within %g s", endpoints, args.connect_timeout_s
-            )
-            return 1
+            return 0 if stop.is_set() else 1
         with session:
             subs = [
                 session.declare_subscriber(keys.truth, lambda s: events.put(("truth", s))),

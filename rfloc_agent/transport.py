@@ -236,6 +236,52 @@ def client_config(connect: list[str], tls_dir: Path | None = None, name: str | N
     return config
 
 
+READ_ONLY_CONNECT_TIMEOUT_S = 60.0
+"""Default longest wait of a read-only client (viewer, recorder) for the team's router [s]."""
+
+
+def add_read_only_client_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a read-only client of a team (``rfloc-view``, ``rfloc-record``): the
+    agent's team and Zenoh options (client mode) and ``--connect-timeout-s``."""
+    parser.add_argument(
+        "--connect-timeout-s",
+        type=float,
+        default=READ_ONLY_CONNECT_TIMEOUT_S,
+        help="give up (exit 1) if the team's router is not reachable within this long [s]; "
+        "0: wait for ever",
+    )
+    add_team_arguments(parser)
+    add_zenoh_arguments(parser, default_mode="client")
+
+
+def read_only_config_factory(args: argparse.Namespace):
+    """The Zenoh config factory of a read-only client (under TLS, the team's ``viewer``
+    certificate), tried once now so that bad options raise ValueError at start-up."""
+
+    def make_config():
+        config = zenoh_config(
+            args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
+        )
+        if args.tls_dir is not None:
+            from rfloc_agent.security import VIEWER, apply_client_tls
+
+            apply_client_tls(config, args.tls_dir, VIEWER)
+        return config
+
+    make_config()
+    return make_config
+
+
+def open_read_only_session(make_config, stop, log: logging.Logger, what: str, args):
+    """The read-only client's session, or None: stopped (``stop`` is set), or the router not
+    reachable within ``--connect-timeout-s`` (an error is logged)."""
+    session = open_session(make_config, stop, log, what, timeout_s=args.connect_timeout_s or None)
+    if session is None and not stop.is_set():
+        endpoints = ", ".join(args.connect) or DEFAULT_ENDPOINT
+        log.error("no team's router reachable at %s within %g s", endpoints, args.connect_timeout_s)
+    return session
+
+
 def open_session(
     config_factory,
     stop,
