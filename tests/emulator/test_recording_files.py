@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+import recordings
 
 from radio_emulator.recording import (
     RecordingError,
@@ -17,11 +18,7 @@ from radio_emulator.recording import (
     schema_name,
     score_recording,
 )
-from radio_emulator.runs import RunRecorder
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
 from rfloc_agent import protocol
-from rfloc_agent.messages import RunInfo
 
 KEYS = protocol.Keys("rfloc/test")
 RUN = 0x1234_5678_9ABC_DEF0
@@ -29,23 +26,10 @@ DURATION_S = 20.0
 
 
 def record_simulation(path, slots_recorded=None):
-    """A 20-s run of the paper scenario, simulated; written as the recorder would have heard
-    it. Returns the simulator's own result."""
-    spec = build_runs("paper", 1, DURATION_S, 3)[0]
-    sim = Simulation(spec)
-    live = RunRecorder(spec, sim.medium.truth_m)
-    writer = RecordingWriter(path, KEYS.prefix)
-    info = RunInfo("paper", spec.label, 3, DURATION_S, spec.slot_s, 10.0, {"delivery": 0.94})
-    writer.write_run_info(RunInfo(**{**vars(info), "run": RUN}))
-    writer.write(KEYS.run_info, protocol.encode(info, RUN))
-    for k in range(spec.slots if slots_recorded is None else slots_recorded):
-        writer.advance(k * spec.slot_s)
-        writer.write(KEYS.truth, protocol.encode(sim.medium.truth(k), RUN))
-        for est in sim.step(k):
-            live.add(est)
-            writer.write(KEYS.estimate(est.src), protocol.encode(est, RUN))
-    writer.close()
-    return live.result(spec.slots, 0.0), spec
+    """A 20-s simulated run, seed 3; the simulator's own result and the spec."""
+    return recordings.record_simulation(
+        path, KEYS, RUN, 3, DURATION_S, {"delivery": 0.94}, slots_recorded
+    )
 
 
 def test_a_recorded_simulation_scores_as_the_simulator(tmp_path):

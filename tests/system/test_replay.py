@@ -10,14 +10,12 @@ import threading
 import time
 from collections import Counter
 
+from recordings import record_simulation
 from teams import ROOT, WAIT_S, client, unique_prefix
 
 from radio_emulator.harness import free_port
-from radio_emulator.recording import RecordingWriter, read_recording
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
+from radio_emulator.recording import read_recording
 from rfloc_agent import protocol
-from rfloc_agent.messages import RunInfo
 
 RECORDED = protocol.Keys("rfloc/recorded")
 DURATION_S = 20.0
@@ -29,19 +27,7 @@ PACING_SLACK = 0.9
 
 def simulated_recording(path):
     """A 20-s simulated run of the paper scenario, recorded as rfloc-record would."""
-    spec = build_runs("paper", 1, DURATION_S, 7)[0]
-    sim = Simulation(spec)
-    writer = RecordingWriter(path, RECORDED.prefix)
-    info = RunInfo("paper", spec.label, 7, DURATION_S, spec.slot_s, 10.0, {}, run=RUN)
-    writer.write(RECORDED.run_info, protocol.encode(info))
-    writer.write_run_info(info)
-    writer.write_token(RECORDED.emulator_token(RUN), alive=True)
-    for k in range(spec.slots):
-        writer.advance(k * spec.slot_s)
-        writer.write(RECORDED.truth, protocol.encode(sim.medium.truth(k), RUN))
-        for est in sim.step(k):
-            writer.write(RECORDED.estimate(est.src), protocol.encode(est, RUN))
-    writer.close()
+    record_simulation(path, RECORDED, RUN, 7, DURATION_S)
     return read_recording(path)
 
 
