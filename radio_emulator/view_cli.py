@@ -33,7 +33,7 @@ import time
 from collections import deque
 
 from rfloc_agent import protocol
-from rfloc_agent.ellipse import confidence_ellipse
+from rfloc_agent.ellipse import ellipse_axes
 from rfloc_agent.messages import MessageError
 from rfloc_agent.transport import (
     add_read_only_client_arguments,
@@ -103,6 +103,10 @@ class LiveView:
             context=context,
         )
         self._channels = channels
+        m = self.m
+        self._level = _yaw(m, 0.0)
+        self._self_size = m.Vector3(x=0.25, y=0.25, z=0.1)
+        self._sigma_colour = {k: m.Color(r=0.1, g=0.4, b=0.9, a=a) for k, a in SIGMA_ALPHA.items()}
 
     def scene_channel(self, robot: int):
         """The channel of robot ``robot``'s scenes (advertised when first asked for: the
@@ -160,27 +164,21 @@ class LiveView:
         self.figures.add(view)
         frame = f"robot_{est.src}"
         spheres, texts = [], []
-        for rid, (x, y), cov in zip(view.ids, view.pos_m, view.cov_m2, strict=True):
+        major, minor, angle = ellipse_axes(view.cov_m2)
+        for j, (rid, (x, y)) in enumerate(zip(view.ids, view.pos_m, strict=True)):
             centre = m.Vector3(x=float(x), y=float(y))
             if rid == est.src:
-                pose = m.Pose(position=centre, orientation=_yaw(m, 0.0))
-                spheres.append(m.SpherePrimitive(pose=pose, size=m.Vector3(x=0.25, y=0.25, z=0.1)))
+                pose = m.Pose(position=centre, orientation=self._level)
+                spheres.append(m.SpherePrimitive(pose=pose, size=self._self_size))
                 texts.append(_label(m, pose, f"{rid} (self)"))
                 continue
+            pose = m.Pose(position=centre, orientation=_yaw(m, float(angle[j])))
+            a, b = 2 * float(major[j]), 2 * float(minor[j])  # 1-sigma axes [m]
             for k in (1, 2, 3):
-                e = confidence_ellipse(cov, k)
-                spheres.append(
-                    m.SpherePrimitive(
-                        pose=m.Pose(position=centre, orientation=_yaw(m, e.angle_rad)),
-                        size=m.Vector3(
-                            x=max(2 * e.semi_major_m, 1e-3),
-                            y=max(2 * e.semi_minor_m, 1e-3),
-                            z=ELLIPSE_THICKNESS_M,
-                        ),
-                        color=m.Color(r=0.1, g=0.4, b=0.9, a=SIGMA_ALPHA[k]),
-                    )
-                )
-            texts.append(_label(m, m.Pose(position=centre, orientation=_yaw(m, 0.0)), f"{rid}"))
+                size = m.Vector3(x=max(k * a, 1e-3), y=max(k * b, 1e-3), z=ELLIPSE_THICKNESS_M)
+                spheres.append(m.SpherePrimitive(pose=pose, size=size, color=self._sigma_colour[k]))
+            level = m.Pose(position=centre, orientation=self._level)
+            texts.append(_label(m, level, f"{rid}"))
         entity = m.SceneEntity(
             timestamp=self._stamp(est.t),
             frame_id=frame,
@@ -201,6 +199,56 @@ class LiveView:
         )
         self._tf_ch.log(m.FrameTransforms(transforms=[transform]), log_time=when)
         return True
+
+
+class SceneFeed:
+    """Feeds a :class:`LiveView` with a team's decoded messages in the order they come: an
+    estimate heard before its slot's truth (another key, another thread) waits for it.
+
+    Attributes
+    ----------
+    last : int or None
+        The run's last slot, once its description is known.
+    done : set of int
+        Robots whose estimate of the last slot has been shown.
+    """
+
+    WAITING = 1024
+    """Estimates kept waiting for their slot's truth (the oldest go first)."""
+
+    def __init__(self, view: LiveView) -> None:
+        self.view = view
+        self.waiting: deque = deque(maxlen=self.WAITING)
+        self.last: int | None = None
+        self.team: tuple[int, ...] = ()
+        self.done: set[int] = set()
+
+    def on_truth(self, truth) -> None:
+        self.view.on_truth(truth)
+        self.team = truth.ids
+        for est in [e for e in self.waiting if e.slot == truth.slot]:
+            self.waiting.remove(est)
+            self._show(est)
+
+    def on_estimate(self, est) -> None:
+        if self.view.truth.get(est.slot) is None:
+            self.waiting.append(est)
+        else:
+            self._show(est)
+
+    def _show(self, est) -> None:
+        self.view.on_estimate(est)
+        if est.slot == self.last:
+            self.done.add(est.src)
+
+    def on_run_info(self, info) -> None:
+        view = self.view
+        for rid in info.config.get("team", []):
+            if isinstance(rid, int):
+                view.scene_channel(rid)
+        view.realtime = info.config.get("mode") == "realtime"
+        view.figures.warmup_s = info.warmup_s
+        self.last = round(info.duration_s / info.slot_s) - 1
 
 
 def _yaw(m, angle: float):
@@ -302,16 +350,13 @@ def _loop(
     for the run's description every :data:`RUN_INFO_EVERY_S` until it is known (the emulator
     may not be up yet)."""
     asked = -math.inf
-    waiting: deque = deque(maxlen=1024)  # estimates that came before their slot's truth
-    last = None  # the run's last slot, from its RunInfo
-    done: set[int] = set()
-    team: tuple[int, ...] = ()
+    feed = SceneFeed(view)
     end_by = None
     while not stop.is_set():
         now = time.monotonic()
-        if exit_at_end and end_by is not None and (set(team) <= done or now > end_by):
+        if exit_at_end and end_by is not None and (set(feed.team) <= feed.done or now > end_by):
             return
-        if last is None and now - asked > RUN_INFO_EVERY_S:
+        if feed.last is None and now - asked > RUN_INFO_EVERY_S:
             asked = now
             ask_run_info()
         try:
@@ -325,29 +370,15 @@ def _loop(
         try:
             if kind == "truth":
                 truth = protocol.decode_truth(payload)
-                view.on_truth(truth)
-                team = truth.ids
+                feed.on_truth(truth)
                 if not view.realtime:
                     server.broadcast_time(round(truth.t * 1e9))
-                for est in [e for e in waiting if e.slot == truth.slot]:
-                    waiting.remove(est)
-                    view.on_estimate(est)
-                if last is not None and truth.slot == last:
+                if feed.last is not None and truth.slot == feed.last:
                     end_by = time.monotonic() + END_GRACE_S
             elif kind == "estimate":
-                est = protocol.decode_estimate(payload)
-                if not view.on_estimate(est):
-                    waiting.append(est)
-                elif est.slot == last:
-                    done.add(est.src)
+                feed.on_estimate(protocol.decode_estimate(payload))
             else:
-                info = protocol.decode_run_info(payload)
-                for rid in info.config.get("team", []):
-                    if isinstance(rid, int):
-                        view.scene_channel(rid)
-                view.realtime = info.config.get("mode") == "realtime"
-                view.figures.warmup_s = info.warmup_s
-                last = round(info.duration_s / info.slot_s) - 1
+                feed.on_run_info(protocol.decode_run_info(payload))
         except MessageError as exc:
             log.debug("dropped a %s message: %s", kind, exc)
 

@@ -57,3 +57,34 @@ def confidence_ellipse(cov_m2: NDArray[np.float64], k: float = 1.0) -> Ellipse:
 def coverage_probability(k: float | NDArray[np.float64]):
     """Probability that a 2-D Gaussian falls inside its ``k``-sigma ellipse: ``1 - exp(-k^2/2)``."""
     return 1.0 - np.exp(-0.5 * np.asarray(k, dtype=float) ** 2)
+
+
+def ellipse_axes(
+    cov_m2: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The 1-sigma ellipses of many 2x2 covariances at once, in closed form.
+
+    The ``k``-sigma ellipse of each has semi-axes ``k`` times these (as
+    :func:`confidence_ellipse` gives them one at a time, without its checks: for drawing).
+
+    Parameters
+    ----------
+    cov_m2 : ndarray, shape (n, 2, 2)
+        Symmetric positive semi-definite covariances [m^2].
+
+    Returns
+    -------
+    semi_major_m, semi_minor_m : ndarray, shape (n,)
+        ``sqrt(lambda_max)``, ``sqrt(lambda_min)`` [m]; negative eigenvalues (rounding) count 0.
+    angle_rad : ndarray, shape (n,)
+        Angle of the major axis from the x-axis, counter-clockwise, in ``(-pi/2, pi/2]``
+        [rad]: ``atan2(2 c_xy, c_xx - c_yy) / 2``.
+    """
+    C = np.asarray(cov_m2, dtype=float)
+    a, b, d = C[:, 0, 0], 0.5 * (C[:, 0, 1] + C[:, 1, 0]), C[:, 1, 1]
+    mean, half = 0.5 * (a + d), np.hypot(0.5 * (a - d), b)
+    angle = 0.5 * np.arctan2(2.0 * b, a - d)
+    angle = np.where(angle <= -np.pi / 2, angle + np.pi, angle)
+    major = np.sqrt(np.maximum(mean + half, 0.0))
+    minor = np.sqrt(np.maximum(mean - half, 0.0))
+    return major, minor, angle
