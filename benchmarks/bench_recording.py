@@ -1,14 +1,16 @@
 """What watching and keeping a run costs: the recorder's and the live viewer's CPU share, and the
 recording's size per robot-hour (``docs/design.md`` §6.1, §6.2).
 
-A realtime team of 5 robots runs for ``--seconds`` with ``rfloc-record`` (raw messages; and,
-in a second run, with ``--scenes``) and ``rfloc-view`` (a WebSocket client subscribed to every
-channel) attached; the table gives each process's CPU time over the run's wall time (share of
-one core), and the recording's size scaled to one robot for one hour. A lockstep run of the
-same length shows how much the recorder slows a lockstep team (its speed with and without).
+A realtime team of 5 robots runs for ``--seconds`` with ``rfloc-record`` (as by default:
+raw messages and the live view's scenes) and ``rfloc-view`` (a WebSocket client subscribed to
+every channel) attached, and once more with ``rfloc-record --no-scenes``; the table gives each
+process's CPU time over the run's wall time (share of one core), and the recording's size
+scaled to one robot for one hour. Two lockstep runs of the same length, without and with the
+recorder, side by side, show how much the recorder slows a lockstep team, and that it keeps
+every message even so.
 
-Targets (realtime, share of one core): recorder <= 10 %, viewer <= 30 %. Exits 1 when one is
-missed.
+Targets (realtime, share of one core): recorder <= 10 %, viewer <= 30 %; lockstep: the
+recording holds every estimate. Exits 1 when one is missed.
 
 Usage: ``python benchmarks/bench_recording.py [--seconds S]``
 """
@@ -55,16 +57,18 @@ def subscribe_everything(port: int, stop: threading.Event) -> threading.Thread:
     return thread
 
 
-def run(mode: str, seconds: float, work: Path, scenes: bool, view: bool) -> dict:
+def run(mode: str, seconds: float, work: Path, scenes: bool, view: bool, record=True) -> dict:
     emulator = EmulatorOptions(scenario="paper", duration_s=seconds, mode=mode, log_level="error")
     timeout = 0.03 if mode == "realtime" else None
     agents = [AgentOptions(r, range_timeout_s=timeout, log_level="error") for r in ROBOTS]
-    name = f"{mode}-{'scenes' if scenes else 'raw'}-{'view' if view else 'noview'}"
+    kind = ("scenes" if scenes else "raw") if record else "none"
+    name = f"{mode}-{kind}-{'view' if view else 'noview'}"
     path = work / f"{name}.mcap"
     stop = threading.Event()
     client = None
     with Team(work / name, emulator, agents, cwd=ROOT, start_agents=False) as team:
-        team.start_recorder(path, scenes=scenes)
+        if record:
+            team.start_recorder(path, scenes=scenes)
         if view:
             _, port = team.start_viewer()
             client = subscribe_everything(port, stop)
@@ -80,8 +84,18 @@ def run(mode: str, seconds: float, work: Path, scenes: bool, view: bool) -> dict
         "wall_s": wall,
         "speed_x": done.emulator_stats["speed_x"],
         "share": {n: u.cpu_s / wall for n, u in done.usage.items()},
-        "bytes_per_robot_hour": path.stat().st_size / (len(ROBOTS) * seconds / 3600),
+        "bytes_per_robot_hour": path.stat().st_size / (len(ROBOTS) * seconds / 3600)
+        if record
+        else 0.0,
+        "estimates": _estimates(path) if record else 0,
+        "slots": round(seconds / 0.05),
     }
+
+
+def _estimates(path: Path) -> int:
+    from radio_emulator.recording import read_recording
+
+    return len(read_recording(path).estimates)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,16 +105,16 @@ def main(argv: list[str] | None = None) -> int:
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        raw = run("realtime", args.seconds, work, scenes=False, view=True)
-        scenes = run("realtime", args.seconds, work, scenes=True, view=False)
+        full = run("realtime", args.seconds, work, scenes=True, view=True)
+        raw = run("realtime", args.seconds, work, scenes=False, view=False)
         print(f"Realtime, 5 robots, {args.seconds:.0f} s, recorder and viewer attached")
         print(f"{'process':>22} {'CPU share of a core':>20} {'target':>7}  verdict")
         rows = [
-            ("recorder (raw)", raw["share"]["recorder"], "recorder"),
-            ("recorder (--scenes)", scenes["share"]["recorder"], None),
-            ("viewer (all channels)", raw["share"]["viewer"], "viewer"),
-            ("emulator", raw["share"]["emulator"], None),
-            ("agent 1", raw["share"]["agent 1"], None),
+            ("recorder", full["share"]["recorder"], "recorder"),
+            ("recorder --no-scenes", raw["share"]["recorder"], None),
+            ("viewer (all channels)", full["share"]["viewer"], "viewer"),
+            ("emulator", full["share"]["emulator"], None),
+            ("agent 1", full["share"]["agent 1"], None),
         ]
         for label, share, target_of in rows:
             target = TARGET_SHARE.get(target_of) if target_of else None
@@ -112,13 +126,23 @@ def main(argv: list[str] | None = None) -> int:
         print("(CPU includes each process's start-up: imports, the kernels' loading)")
         print()
         print(f"{'recording':>22} {'MB per robot-hour':>20}")
-        print(f"{'raw':>22} {raw['bytes_per_robot_hour'] / 1e6:>20.1f}")
-        print(f"{'with --scenes':>22} {scenes['bytes_per_robot_hour'] / 1e6:>20.1f}")
+        print(f"{'with scenes (default)':>22} {full['bytes_per_robot_hour'] / 1e6:>20.1f}")
+        print(f"{'--no-scenes':>22} {raw['bytes_per_robot_hour'] / 1e6:>20.1f}")
         print()
-        lock_rec = run("lockstep", args.seconds, work, scenes=False, view=False)
-        print(f"Lockstep, {args.seconds:.0f} s of virtual time, with the recorder (raw)")
-        print(f"{'speed_x':>10} {'recorder CPU share':>20}")
-        print(f"{lock_rec['speed_x']:>10.1f} {100 * lock_rec['share']['recorder']:>18.1f} %")
+        bare = run("lockstep", args.seconds, work, scenes=False, view=False, record=False)
+        kept = run("lockstep", args.seconds, work, scenes=True, view=False)
+        want = kept["slots"] * len(ROBOTS)
+        whole = kept["estimates"] == want
+        ok &= whole
+        print(f"Lockstep, {args.seconds:.0f} s of virtual time, without and with the recorder")
+        head = f"{'recorder':>10} {'speed_x':>8} {'recorder CPU':>13} {'estimates kept':>15}"
+        print(f"{head}  verdict")
+        print(f"{'none':>10} {bare['speed_x']:>8.1f} {'-':>13} {'-':>15}")
+        print(
+            f"{'scenes':>10} {kept['speed_x']:>8.1f} {100 * kept['share']['recorder']:>11.1f} % "
+            f"{kept['estimates']:>7} / {want:<6}  {'ok' if whole else 'MISSED'}"
+        )
+        print(f"speed with / without the recorder: {kept['speed_x'] / bare['speed_x']:.2f}")
     return 0 if ok else 1
 
 

@@ -405,7 +405,7 @@ class Team:
         return self._spawn(EMULATOR, argv)
 
     def start_recorder(
-        self, path: Path, name: str = RECORDER, scenes: bool = False
+        self, path: Path, name: str = RECORDER, scenes: bool = True
     ) -> ManagedProcess:
         """Start ``rfloc-record`` of the team's next run into ``path`` (with the live view's
         scene channels if ``scenes``) and wait (up to :data:`READY_TIMEOUT_S`) until it hears
@@ -418,7 +418,7 @@ class Team:
             "--connect",
             self.endpoint,
             "--no-progress",
-            *(["--scenes"] if scenes else []),
+            *([] if scenes else ["--no-scenes"]),
             *_flag("--prefix", self.prefix),
             *_flag("--tls-dir", self.emulator_options.tls_dir),
         ]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import queue
 import signal
 import sys
 import threading
@@ -29,6 +30,7 @@ from tqdm import tqdm
 
 from rfloc_agent import protocol
 from rfloc_agent.messages import Clock, Estimate, MessageError, RunInfo, Truth
+from rfloc_agent.security import RECORDER, VIEWER
 from rfloc_agent.transport import (
     add_read_only_client_arguments,
     configure_logging,
@@ -67,10 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="how long to keep recording after the final clock, for the last estimates [s]",
     )
     parser.add_argument(
-        "--scenes",
-        action="store_true",
-        help="add the live view's scene channels (ellipses, truth, transforms, figures); they "
-        "cost about 1 ms of CPU per estimate, so a lockstep team outruns the recorder",
+        "--no-scenes",
+        dest="scenes",
+        action="store_false",
+        help="leave out the live view's scene channels (ellipses, truth, transforms, figures; "
+        "about 0.25 ms of CPU per estimate, built off the receiving path): raw messages only",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -80,17 +83,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SCENE_BACKLOG = 50_000
+"""Messages waiting for the scene builder at most; beyond, scenes are left out (counted)."""
+
+
 class Recorder:
     """Feeds what a Zenoh session hears into a :class:`RecordingWriter` and follows the run's
-    clock (thread-safe: Zenoh's callbacks call it)."""
+    clock (thread-safe: Zenoh's callbacks call it).
+
+    With ``scenes``, the live view's channels are built from the truth, the estimates and the
+    run's description by a thread of its own, fed through a bounded queue: a message is
+    recorded as soon as it is heard whatever the scenes cost, so a lockstep team that
+    outruns the scene builder loses nothing (the scenes follow later; :meth:`close` waits for
+    them).
+    """
 
     def __init__(self, writer, keys: protocol.Keys, progress=None, scenes: bool = False) -> None:
         self.writer = writer
         self.view = None
+        self.scenes_left_out = 0
         if scenes:  # the live view's channels, into the same file
-            from radio_emulator.view_cli import LiveView
+            from radio_emulator.view_cli import LiveView, SceneFeed
 
             self.view = LiveView(writer.context)
+            self._feed = SceneFeed(self.view)
+            self._scene_queue: queue.Queue = queue.Queue(SCENE_BACKLOG)
+            self._scene_thread = threading.Thread(
+                target=self._build_scenes, name="scenes", daemon=True
+            )
+            self._scene_thread.start()
         self.keys = keys
         self.progress = progress
         self.run: int | None = None
@@ -101,7 +122,6 @@ class Recorder:
         self.heard_s = time.monotonic()
         self._infos: set[int] = set()
         self._clock_heard = False
-        self._scene_lock = threading.Lock()
         self._last_slot: int | None = None
         """The run's last slot (from its description)."""
         self._lock = threading.Lock()
@@ -117,13 +137,35 @@ class Recorder:
             self._on_run_info(message)
         self.writer.write(key, payload)
         if self.view is not None and isinstance(message, Truth | Estimate):
-            # an estimate whose slot's truth has not come yet (from another subscriber's
-            # thread) is not shown
-            with self._scene_lock:
-                if isinstance(message, Truth):
-                    self.view.on_truth(message)
-                else:
-                    self.view.on_estimate(message)
+            self._to_scenes(message)
+
+    def _to_scenes(self, message) -> None:
+        try:
+            self._scene_queue.put_nowait(message)
+        except queue.Full:
+            with self._lock:
+                self.scenes_left_out += 1
+                first = self.scenes_left_out == 1
+            if first:
+                log.warning("the scene builder lags %d messages: scenes left out", SCENE_BACKLOG)
+
+    def _build_scenes(self) -> None:
+        feed = self._feed
+        while (message := self._scene_queue.get()) is not None:
+            if isinstance(message, Truth):
+                feed.on_truth(message)
+            elif isinstance(message, Estimate):
+                feed.on_estimate(message)
+            else:
+                feed.on_run_info(message)
+
+    def close(self, timeout_s: float = 60.0) -> None:
+        """Wait (up to ``timeout_s``) for the scenes of what was heard to be written."""
+        if self.view is not None:
+            self._scene_queue.put(None)
+            self._scene_thread.join(timeout_s)
+            if self._scene_thread.is_alive():
+                log.warning("the scene builder did not finish in %g s", timeout_s)
 
     def _decode(self, key: str, payload: bytes):
         """The message the recorder follows or shows, decoded once; None for the others and
@@ -189,18 +231,16 @@ class Recorder:
             self._last_slot = round(info.duration_s / info.slot_s) - 1
         self.writer.write_run_info(info)
         if self.view is not None:
-            self.view.figures.warmup_s = info.warmup_s
-            for rid in info.config.get("team", []):
-                if isinstance(rid, int):
-                    self.view.scene_channel(rid)
+            self._to_scenes(info)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args.log_level)
+    identity = certificate_of(args)
     try:
         keys = protocol.Keys.for_team(args.team, args.prefix)
-        make_config = read_only_config_factory(args)
+        make_config = read_only_config_factory(args, identity)
     except ValueError as exc:
         print(f"rfloc-record: error: {exc}", file=sys.stderr)
         return 2
@@ -231,9 +271,10 @@ def main(argv: list[str] | None = None) -> int:
         with session, tqdm(unit="slot", disable=not show, desc="recording") as bar:
             recorder = Recorder(writer, keys, progress=bar.update, scenes=args.scenes)
             subs = [
-                session.declare_subscriber(k, recorder.on_sample) for k in heard_keys(keys, args)
+                session.declare_subscriber(k, recorder.on_sample)
+                for k in heard_keys(keys, identity)
             ]
-            if args.tls_dir is None:
+            if identity != VIEWER:
                 subs.append(
                     session.liveliness().declare_subscriber(
                         f"{keys.prefix}/alive/**", recorder.on_token, history=True
@@ -248,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
                 stop.wait(args.linger_s)
             for s in subs:
                 s.undeclare()
+            recorder.close()
     finally:
         writer.close()
     counts = writer.counts
@@ -258,14 +300,34 @@ def main(argv: list[str] | None = None) -> int:
         recorder.last_slot + 1,
         args.out,
     )
+    if recorder.scenes_left_out:
+        log.warning("scenes of %d messages were left out", recorder.scenes_left_out)
     return status
 
 
-def heard_keys(keys: protocol.Keys, args) -> list[str]:
-    """What the recorder subscribes to: every key of the team; under TLS only what the viewer
-    certificate may receive (estimates, truth, the run's description): the router denies a
+def certificate_of(args) -> str | None:
+    """The certificate the recorder authenticates with under TLS: the folder's ``recorder``
+    (it may hear everything), else -- a folder made before there were recorder certificates
+    -- the ``viewer``'s, with a warning; None without TLS."""
+    if args.tls_dir is None:
+        return None
+    if (args.tls_dir / f"{RECORDER}.pem").exists():
+        return RECORDER
+    log.warning(
+        "no %s certificate in %s: recording as the %s (estimates, truth and the run only); "
+        "rfloc-certs makes one",
+        RECORDER,
+        args.tls_dir,
+        VIEWER,
+    )
+    return VIEWER
+
+
+def heard_keys(keys: protocol.Keys, identity: str | None) -> list[str]:
+    """What the recorder subscribes to: every key of the team; with the viewer's certificate
+    only what it may receive (estimates, truth, the run's description): the router denies a
     subscription wider than the rules, it does not narrow it."""
-    if args.tls_dir is not None:
+    if identity == VIEWER:
         return [keys.estimate("*"), keys.truth, keys.run_info]
     return [f"{keys.prefix}/**"]
 

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from rfloc_agent import protocol
-from rfloc_agent.security import DEFAULT_DAYS, VIEWER, create_team_certificates
+from rfloc_agent.security import DEFAULT_DAYS, RECORDER, VIEWER, create_team_certificates
 from rfloc_agent.transport import add_team_arguments
 
 
@@ -49,7 +49,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--viewer",
         action="append",
         default=None,
-        help=f"name of a read-only client's certificate (repeatable; default {VIEWER})",
+        help=f"name of a read-only client's certificate (repeatable; default {VIEWER}): "
+        "may hear the estimates, the truth and the run's description",
+    )
+    parser.add_argument(
+        "--recorder",
+        action="append",
+        default=None,
+        help=f"name of a recorder's certificate (repeatable; default {RECORDER}): may hear "
+        "every message of the team, put none",
     )
     parser.add_argument(
         "--days", type=int, default=DEFAULT_DAYS, help="lifetime of the certificates [days]"
@@ -74,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             days=args.days,
             viewers=tuple(args.viewer or (VIEWER,)),
             new_ca=args.new_ca,
+            recorders=tuple(args.recorder or (RECORDER,)),
         )
     except (ValueError, OSError) as exc:
         print(f"rfloc-certs: error: {exc}", file=sys.stderr)

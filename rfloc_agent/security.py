@@ -8,6 +8,7 @@ Layout of a team's certificate folder (:func:`create_team_certificates`, ``rfloc
     emulator.pem emulator.key     the router's: SANs = the addresses the robots dial
     robot-<id>.pem robot-<id>.key one per robot, CN robot-<id>
     viewer.pem viewer.key         read-only clients: estimates and truth
+    recorder.pem recorder.key     read-only clients that hear everything (rfloc-record)
     acl.json5                     the router's access_control section for the team
 
 The router (the emulator) authenticates every link by its certificate's CN and applies
@@ -34,6 +35,7 @@ from rfloc_agent.protocol import Keys
 CA = "ca"
 EMULATOR = "emulator"
 VIEWER = "viewer"
+RECORDER = "recorder"
 DEFAULT_DAYS = 365
 """Lifetime of the certificates made by :func:`create_team_certificates` [days]."""
 CA_DAYS = 3650
@@ -67,6 +69,7 @@ def create_team_certificates(
     days: int = DEFAULT_DAYS,
     viewers: Sequence[str] = (VIEWER,),
     new_ca: bool = False,
+    recorders: Sequence[str] = (RECORDER,),
 ) -> list[Path]:
     """Make (or renew) a team's certificates and its router's access control in ``folder``.
 
@@ -93,13 +96,13 @@ def create_team_certificates(
         ca_cert, ca_key = _load(ca)
     issuer = (ca_cert, ca_key)
     leaves = [(EMULATOR, addresses), *((robot_name(r), ()) for r in robots)]
-    leaves += [(v, ()) for v in viewers]
+    leaves += [(v, ()) for v in (*viewers, *recorders)]
     for name, sans in leaves:
         key = _new_key()
         cert = _certificate(name, key, issuer, days, sans=sans)
         written += _write(Identity.of(folder, name), cert, key)
     acl = folder / "acl.json5"
-    acl.write_text(json.dumps(access_control(keys, robots, viewers), indent=2) + "\n")
+    acl.write_text(json.dumps(access_control(keys, robots, viewers, recorders), indent=2) + "\n")
     written.append(acl)
     return written
 
@@ -190,14 +193,20 @@ def _load(identity: Identity):
 
 
 # ----------------------------------------------------------------------------- access control
-def access_control(keys: Keys, robots: Iterable[int], viewers: Sequence[str] = (VIEWER,)) -> dict:
+def access_control(
+    keys: Keys,
+    robots: Iterable[int],
+    viewers: Sequence[str] = (VIEWER,),
+    recorders: Sequence[str] = (RECORDER,),
+) -> dict:
     """The router's ``access_control`` section for a team: default deny; robot ``i``
     (certificate CN ``robot-i``) may publish only its own row and estimate, declare only its
     own liveliness token, query only its own ranging keys and receive their replies, and
     subscribe only to the clock, its own received frames, the emulators' tokens and its own
     robot's tokens; a viewer may only subscribe to estimates, truth and the run's description
-    (and query the latter). The emulator is the
-    router: its own deliveries are not checked."""
+    (and query the latter); a recorder may subscribe to every key and token of the team and
+    query the run's description, and put nothing. The emulator is the router: its own
+    deliveries are not checked."""
     rules: list[dict] = []
     policies: list[dict] = []
     subjects: list[dict] = []
@@ -215,6 +224,8 @@ def access_control(keys: Keys, robots: Iterable[int], viewers: Sequence[str] = (
         return rid
 
     interest = [keys.tx("*"), keys.estimate("*")]
+    if recorders:  # their subscription to everything reaches the robots' publishers too
+        interest.append(f"{keys.prefix}/**")
     queryables = [keys.range("*", "*")]
     for r in sorted(set(int(r) for r in robots)):
         name = robot_name(r)
@@ -256,6 +267,24 @@ def access_control(keys: Keys, robots: Iterable[int], viewers: Sequence[str] = (
         for v in viewers:
             subjects.append({"id": v, "cert_common_names": [v]})
         policies.append({"id": "viewer-policy", "rules": ids, "subjects": list(viewers)})
+    if recorders:
+        everything, tokens = [f"{keys.prefix}/**"], [f"{keys.prefix}/alive/**"]
+        ids = [
+            rule("recorder-subscribe", ["declare_subscriber"], ["ingress"], everything),
+            rule("recorder-receive", ["put"], ["egress"], everything),
+            rule("recorder-run-info", ["query"], ["ingress"], [keys.run_info]),
+            rule("recorder-run-info-reply", ["reply"], ["egress"], [keys.run_info]),
+            rule(
+                "recorder-liveliness",
+                ["declare_liveliness_subscriber", "liveliness_query"],
+                ["ingress"],
+                tokens,
+            ),
+            rule("recorder-liveliness-seen", ["liveliness_token"], ["egress"], tokens),
+        ]
+        for r in recorders:
+            subjects.append({"id": r, "cert_common_names": [r]})
+        policies.append({"id": "recorder-policy", "rules": ids, "subjects": list(recorders)})
     return {
         "enabled": True,
         "default_permission": "deny",

@@ -254,9 +254,10 @@ def add_read_only_client_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(parser, default_mode="client")
 
 
-def read_only_config_factory(args: argparse.Namespace):
-    """The Zenoh config factory of a read-only client (under TLS, the team's ``viewer``
-    certificate), tried once now so that bad options raise ValueError at start-up."""
+def read_only_config_factory(args: argparse.Namespace, identity: str | None = None):
+    """The Zenoh config factory of a read-only client (under TLS, the certificate
+    ``identity`` of the team's folder, by default the ``viewer``'s), tried once now so that
+    bad options raise ValueError at start-up."""
 
     def make_config():
         config = zenoh_config(
@@ -265,7 +266,7 @@ def read_only_config_factory(args: argparse.Namespace):
         if args.tls_dir is not None:
             from rfloc_agent.security import VIEWER, apply_client_tls
 
-            apply_client_tls(config, args.tls_dir, VIEWER)
+            apply_client_tls(config, args.tls_dir, identity or VIEWER)
         return config
 
     make_config()

@@ -32,9 +32,9 @@ def load(folder, name) -> x509.Certificate:
     return x509.load_pem_x509_certificate((folder / f"{name}.pem").read_bytes())
 
 
-def test_a_team_has_a_ca_an_emulator_one_certificate_per_robot_and_a_viewer(team):
+def test_a_team_has_a_ca_an_emulator_one_certificate_per_robot_a_viewer_and_a_recorder(team):
     names = {p.name for p in team.iterdir()}
-    want = {"ca", "emulator", "viewer", *(f"robot-{r}" for r in ROBOTS)}
+    want = {"ca", "emulator", "viewer", "recorder", *(f"robot-{r}" for r in ROBOTS)}
     assert names == {f"{n}.{ext}" for n in want for ext in ("pem", "key")} | {"acl.json5"}
     ca = load(team, "ca")
     for name in want - {"ca"}:
@@ -113,12 +113,20 @@ def test_access_control_denies_by_default_and_gives_each_robot_its_own_keys():
     }
     assert allowed(acl, "viewer", "query", "ingress") == {f"{p}/run"}  # the run's description
     assert allowed(acl, "viewer", "put", "ingress") == set()  # read-only
+    # a recorder hears every key and token of the team, and puts nothing
+    assert allowed(acl, "recorder", "declare_subscriber", "ingress") == {f"{p}/**"}
+    assert allowed(acl, "recorder", "put", "egress") == {f"{p}/**"}
+    assert allowed(acl, "recorder", "liveliness_token", "egress") == {f"{p}/alive/**"}
+    assert allowed(acl, "recorder", "query", "ingress") == {f"{p}/run"}
+    assert allowed(acl, "recorder", "put", "ingress") == set()
+    assert allowed(acl, "recorder", "liveliness_token", "ingress") == set()
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
     assert subjects == {
         "robot-1": ["robot-1"],
         "robot-2": ["robot-2"],
         "robot-3": ["robot-3"],
         "viewer": ["viewer"],
+        "recorder": ["recorder"],
     }
     # nothing lets a robot put the clock, the truth or anything of another robot
     for r in acl["rules"]:

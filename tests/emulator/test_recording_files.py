@@ -101,3 +101,24 @@ def test_a_missing_extra_is_said(module, argv, missing, monkeypatch, capsys):
     assert importlib.import_module(module).main(argv) == 2
     err = capsys.readouterr().err
     assert "is not installed: pip install 'rfloc[" in err, err
+
+
+def test_the_recorder_hears_everything_with_its_certificate_and_falls_back_to_the_viewers(
+    tmp_path, caplog
+):
+    """Under TLS: the folder's ``recorder`` certificate, subscribed to every key; a folder
+    without one (made before there were recorder certificates): the viewer's, said, and only
+    the keys the viewer may hear (a wider subscription would be denied)."""
+    import argparse
+
+    from radio_emulator.record_cli import certificate_of, heard_keys
+
+    assert certificate_of(argparse.Namespace(tls_dir=None)) is None
+    assert heard_keys(KEYS, None) == ["rfloc/test/**"]
+    (tmp_path / "recorder.pem").write_text("")
+    assert certificate_of(argparse.Namespace(tls_dir=tmp_path)) == "recorder"
+    assert heard_keys(KEYS, "recorder") == ["rfloc/test/**"]
+    (tmp_path / "recorder.pem").unlink()
+    assert certificate_of(argparse.Namespace(tls_dir=tmp_path)) == "viewer"
+    assert "no recorder certificate" in caplog.text
+    assert heard_keys(KEYS, "viewer") == [KEYS.estimate("*"), KEYS.truth, KEYS.run_info]

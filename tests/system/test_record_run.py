@@ -63,6 +63,13 @@ def test_a_recorded_run_holds_every_message_and_scores_as_the_live_run(tmp_path,
     assert_same_estimates(
         {(e.src, e.slot): e for e in rec.estimates}, in_process(duration, seed), slots
     )
+    # the live view's scenes came too, though the lockstep team outran their building: one
+    # per slot of the truth and the figures, one per estimate placed among team mates
+    assert counts["/truth"] == slots and counts["/rfloc/figures"] == slots
+    for rid in ROBOTS:
+        placed = sum(1 for e in rec.estimates if e.src == rid and len(e.ids) > 1)
+        assert placed > slots // 2 and counts[f"/robot_{rid}/estimate"] == placed, rid
+    assert counts["/tf"] == sum(counts[f"/robot_{rid}/estimate"] for rid in ROBOTS)
 
     # the report from the recording alone equals the live one
     from_recording = tmp_path / "from-recording.json"
@@ -72,8 +79,8 @@ def test_a_recorded_run_holds_every_message_and_scores_as_the_live_run(tmp_path,
 
 
 def test_a_realtime_recording_with_the_live_views_scenes(tmp_path):
-    """``rfloc-record --scenes``: the raw messages and the live view's channels in one file,
-    at the slots' virtual times, for a realtime run."""
+    """``rfloc-record``: the raw messages and the live view's channels in one file, at the
+    slots' virtual times, for a realtime run."""
     duration, seed = 10.0, 2
     recording = tmp_path / "scenes.mcap"
     emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=seed, mode="realtime")

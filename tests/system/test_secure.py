@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import Counter
 
 import pytest
 import zenoh
@@ -25,7 +26,7 @@ FORGED_EACH = 5
 """How many times each forged message is put."""
 
 
-class Counter:
+class Heard:
     def __init__(self) -> None:
         self.count = 0
         self._lock = threading.Lock()
@@ -46,7 +47,7 @@ def test_a_team_under_mtls_and_acl(tmp_path):
     with running_team(
         tmp_path / "run", emulator, ROBOTS, prefix=keys.prefix, start_agents=False
     ) as (team, heard):
-        team.start_recorder(recording)  # as the viewer: estimates, truth, the run
+        team.start_recorder(recording)  # with the recorder's certificate: everything
         team.start_agents()
         assert team.endpoint.startswith("tls/")
         plain = team.endpoint.replace("tls/", "tcp/")
@@ -58,7 +59,7 @@ def test_a_team_under_mtls_and_acl(tmp_path):
         assert "router's certificate is not accepted" in why, why
         rogue = client(team.endpoint, team, tls_dir=certs, name="robot-2")
         try:
-            own, theirs = Counter(), Counter()
+            own, theirs = Heard(), Heard()
             subs = [
                 rogue.declare_subscriber(keys.rx(2), own),
                 rogue.declare_subscriber(keys.rx(3), theirs),  # robot 3's frames: denied
@@ -85,12 +86,17 @@ def test_a_team_under_mtls_and_acl(tmp_path):
         assert sum(stats["drops"].values()) == 0 and stats["foreign_clocks"] == 0, (rid, stats)
         assert stats["runs"] == 1
     assert "another agent claims robot 3" not in team.agent(3).log.read_text()
-    # the recording made with the viewer's certificate: what it may receive, whole
+    # the recording made with the recorder's certificate: every key of the team, whole (the
+    # forged messages were refused by the router: none is in it)
     rec = read_recording(recording)
     slots = round(duration / SLOT_S)
-    assert rec.counts[keys.truth] == slots and keys.clock not in rec.counts
+    assert rec.counts[keys.truth] == slots and rec.counts[keys.clock] == slots + 1  # + end
     assert all(rec.counts[keys.estimate(r)] == slots for r in ROBOTS)
-    assert rec.end_ns - rec.start_ns == round((slots - 1) * SLOT_S * 1e9)  # the truth's times
+    owners = Counter(Schedule(ROBOTS).owner(k) for k in range(slots))
+    assert all(rec.counts[keys.tx(r)] == owners[r] for r in ROBOTS)  # every robot's rows
+    assert all(rec.counts[keys.rx(r)] > 0 for r in ROBOTS)  # the frames relayed to each
+    assert rec.counts[f"{keys.prefix}/@liveliness"] >= len(ROBOTS) + 1  # agents + emulator
+    assert rec.end_ns - rec.start_ns == round(duration * 1e9)  # the clocks' times
     # what was refused is counted and named by the emulator (design §8); the forged clocks are
     # not: robot 2 had subscribed to the clock, so Zenoh decided once for its declared key
     # and writes nothing for the puts on it
