@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--stats-json", type=Path, help="write timing and drop statistics")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
+        "--progress-label", default="emulating", help="what the progress bar says it counts"
+    )
+    parser.add_argument(
         "--no-acl",
         action="store_true",
         help="with --tls-dir: authenticate links but apply no access control",
@@ -170,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         with (
             denials as denied,
             zenoh.open(zconf) as session,
-            tqdm(total=spec.slots, unit="slot", disable=not show, desc="emulating") as bar,
+            tqdm(total=spec.slots, unit="slot", disable=not show, desc=args.progress_label) as bar,
         ):
             runtime = EmulatorRuntime(
                 session,

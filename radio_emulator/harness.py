@@ -103,6 +103,7 @@ class EmulatorOptions:
     join_timeout_s: float | None = None
     log_level: str = "warning"
     progress: bool = False
+    progress_label: str | None = None
     tls_dir: Path | None = None
     """The team's certificates (``rfloc-certs``): mutual TLS and access control."""
     extra: tuple[str, ...] = ()
@@ -135,6 +136,7 @@ class EmulatorOptions:
             self.log_level,
             *_flag("--tls-dir", self.tls_dir),
             *([] if self.progress else ["--no-progress"]),
+            *_flag("--progress-label", self.progress_label),
             *self.extra,
         ]
 

@@ -135,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
                 deadline_s=args.deadline_s,
                 log_level=args.log_level,
                 progress=not args.no_progress,
+                progress_label=f"run {r + 1}/{len(specs)}",
             )
             agents = [
                 AgentOptions(

@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("recordings", type=Path, nargs="+", help="MCAP files, one per run")
     parser.add_argument("--report-json", type=Path, help="write the report (JSON) here")
     parser.add_argument("--plots", type=Path, help="write the figures into this folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -39,11 +40,14 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    from tqdm import tqdm
+
     from radio_emulator.report import build_report, present
 
     results, params = [], []
+    show = not args.no_progress and sys.stderr.isatty() and len(args.recordings) > 1
     try:
-        for path in args.recordings:
+        for path in tqdm(args.recordings, unit="recording", desc="scoring", disable=not show):
             result, p = score_recording(read_recording(path))
             if result.estimates == 0:
                 print(f"rfloc-report: error: {path}: no estimate to score", file=sys.stderr)

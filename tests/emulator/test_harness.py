@@ -3,6 +3,7 @@ the processes it starts are reaped with their usage and stopped in every path.""
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import subprocess
 import sys
@@ -59,10 +60,16 @@ def test_the_emulator_command_line_parses_to_the_options_given(tmp_path):
         samples,
     )
     assert args.no_progress and args.log_level == "warning"
+    shown = dataclasses.replace(options, progress=True, progress_label="run 2/9")
+    args = emulator_cli.build_parser().parse_args(
+        shown.argv("tcp/127.0.0.1:7000", None, stats, samples)[1:]
+    )
+    assert not args.no_progress and args.progress_label == "run 2/9"
     defaults = emulator_cli.build_parser().parse_args(
         EmulatorOptions().argv("tcp/127.0.0.1:7000", None, stats, samples)[1:]
     )
     assert defaults.scenario is None and defaults.duration is None and defaults.prefix is None
+    assert defaults.progress_label == "emulating"
 
 
 def test_the_agent_command_line_parses_to_the_options_given(tmp_path):
