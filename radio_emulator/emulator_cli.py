@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from radio_emulator.arena import ArenaError
 from radio_emulator.channel import ChannelConfig
+from radio_emulator.histogram import LogHistogram
 from radio_emulator.report import build_report, present, versions
 from radio_emulator.scenarios import build_runs
 from radio_emulator.sim_cli import add_scenario_arguments
@@ -40,27 +41,21 @@ log = logging.getLogger("rfloc.emulator")
 
 
 def latency_summary(stats) -> dict:
-    """Median and p99 of clock(k+1) -> estimate(k) latencies per robot and overall [ms]."""
-    import numpy as np
-
+    """Median and p99 of clock(k+1) -> estimate(k) latencies per robot and overall [ms]
+    (to within 0.6 %: :class:`~radio_emulator.histogram.LogHistogram`)."""
     out = {}
-    every = []
-    for rid, values in sorted(stats.latency_s.items()):
-        v = np.array(values) * 1e3
-        every.append(v)
-        out[str(rid)] = {
-            "median_ms": float(np.median(v)),
-            "p99_ms": float(np.percentile(v, 99)),
-            "count": int(v.size),
-        }
-    if every:
-        v = np.concatenate(every)
-        out["all"] = {
-            "median_ms": float(np.median(v)),
-            "p99_ms": float(np.percentile(v, 99)),
-            "count": int(v.size),
-        }
+    every = LogHistogram()
+    for rid, hist in sorted(stats.latency_s.items()):
+        out[str(rid)] = _in_ms(hist)
+        every.merge(hist)
+    if every.count:
+        out["all"] = _in_ms(every)
     return out
+
+
+def _in_ms(hist: LogHistogram) -> dict:
+    s = hist.summary(1e3)
+    return {"median_ms": s["median"], "p99_ms": s["p99"], "count": s["count"]}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -224,9 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stats_json:
         import json
 
-        import numpy as np
-
-        pacing = np.abs(np.array(stats.pacing_error_s)) * 1e3 if stats.pacing_error_s else None
+        pacing = stats.pacing_error_s.summary(1e3) if stats.pacing_error_s.count else None
         args.stats_json.parent.mkdir(parents=True, exist_ok=True)
         args.stats_json.write_text(
             json.dumps(
@@ -246,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
                     "late_rows": stats.late_rows,
                     "missing_rows": stats.missing_rows,
                     "late_estimates_realtime": stats.late_after_next_clock,
+                    "estimates_over_a_minute_late": stats.forgotten_estimates,
                     "late_estimates": {str(k): v for k, v in stats.late_estimates.items()},
                     "drops": stats.drops,
                     "drops_total": sum(stats.drops.values()),
@@ -253,11 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                     "latency": latency_summary(stats),
                     "pacing_error_ms": None
                     if pacing is None
-                    else {
-                        "median": float(np.median(pacing)),
-                        "p99": float(np.percentile(pacing, 99)),
-                        "max": float(pacing.max()),
-                    },
+                    else {k: pacing[k] for k in ("median", "p99", "max")},
                 },
                 indent=2,
             )

@@ -9,6 +9,7 @@ slot in which every agent's estimate held every robot), in whatever order estima
 
 from __future__ import annotations
 
+import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -96,6 +97,9 @@ class RunRecorder:
         (default: the middle of the run).
     keep_estimates : bool
         Keep every scored estimate in the result.
+    spool : bool
+        Keep the scores in a temporary file until :meth:`result` (a long run's memory stays
+        flat: :class:`~radio_emulator.scoring.Scorer`), not in memory.
 
     Attributes
     ----------
@@ -109,6 +113,7 @@ class RunRecorder:
         truth_m: NDArray[np.float64],
         snapshot_slot: int | None = None,
         keep_estimates: bool = False,
+        spool: bool = False,
     ) -> None:
         self.spec = spec
         self.ids = tuple(spec.trajectory.ids)
@@ -122,7 +127,7 @@ class RunRecorder:
         self.first = min(self.ids)
         self.keep_estimates = keep_estimates
         self.profiles: Counter[str] = Counter()
-        self.scorer = Scorer()
+        self.scorer = Scorer(spool=tempfile.TemporaryFile() if spool else None)
         self.snapshot: tuple[Estimate, NDArray[np.float64]] | None = None
         self.all_links_measured_s: float | None = None
         self._index = {rid: k for k, rid in enumerate(self.ids)}

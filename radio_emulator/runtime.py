@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from radio_emulator.channel import ChannelConfig, warm_up_draws
+from radio_emulator.histogram import LogHistogram
 from radio_emulator.medium import Exchange, Medium, Ranging
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from rfloc_agent import protocol
@@ -55,6 +56,11 @@ ROW, ESTIMATE, QUERY, ALIVE, EMULATOR, STOP = (
 )
 
 
+CLOCKS_KEPT = 1200
+"""Slots whose clock's wall time is kept to time the estimates, and whose estimates are known
+to catch a second one (60 s of 50-ms slots): a long realtime run's memory stays flat."""
+
+
 @dataclass
 class EmulatorStats:
     run: str = ""
@@ -66,11 +72,15 @@ class EmulatorStats:
     late_rows: int = 0
     late_estimates: dict[int, int] = field(default_factory=lambda: defaultdict(int))
     missing_rows: int = 0
-    pacing_error_s: list[float] = field(default_factory=list)
-    latency_s: dict[int, list[float]] = field(default_factory=lambda: defaultdict(list))
+    pacing_error_s: LogHistogram = field(default_factory=LogHistogram)
+    """|clock sent - slot due| in realtime [s]."""
+    latency_s: dict[int, LogHistogram] = field(default_factory=lambda: defaultdict(LogHistogram))
+    """Per robot: clock(k + 1) sent -> estimate(k) heard [s]."""
     drops: dict[str, int] = field(default_factory=dict)
     late_after_next_clock: int = 0
     """Estimates of slot k that arrived after clock(k + 2) had been sent."""
+    forgotten_estimates: int = 0
+    """Estimates that came more than :data:`CLOCKS_KEPT` slots late (not scored)."""
     first_clock: float = 0.0
     first_clock_unix: float = 0.0
     """When clock(0) was sent, as a Unix time [s] (to place outside events in slots)."""
@@ -135,7 +145,7 @@ class EmulatorRuntime:
             None if run_info is None else protocol.encode(replace(run_info, run=self.run_id))
         )
         self.medium = Medium(spec, channel_config, run=self.run_id, lockstep=mode == "lockstep")
-        self.recorder = RunRecorder(spec, self.medium.truth_m)
+        self.recorder = RunRecorder(spec, self.medium.truth_m, spool=True)  # flat memory
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter(log)
         self.stats = EmulatorStats(run=format_run(self.run_id))
@@ -145,6 +155,9 @@ class EmulatorRuntime:
         """Other emulators' runs seen on the team."""
         self._rows: dict[int, Row] = {}
         self._clock_wall: dict[int, float] = {}
+        """When each recent slot's clock was sent (the last :data:`CLOCKS_KEPT`)."""
+        self._clock_forgotten = 0
+        """Slots before this have their clock's time forgotten."""
         self._live_at_clock: set[int] = set()
         self._stop = threading.Event()
         self._deferred: deque = deque()
@@ -275,7 +288,7 @@ class EmulatorRuntime:
             due = t0 + k * slot_s
             while (now := time.monotonic()) < due:
                 self._process(timeout=due - now)
-            self.stats.pacing_error_s.append(time.monotonic() - due)
+            self.stats.pacing_error_s.add(time.monotonic() - due)
             self._start_slot(k)
             self._tick()
         due = t0 + self.medium.slots * slot_s
@@ -290,6 +303,10 @@ class EmulatorRuntime:
         clock, released = self.medium.start_slot(k)
         self._live_at_clock = set(self.medium.live)
         self._clock_wall[k] = time.perf_counter()
+        if k >= CLOCKS_KEPT:  # bounded: an estimate this late is late whatever its time
+            self._clock_wall.pop(k - CLOCKS_KEPT, None)
+            self._clock_forgotten = k - CLOCKS_KEPT + 1
+            self.recorder.forget(k - CLOCKS_KEPT)  # realtime does not wait for them
         self._clock_pub.put(protocol.encode(clock))
         self.stats.slots += 1
         self._send_ranging(released)  # after the clock: the replies are of this slot
@@ -472,10 +489,14 @@ class EmulatorRuntime:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))
         est = protocol.decode_estimate(payload, src)
         self.medium.check_estimate(est)
+        if est.slot < self._clock_forgotten:  # over a minute late: counted, not scored
+            self.stats.late_after_next_clock += 1
+            self.stats.forgotten_estimates += 1
+            return
         self.recorder.add(est)
         sent = self._clock_wall.get(est.slot + 1)
         if sent is not None:
-            self.stats.latency_s[src].append(arrived - sent)
+            self.stats.latency_s[src].add(arrived - sent)
         next_clock = self._clock_wall.get(est.slot + 2)
         if next_clock is not None and arrived > next_clock:
             self.stats.late_after_next_clock += 1  # realtime: it missed its slot

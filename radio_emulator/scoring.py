@@ -22,8 +22,7 @@ RMS bound.
 
 from __future__ import annotations
 
-from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -89,18 +88,39 @@ def mahalanobis2(error: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArra
     return np.where(det > 0, d2, np.inf)
 
 
-@dataclass
 class Scorer:
-    """Collects estimates with their ground truth and scores them in batches.
+    """Collects estimates with their ground truth and scores them in batches, in bounded memory.
 
-    Use :meth:`add` once per estimate, then :meth:`samples`.
+    Use :meth:`add` once per estimate, then :meth:`samples`. The estimates of one agent and
+    robot set are scored ``chunk`` at a time as they come, and only their scores are kept --
+    in memory, or written to ``spool`` (a binary file open for reading and writing, e.g.
+    ``tempfile.TemporaryFile()``) so that a run of any length holds at most ``chunk`` estimates
+    per group in memory. Scores are the same whatever ``chunk`` and ``spool``: each estimate is
+    scored on its own, and :meth:`samples` orders them as one batch would (by group, in the
+    order the groups first came, then by arrival).
+
+    Parameters
+    ----------
+    chunk : int
+        Estimates of one group scored together.
+    spool : binary file, optional
+        Where scored chunks go (default: kept in memory).
     """
 
-    _groups: dict[tuple[int, tuple[int, ...]], list[tuple[Estimate, NDArray[np.float64]]]] = field(
-        default_factory=lambda: defaultdict(list)
-    )
-    count: int = 0
-    _index: dict[tuple[int, ...], dict[int, int]] = field(default_factory=dict, repr=False)
+    FIELDS = tuple(Samples.__dataclass_fields__)
+
+    def __init__(self, chunk: int = 256, spool=None) -> None:
+        if chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk}")
+        self.chunk = chunk
+        self.spool = spool
+        self.count = 0
+        self._pending: dict[tuple[int, tuple[int, ...]], list] = {}
+        self._group: dict[tuple[int, tuple[int, ...]], int] = {}
+        """Each group's number, in the order groups first came."""
+        self._scored: list[tuple[int, Samples | int]] = []
+        """Per scored chunk: its group's number and its scores (or, spooled, their offset)."""
+        self._index: dict[tuple[int, ...], dict[int, int]] = {}
 
     def add(
         self, estimate: Estimate, truth_m: NDArray[np.float64], truth_ids: tuple[int, ...]
@@ -110,13 +130,41 @@ class Scorer:
         if index is None:
             index = self._index[truth_ids] = {rid: k for k, rid in enumerate(truth_ids)}
         rows = [index[rid] for rid in estimate.ids]
-        self._groups[(estimate.src, estimate.ids)].append((estimate, truth_m[rows]))
+        key = (estimate.src, estimate.ids)
+        pending = self._pending.get(key)
+        if pending is None:
+            pending = self._pending[key] = []
+            self._group.setdefault(key, len(self._group))
+        pending.append((estimate, truth_m[rows]))
         self.count += 1
+        if len(pending) >= self.chunk:
+            self._score(key)
+
+    def _score(self, key: tuple[int, tuple[int, ...]]) -> None:
+        items = self._pending.pop(key)
+        scores = self._score_group(key[0], key[1], items)
+        if self.spool is None:
+            self._scored.append((self._group[key], scores))
+            return
+        self.spool.seek(0, 2)
+        offset = self.spool.tell()
+        for name in self.FIELDS:
+            np.save(self.spool, getattr(scores, name), allow_pickle=False)
+        self._scored.append((self._group[key], offset))
+
+    def _read(self, where: Samples | int) -> Samples:
+        if isinstance(where, Samples):
+            return where
+        self.spool.seek(where)
+        return Samples(**{n: np.load(self.spool, allow_pickle=False) for n in self.FIELDS})
 
     def samples(self) -> Samples:
-        """Scores of everything added so far (ordered by agent, robot set, then slot)."""
-        parts = [self._score_group(src, ids, items) for (src, ids), items in self._groups.items()]
-        return Samples.concatenate(parts)
+        """Scores of everything added so far (ordered by agent and robot set as they first
+        came, then by arrival)."""
+        for key in list(self._pending):
+            self._score(key)
+        order = sorted(range(len(self._scored)), key=lambda k: self._scored[k][0])  # stable
+        return Samples.concatenate([self._read(self._scored[k][1]) for k in order])
 
     @staticmethod
     def _score_group(src: int, ids: tuple[int, ...], items: list) -> Samples:

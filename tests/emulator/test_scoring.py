@@ -110,3 +110,40 @@ def test_crb_stats_known_answer():
     assert out["crb_rms_m"] == pytest.approx(0.5)
     assert out["rms_over_crb"] == pytest.approx(2.0)
     assert math.isnan(crb_stats(error, np.full(3, math.nan))["rms_over_crb"])
+
+
+def test_scores_are_the_same_in_chunks_spooled_to_a_file_or_in_one_batch():
+    """The scorer scores each group ``chunk`` estimates at a time and may keep only the scores,
+    on disk: the samples are identical to one batch's, in the same order, and only the
+    unscored rest of each group is held."""
+    import tempfile
+
+    rng = np.random.default_rng(8)
+    truth = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 6.0], [7.0, 8.0]])
+    W = np.full((4, 4), 0.2)
+    np.fill_diagonal(W, 0.0)
+    C = np.tile(np.diag([0.04, 0.02]), (4, 1, 1))
+    added = []
+    for k in range(700):
+        for src, ids in ((1, IDS), (2, IDS), (3, IDS[:3])):
+            pos = truth[[i - 1 for i in ids]] + rng.normal(scale=0.2, size=(len(ids), 2))
+            link_var = W[: len(ids), : len(ids)] if k % 3 else None
+            est = Estimate(
+                src, k, k * SLOT_S, ids, pos, C[: len(ids)], "improved", link_var_m2=link_var
+            )
+            added.append(est)
+    one = Scorer(chunk=10**9)
+    with tempfile.TemporaryFile() as f:
+        chunked, spooled = Scorer(chunk=64), Scorer(chunk=50, spool=f)
+        for scorer in (one, chunked, spooled):
+            for est in added:
+                scorer.add(est, truth, IDS)
+        assert max((len(p) for p in spooled._pending.values()), default=0) < 50  # the rest
+        assert f.tell() > 0  # the scores went to the file
+        want = one.samples()
+        for got in (chunked.samples(), spooled.samples()):
+            for name in Scorer.FIELDS:
+                np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
+        assert spooled.count == len(added) and len(want) == 700 * (3 + 3 + 2)
+    with pytest.raises(ValueError, match="chunk"):
+        Scorer(chunk=0)
