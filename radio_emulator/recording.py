@@ -32,7 +32,7 @@ import numpy as np
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from radio_emulator.trajectory import Trajectory
 from rfloc_agent import protocol
-from rfloc_agent.messages import Estimate, MessageError, RunInfo, Truth, format_run
+from rfloc_agent.messages import Estimate, MessageError, Row, RunInfo, Truth, format_run
 
 ENCODING = "msgpack"
 RUN_METADATA = "rfloc.run"
@@ -187,6 +187,9 @@ class Recording:
         In the order they were recorded.
     truth : dict of int to Truth
         By slot.
+    rows : list of Row
+        The rows broadcast, in the order they were recorded (none with the viewer's
+        certificate).
     counts : Counter of str to int
         Messages per channel (topic).
     start_ns, end_ns : int
@@ -197,6 +200,7 @@ class Recording:
     info: RunInfo
     estimates: list[Estimate] = field(default_factory=list)
     truth: dict[int, Truth] = field(default_factory=dict)
+    rows: list[Row] = field(default_factory=list)
     counts: Counter = field(default_factory=Counter)
     start_ns: int = 0
     end_ns: int = 0
@@ -246,6 +250,8 @@ def read_recording(path: Path) -> Recording:
                     elif kind == "rfloc.truth":
                         t = protocol.decode_truth(message.data)
                         out.truth[t.slot] = t
+                    elif kind == "rfloc.row":
+                        out.rows.append(protocol.decode_row(message.data))
                 except MessageError:
                     out.undecodable += 1
             out.start_ns = first or 0
@@ -295,6 +301,9 @@ def score_recording(rec: Recording) -> tuple[RunResult, dict]:
     trajectory = Trajectory(tuple(ids), t, truth_m, source=str(source))
     spec = RunSpec(trajectory, info.seed, info.duration_s, label=info.label, slot_s=info.slot_s)
     recorder = RunRecorder(spec, truth_m)
+    for row in rec.rows:
+        if row.run == info.run:
+            recorder.add_row(row)
     for est in rec.estimates:
         if est.run != info.run:
             continue

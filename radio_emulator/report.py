@@ -191,6 +191,12 @@ def format_table(report: dict) -> str:
             f"{'rms error / CRB':<22}{_m(report['rms_over_crb']):>10}{'':>13}{'     -':>9}"
             f"{_m(1.0):>9}"
         )
+    if report.get("crb_actual_samples"):
+        lines.append(f"{'CRB actual rms [m]':<22}{_m(report['crb_actual_rms_m']):>10}")
+        lines.append(
+            f"{'rms error / CRB actual':<22}{_m(report['rms_over_crb_actual']):>10}{'':>13}"
+            f"{'     -':>9}{_m(1.0):>9}"
+        )
     return "\n".join(lines)
 
 

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from radio_emulator.scoring import Samples, Scorer
+from radio_emulator.scoring import LINK_WARMUP_S, LinkErrors, Samples, Scorer, actual_bounds
 from radio_emulator.trajectory import Trajectory
-from rfloc_agent.messages import Estimate, OutOfPlaceError
+from rfloc_agent.messages import Estimate, OutOfPlaceError, Row
 from rfloc_agent.tdma import SLOT_S
 
 
@@ -136,6 +136,16 @@ class RunRecorder:
         """Robot sets already found to be of the run (checked once each)."""
         self._full: dict[int, set[int]] = {}
         self._kept: list[Estimate] = []
+        self.links = LinkErrors(self.ids)
+        """The links' actual errors, from every row broadcast after :data:`LINK_WARMUP_S`."""
+
+    def add_row(self, row: Row) -> None:
+        """Note a row as broadcast in its slot: its distances' errors against the truth give
+        the links' actual error variances (the bound of :func:`actual_bounds`). Rows out of
+        the run are ignored."""
+        if row.src in self._index and 0 <= row.slot < self.slots:
+            if row.slot * self.spec.slot_s >= LINK_WARMUP_S:
+                self.links.add(row.src, row.ids, row.d_m, row.var_m2, self.truth_m[row.slot])
 
     def add(self, estimate: Estimate) -> None:
         """Record ``estimate``: check it, then score it and note it for the figures.
@@ -184,9 +194,13 @@ class RunRecorder:
 
     def result(self, slots: int, wall_s: float) -> RunResult:
         """The run's result after ``slots`` slots and ``wall_s`` seconds of wall time."""
+        samples = self.scorer.samples()
+        samples.crb_actual_m2 = actual_bounds(
+            samples, self.truth_m, self.ids, self.links.variances()
+        )
         return RunResult(
             spec=self.spec,
-            samples=self.scorer.samples(),
+            samples=samples,
             slots=slots,
             estimates=self.scorer.count,
             wall_s=wall_s,

@@ -451,6 +451,7 @@ class EmulatorRuntime:
             self._relay(row)
 
     def _relay(self, row: Row) -> None:
+        self.recorder.add_row(row)
         frame = protocol.RxFrameEncoder(row)
         for rid, rssi in self.medium.deliveries(row):
             self._rx_pub[rid].put(frame.encode(rssi))

@@ -53,6 +53,9 @@ class Samples:
     crb_m2: NDArray[np.float64]
     """Trace of the robot's Cramér-Rao bound [m^2]; NaN where the estimate has no (complete)
     link variances."""
+    crb_actual_m2: NDArray[np.float64]
+    """Trace of the bound with the links' actual error variances over the run
+    (:class:`LinkErrors`) [m^2]; NaN for estimates that do not hold the whole team."""
 
     @classmethod
     def concatenate(cls, parts: list[Samples]) -> Samples:
@@ -191,6 +194,7 @@ class Scorer:
             paper_error_m=np.hypot(err_p[..., 0], err_p[..., 1]).reshape(-1),
             paper_mahalanobis2=mahalanobis2(err_p, cov).reshape(-1),
             crb_m2=_crb_traces(items, truth, i).reshape(-1),
+            crb_actual_m2=np.full(b * m, np.nan),  # known at the run's end: RunRecorder
         )
 
 
@@ -211,15 +215,109 @@ def _crb_traces(items: list, truth: NDArray[np.float64], self_index: int) -> NDA
     return out
 
 
-def crb_stats(error_m: NDArray[np.float64], crb_m2: NDArray[np.float64]) -> dict[str, float]:
-    """RMS bound [m] and RMS error over RMS bound, over the samples that have a bound."""
+def crb_stats(
+    error_m: NDArray[np.float64], crb_m2: NDArray[np.float64], name: str = "crb"
+) -> dict[str, float]:
+    """RMS bound [m] and RMS error over RMS bound, over the samples that have a bound
+    (keys ``<name>_rms_m``, ``rms_over_<name>``, ``<name>_samples``)."""
     ok = np.isfinite(crb_m2)
     if not ok.any():
         nan = float("nan")
-        return {"crb_rms_m": nan, "rms_over_crb": nan, "crb_samples": 0}
+        return {f"{name}_rms_m": nan, f"rms_over_{name}": nan, f"{name}_samples": 0}
     crb = float(np.sqrt(np.mean(crb_m2[ok])))
     rms = float(np.sqrt(np.mean(error_m[ok] ** 2)))
-    return {"crb_rms_m": crb, "rms_over_crb": rms / crb, "crb_samples": int(ok.sum())}
+    return {f"{name}_rms_m": crb, f"rms_over_{name}": rms / crb, f"{name}_samples": int(ok.sum())}
+
+
+LINK_WARMUP_S = 10.0
+"""Rows before this virtual time do not enter the links' actual error variances [s] (the
+report's default warm-up: the ranging filters' first, large errors)."""
+
+
+class LinkErrors:
+    """The links' actual error variances over a run: running sums, per ordered pair, of the
+    squared error of every broadcast row's distances against the true distance of its slot.
+
+    Parameters
+    ----------
+    ids : tuple of int
+        The run's team, in the truth's order.
+    """
+
+    def __init__(self, ids: tuple[int, ...]) -> None:
+        self.ids = tuple(ids)
+        self._index = {rid: k for k, rid in enumerate(self.ids)}
+        n = len(self.ids)
+        self.sq_m2 = np.zeros((n, n))
+        self.count = np.zeros((n, n), dtype=np.int64)
+
+    def add(self, src: int, ids, d_m, var_m2, truth_m: NDArray[np.float64]) -> None:
+        """One row of robot ``src`` (its entries' ``ids``, distances ``d_m`` [m] and variances
+        ``var_m2``: links never measured, infinite, are left out) with the slot's truth (n, 2)."""
+        i = self._index[src]
+        for rid, d, v in zip(ids, d_m, var_m2, strict=True):
+            j = self._index.get(rid)
+            if j is None or j == i or not np.isfinite(v):
+                continue
+            true = float(np.hypot(*(truth_m[i] - truth_m[j])))
+            self.sq_m2[i, j] += (float(d) - true) ** 2
+            self.count[i, j] += 1
+
+    def variances(self) -> NDArray[np.float64]:
+        """Per link, the variance of the best use of both directions' distances: each
+        direction's mean squared error ``s_ij``, combined as independent measurements,
+        ``W_ij = 1 / (1 / s_ij + 1 / s_ji)`` (one direction alone: its own) [m^2], shape
+        (n, n); 0 on the diagonal, ``inf`` for a link never measured."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mse = np.where(self.count > 0, self.sq_m2 / np.maximum(self.count, 1), np.inf)
+            information = 1.0 / mse + 1.0 / mse.T
+            W = 1.0 / information
+        np.fill_diagonal(W, 0.0)
+        return W
+
+
+def actual_bounds(
+    samples: Samples,
+    truth_m: NDArray[np.float64],
+    ids: tuple[int, ...],
+    W: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Per sample, the trace of the anchor-free bound of the slot's true geometry with the
+    links' actual error variances ``W`` [m^2], for estimates that hold the whole team (n - 1
+    samples of one agent and slot); NaN for the others, or everywhere if a link is unknown.
+
+    Parameters
+    ----------
+    samples : Samples
+        Their ``agent``, ``target`` (robot ids) and ``slot``.
+    truth_m : ndarray of shape (slots, n, 2)
+        The run's truth [m], robots in the order of ``ids``.
+    ids : tuple of int
+    W : ndarray of shape (n, n)
+        :meth:`LinkErrors.variances`.
+    """
+    out = np.full(len(samples), np.nan)
+    n = len(ids)
+    if len(samples) == 0 or not np.all(np.isfinite(W)):
+        return out
+    index = {rid: k for k, rid in enumerate(ids)}
+    agents, slots = samples.agent, samples.slot
+    _, inverse, counts = np.unique(
+        agents * (int(slots.max()) + 1) + slots, return_inverse=True, return_counts=True
+    )
+    whole = counts[inverse] == n - 1
+    for rid in ids:
+        mask = whole & (agents == rid)
+        if not mask.any():
+            continue
+        i = index[rid]
+        at = np.unique(slots[mask])
+        traces = fisher_traces(truth_m[at], np.broadcast_to(W, (at.size, n, n)), i)
+        target = np.array([index[int(t)] for t in samples.target[mask]])
+        out[mask] = traces[
+            np.searchsorted(at, slots[mask]), np.where(target > i, target - 1, target)
+        ]
+    return out
 
 
 def error_stats(error_m: NDArray[np.float64]) -> dict[str, float]:
@@ -271,6 +369,7 @@ def summarise(samples: Samples, warmup_s: float) -> dict:
     # for a calibrated 2-D estimator) shows the bulk.
     out["nees_median"] = float(np.median(s.mahalanobis2)) if len(s) else float("nan")
     out.update(crb_stats(s.error_m, s.crb_m2))
+    out.update(crb_stats(s.error_m, s.crb_actual_m2, "crb_actual"))
     pf = np.isfinite(s.paper_mahalanobis2)
     out["paper_frame"] = {
         **error_stats(s.paper_error_m),

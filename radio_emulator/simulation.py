@@ -24,7 +24,7 @@ from radio_emulator.medium import Medium
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
-from rfloc_agent.messages import Estimate
+from rfloc_agent.messages import Estimate, Row
 
 
 class Simulation:
@@ -44,6 +44,8 @@ class Simulation:
         The emulated world; every robot has a live agent.
     agents : dict of int to AgentCore
         One estimator per robot, in team order.
+    row : Row or None
+        The row broadcast in the latest slot.
     """
 
     def __init__(
@@ -60,6 +62,7 @@ class Simulation:
             rid: AgentCore(rid, ids, agent_config, seed=spec.seed, slot_s=spec.slot_s)
             for rid in self.schedule.team
         }
+        self.row: Row | None = None
 
     def step(self, slot: int) -> list[Estimate]:
         """Run slot ``slot`` (the next one); returns every agent's estimate of it."""
@@ -72,7 +75,7 @@ class Simulation:
         reply = medium.exchange(slot, clock.owner, target)
         if reply is not None:
             owner.on_range(target, reply.tof_m, reply.rssi_dbm)
-        row = owner.own_row()
+        row = self.row = owner.own_row()
         for rid, rssi in medium.deliveries(row):
             self.agents[rid].on_row(row, rssi)
         return [e for e in (a.finish_slot() for a in self.agents.values()) if e is not None]
@@ -114,6 +117,7 @@ def run(
     for slot in range(slots):
         for est in sim.step(slot):
             recorder.add(est)
+        recorder.add_row(sim.row)
         recorder.forget(slot)
         if progress is not None and (slot % 200 == 199 or slot == slots - 1):
             progress(200 if slot % 200 == 199 else slot % 200 + 1)

@@ -120,3 +120,24 @@ def test_forgotten_slots_are_no_longer_waited_for():
 def test_truth_of_the_wrong_shape_is_refused():
     with pytest.raises(ValueError, match=r"truth_m must have shape \(10, 3, 2\)"):
         RunRecorder(spec(), truth()[:5])
+
+
+def test_rows_after_the_warm_up_give_the_links_actual_errors():
+    """Rows enter the links' actual error variances from LINK_WARMUP_S on; rows of robots or
+    slots outside the run are ignored."""
+    from radio_emulator.scoring import LINK_WARMUP_S
+    from rfloc_agent.messages import Row
+
+    slot_s, slots = 5.0, 4  # slots at 0, 5, 10, 15 s
+    t = np.arange(slots + 1) * slot_s
+    xy = np.zeros((t.size, 3, 2))
+    xy[:, 1, 0] = 3.0  # robot 2 is 3 m from robot 1, always
+    run = RunSpec(Trajectory(IDS, t, xy), seed=0, duration_s=slots * slot_s, slot_s=slot_s)
+    rec = RunRecorder(run, xy[:slots])
+    for slot, err in enumerate([9.0, 9.0, 0.5, -0.5]):  # large errors before the warm-up
+        rec.add_row(Row(1, slot, IDS, [0.0, 3.0 + err, np.inf], [0.0, 0.1, np.inf]))
+    rec.add_row(Row(7, 3, (7, 1), [0.0, 1.0], [0.0, 0.1]))  # not of the run
+    rec.add_row(Row(1, slots, IDS, [0.0, 100.0, 0.0], [0.0, 0.1, np.inf]))  # after its end
+    assert LINK_WARMUP_S == 10.0
+    W = rec.links.variances()
+    assert W[0, 1] == pytest.approx(0.25) and rec.links.count.sum() == 2

@@ -147,3 +147,39 @@ def test_scores_are_the_same_in_chunks_spooled_to_a_file_or_in_one_batch():
         assert spooled.count == len(added) and len(want) == 700 * (3 + 3 + 2)
     with pytest.raises(ValueError, match="chunk"):
         Scorer(chunk=0)
+
+
+def test_the_links_actual_error_variances_known_answer():
+    """Each direction's mean squared error against the true distance; both directions of a
+    link combined as independent measurements; a link never measured is unknown."""
+    from radio_emulator.scoring import LinkErrors
+
+    truth = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 10.0]])  # |1-2| = 5, |1-3| = 10
+    links = LinkErrors(IDS[:3])
+    for err in (0.5, -0.5):  # robot 1 measures 1-2 with mean squared error 0.25
+        links.add(1, IDS[:3], [0.0, 5.0 + err, 10.0 + 2 * err], [0.0, 0.1, 0.1], truth)
+    links.add(2, IDS[:3], [5.0 + 1.0, 0.0, 0.0], [0.1, 0.0, math.inf], truth)  # 2-3 unknown
+    W = links.variances()
+    assert W[0, 1] == W[1, 0] == pytest.approx(1.0 / (1 / 0.25 + 1 / 1.0))
+    assert W[0, 2] == W[2, 0] == pytest.approx(1.0)  # one direction only: its own
+    assert W[1, 2] == math.inf and np.all(np.diag(W) == 0.0)
+
+
+def test_the_actual_bound_is_the_bound_of_the_true_geometry_for_whole_team_estimates():
+    from radio_emulator.scoring import actual_bounds
+
+    truth = np.array([[[10.0, 10.0], [13.0, 10.0], [10.0, 14.0], [15.0, 16.0]]] * 3)
+    W = np.full((4, 4), 0.3)
+    np.fill_diagonal(W, 0.0)
+    s = Scorer()
+    cov = np.tile(np.eye(2), (4, 1, 1))
+    s.add(estimate(truth[0] - truth[0, 0], cov, slot=1, src=1), truth[0], IDS)
+    part = Estimate(2, 2, 0.1, IDS[:3], truth[0, :3] - truth[0, 1], cov[:3], "improved")
+    s.add(part, truth[0], IDS)  # not the whole team: no bound
+    samples = s.samples()
+    got = actual_bounds(samples, truth, IDS, W)
+    expected = fisher_covariance(truth[1], W, 0).diagonal().reshape(-1, 2).sum(axis=1)
+    np.testing.assert_allclose(got[samples.agent == 1], expected, rtol=1e-12)
+    assert np.all(np.isnan(got[samples.agent == 2]))
+    W[1, 2] = W[2, 1] = math.inf  # a link never measured: no bound at all
+    assert np.all(np.isnan(actual_bounds(samples, truth, IDS, W)))
