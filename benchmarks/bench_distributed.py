@@ -3,7 +3,10 @@
 * **Throughput**: the emulator and 5 agent processes in lockstep over loopback Zenoh for
   ``--duration`` virtual seconds; ``speed_x`` = virtual time / wall time from clock(0) to the
   final clock; median of ``--repeat`` runs (a shared 2-core VM varies by +-10 % from run to
-  run), for agents of each profile. Target >= 20x with the paper profile.
+  run), for agents of each profile. Target >= 20x with the paper profile. Beside it, the
+  in-process simulator on the same run, alternating with the lockstep runs, and the ratio of
+  the medians (target >= 0.35 for each profile: the multi-process run at least a third of the
+  simulator's speed, issue 12).
 * **Real time** (agents of the default profile): 5 robots for ``--realtime`` seconds of
   wall-clock time in realtime mode: slot pacing error, latency from clock(k+1) to each agent's
   estimate(k) (median, p99; target p99 <= 10 ms), late estimates (after the next clock) and
@@ -36,6 +39,7 @@ from rfloc_agent.profiles import DEFAULT_PROFILE  # noqa: E402
 from rfloc_agent.tdma import SLOT_S  # noqa: E402
 
 THROUGHPUT_TARGET_X = {"paper": 20.0}
+RATIO_TO_SIMULATOR_TARGET = 0.35
 """The throughput target holds for the paper profile's agents (issue 3); the improved profile's
 estimate costs about 80 us more per agent and slot, and its throughput is reported beside it."""
 PROFILES = ("paper", "improved")
@@ -81,6 +85,18 @@ def run_team(
         raise RuntimeError(f"the run failed: {done.exit_codes}; see {workdir / mode}")
     usage = {name: {"cpu_s": u.cpu_s, "max_rss_mb": u.max_rss_mb} for name, u in done.usage.items()}
     return done.emulator_stats, usage
+
+
+def simulator_speed(duration_s: float, profile: str) -> float:
+    """The in-process simulator's speed on the lockstep benchmark's run (the paper scenario's
+    first run, seed 0): virtual over wall time, the kernels already loaded after the first."""
+    from radio_emulator.scenarios import build_runs
+    from radio_emulator.simulation import run
+    from rfloc_agent.config import AgentConfig
+
+    spec = build_runs("paper", 1, duration_s, 0)[0]
+    result = run(spec, AgentConfig(profile=profile))
+    return result.simulated_s / result.wall_s
 
 
 def time_connects(endpoint: str, tls_dir: Path | None) -> list[float]:
@@ -165,11 +181,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"{'profile':>9} {'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7}"
                 f" {'max':>6} {'target':>7}  verdict"
             )
+            ratios = []
             for profile in PROFILES:
-                speeds = [
-                    run_team("lockstep", args.duration, work, profile)[0]["speed_x"]
-                    for _ in range(args.repeat)
-                ]
+                speeds, simulated = [], []
+                for _ in range(args.repeat):  # alternating: the machine's drift hits both
+                    speeds.append(run_team("lockstep", args.duration, work, profile)[0]["speed_x"])
+                    simulated.append(simulator_speed(args.duration, profile))
                 speed = statistics.median(speeds)
                 target = THROUGHPUT_TARGET_X.get(profile)
                 hit = target is None or speed >= target
@@ -178,6 +195,17 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"{profile:>9} {len(speeds):>5} {args.duration:>12.0f} {min(speeds):>12.1f}"
                     f" {speed:>7.1f} {max(speeds):>6.1f} {target or '-':>7}  {verdict}"
+                )
+                ratios.append((profile, speed, statistics.median(simulated)))
+            print("\nLockstep against the in-process simulator, same run, same profile")
+            head = f"{'profile':>9} {'lockstep':>9} {'simulator':>10} {'ratio':>6} {'target':>7}"
+            print(f"{head}  verdict")
+            for profile, speed, sim in ratios:
+                hit = speed / sim >= RATIO_TO_SIMULATOR_TARGET
+                ok &= hit
+                print(
+                    f"{profile:>9} {speed:>8.1f}x {sim:>9.1f}x {speed / sim:>6.2f} "
+                    f"{RATIO_TO_SIMULATOR_TARGET:>7}  {'ok' if hit else 'MISSED'}"
                 )
         if args.realtime > 0:
             print()
