@@ -59,12 +59,18 @@ def run_team(
     profile: str = DEFAULT_PROFILE,
     tls_dir: Path | None = None,
     connect_times: list[float] | None = None,
+    robots: int = len(ROBOTS),
 ) -> tuple[dict, dict]:
-    """Run the emulator and 5 agents (under mutual TLS with ``tls_dir``); returns the
-    emulator's stats and per-process usage. With ``connect_times``, time :data:`CONNECTS`
-    client connections to the router during the run into it [ms]."""
+    """Run the emulator and ``robots`` agents (under mutual TLS with ``tls_dir``); returns
+    the emulator's stats and per-process usage. With ``connect_times``, time
+    :data:`CONNECTS` client connections to the router during the run into it [ms]."""
     emulator = EmulatorOptions(
-        scenario="paper", duration_s=duration_s, mode=mode, log_level="error", tls_dir=tls_dir
+        scenario="paper",
+        duration_s=duration_s,
+        robots=robots,
+        mode=mode,
+        log_level="error",
+        tls_dir=tls_dir,
     )
     agents = [
         AgentOptions(
@@ -74,9 +80,9 @@ def run_team(
             log_level="error",
             tls_dir=tls_dir,
         )
-        for rid in ROBOTS
+        for rid in range(1, robots + 1)
     ]
-    name = mode if tls_dir is None else f"{mode}-mtls"
+    name = (mode if tls_dir is None else f"{mode}-mtls") + f"-{robots}"
     with Team(workdir / name, emulator, agents, cwd=ROOT) as team:
         if connect_times is not None:
             connect_times += time_connects(team.endpoint, tls_dir)
@@ -85,6 +91,40 @@ def run_team(
         raise RuntimeError(f"the run failed: {done.exit_codes}; see {workdir / mode}")
     usage = {name: {"cpu_s": u.cpu_s, "max_rss_mb": u.max_rss_mb} for name, u in done.usage.items()}
     return done.emulator_stats, usage
+
+
+LARGE_P99_TARGET_MS = 50.0
+LARGE_LATE_TARGET = 0.001
+"""Issue 12: with 20 agents on one 2-core machine, p99 under one slot, < 0.1 % late."""
+
+
+def large_team(seconds: float, robots: int, work: Path) -> bool:
+    """A realtime team of ``robots`` agents and the emulator on this machine: estimate latency
+    and late estimates against the targets, and the emulator's CPU per slot."""
+    s, usage = run_team("realtime", seconds, work, robots=robots)
+    lat = s["latency"]["all"]
+    expected = s["slots"] * robots
+    late = s.get("late_estimates_realtime", 0)
+    late_share = late / max(expected, 1)
+    hit = lat["p99_ms"] < LARGE_P99_TARGET_MS and late_share < LARGE_LATE_TARGET
+    print(f"Real time, {robots} robots on one machine, {seconds:.0f} s of 50 ms slots")
+    print(
+        f"{'estimates':>10} {'missed':>7} {'late':>6} {'late [%]':>9} {'latency med [ms]':>17}"
+        f" {'p99':>7}  targets p99 < {LARGE_P99_TARGET_MS:.0f} ms, late < "
+        f"{100 * LARGE_LATE_TARGET:.1f} %"
+    )
+    print(
+        f"{lat['count']:>10} {expected - lat['count']:>7} {late:>6} {100 * late_share:>9.2f} "
+        f"{lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f}  {'ok' if hit else 'MISSED'}"
+    )
+    emu = usage["emulator"]["cpu_s"]
+    agents = [u for n, u in usage.items() if n != "emulator"]
+    print(
+        f"emulator CPU {1e3 * emu / s['slots']:.2f} ms per slot; agents' peak RSS "
+        f"{min(u['max_rss_mb'] for u in agents):.0f}-{max(u['max_rss_mb'] for u in agents):.0f}"
+        " MB (CPU includes start-up)"
+    )
+    return hit
 
 
 def simulator_speed(duration_s: float, profile: str) -> float:
@@ -171,6 +211,15 @@ def main(argv: list[str] | None = None) -> int:
         default=30.0,
         help="realtime wall seconds of each of the TCP and mTLS runs (0: skip them)",
     )
+    parser.add_argument(
+        "--large-robots", type=int, default=20, help="robots of the large realtime team"
+    )
+    parser.add_argument(
+        "--large-realtime",
+        type=float,
+        default=60.0,
+        help="realtime wall seconds of the large team, all on this machine (0: skip)",
+    )
     args = parser.parse_args(argv)
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -239,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
                     f"{u['max_rss_mb']:>14.0f}"
                 )
             print("\n(CPU includes start-up: imports and loading the compiled kernels)")
+        if args.large_realtime > 0:
+            print()
+            ok &= large_team(args.large_realtime, args.large_robots, work)
         if args.secure > 0:
             print()
             compare_transports(args.secure, work)
