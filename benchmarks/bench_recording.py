@@ -27,6 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
+from rfloc_agent.tdma import SLOT_S  # noqa: E402
 
 ROBOTS = (1, 2, 3, 4, 5)
 TARGET_SHARE = {"recorder": 0.10, "viewer": 0.30}
@@ -88,7 +89,7 @@ def run(mode: str, seconds: float, work: Path, scenes: bool, view: bool, record=
         if record
         else 0.0,
         "estimates": _estimates(path) if record else 0,
-        "slots": round(seconds / 0.05),
+        "slots": round(seconds / SLOT_S),
     }
 
 

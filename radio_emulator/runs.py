@@ -143,9 +143,9 @@ class RunRecorder:
         """Note a row as broadcast in its slot: its distances' errors against the truth give
         the links' actual error variances (the bound of :func:`actual_bounds`). Rows out of
         the run are ignored."""
-        if row.src in self._index and 0 <= row.slot < self.slots:
-            if row.slot * self.spec.slot_s >= LINK_WARMUP_S:
-                self.links.add(row.src, row.ids, row.d_m, row.var_m2, self.truth_m[row.slot])
+        in_run = row.src in self._index and 0 <= row.slot < self.slots
+        if in_run and row.slot * self.spec.slot_s >= LINK_WARMUP_S:
+            self.links.add(row.src, row.ids, row.d_m, row.var_m2, self.truth_m[row.slot])
 
     def add(self, estimate: Estimate) -> None:
         """Record ``estimate``: check it, then score it and note it for the figures.

@@ -451,11 +451,11 @@ class EmulatorRuntime:
             self._relay(row)
 
     def _relay(self, row: Row) -> None:
-        self.recorder.add_row(row)
         frame = protocol.RxFrameEncoder(row)
         for rid, rssi in self.medium.deliveries(row):
             self._rx_pub[rid].put(frame.encode(rssi))
             self.stats.relayed += 1
+        self.recorder.add_row(row)  # after the frames, which are on the slot's critical path
 
     def _on_range(self, key: str, query) -> None:
         """A ranging query, answered, held or refused as the medium decides."""

@@ -14,8 +14,8 @@ A read-only Zenoh client of the team (the agent's connection and team options; u
 
 Time: the slot's virtual time (log time, and broadcast to the app) unless the run is realtime
 (its ``RunInfo`` says so), then the wall clock. The viewer only subscribes: a viewer that starts
-late, stalls or leaves changes nothing in a run. ``--record OUT.mcap`` also writes the scene
-channels to a file.
+late, stalls or leaves changes nothing in a run. ``rfloc-record`` writes the same scene
+channels into a recording (:class:`SceneFeed`).
 
 Exit codes: 0 on SIGINT/SIGTERM (or at the run's end with ``--exit-at-end``); 2 for bad options.
 """
@@ -228,17 +228,12 @@ class SceneFeed:
         self.team = truth.ids
         for est in [e for e in self.waiting if e.slot == truth.slot]:
             self.waiting.remove(est)
-            self._show(est)
+            self.on_estimate(est)
 
     def on_estimate(self, est) -> None:
-        if self.view.truth.get(est.slot) is None:
+        if not self.view.on_estimate(est):  # its slot's truth has not come yet
             self.waiting.append(est)
-        else:
-            self._show(est)
-
-    def _show(self, est) -> None:
-        self.view.on_estimate(est)
-        if est.slot == self.last:
+        elif est.slot == self.last:
             self.done.add(est.src)
 
     def on_run_info(self, info) -> None:
