@@ -41,6 +41,8 @@ READY_TIMEOUT_S = 30.0
 STOP_GRACE_S = 10.0
 """How long stopped processes get to exit after SIGTERM before SIGKILL [s]."""
 POLL_S = 0.02
+RSS_SAMPLE_S = 0.5
+"""How often :meth:`Team.wait` reads every process's memory high-water mark [s]."""
 
 
 def free_port() -> int:
@@ -189,12 +191,27 @@ class AgentOptions:
 # --------------------------------------------------------------------------------- processes
 @dataclass(frozen=True)
 class Usage:
-    """What a finished process used (from ``wait4``)."""
+    """What a finished process used."""
 
     cpu_s: float
-    """User and system CPU time [s]."""
+    """User and system CPU time [s] (``wait4``)."""
     max_rss_mb: float
-    """Peak resident set size [MiB]."""
+    """Peak resident set size [MiB]: the process's own high-water mark (``VmHWM``), read each
+    time the harness polled it while it ran. Not ``wait4``'s ``ru_maxrss``: on Linux that
+    includes the memory of the process that spawned it, as it was at the ``exec``."""
+
+
+def peak_rss_mb(pid: int) -> float | None:
+    """The high-water mark of process ``pid``'s resident memory (``VmHWM``) [MiB], or None if
+    it cannot be read (gone, or not Linux)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError):
+        pass
+    return None
 
 
 class ManagedProcess:
@@ -214,6 +231,7 @@ class ManagedProcess:
         self.popen = popen
         self.log = log
         self.usage: Usage | None = None
+        self._peak_rss_mb: float | None = None
 
     @property
     def pid(self) -> int:
@@ -226,6 +244,7 @@ class ManagedProcess:
     def poll(self) -> int | None:
         """The exit status if the process has exited (negative: killed by that signal)."""
         if self.popen.returncode is None:
+            self._peak_rss_mb = peak_rss_mb(self.pid) or self._peak_rss_mb
             try:
                 pid, status, ru = os.wait4(self.pid, os.WNOHANG)
             except ChildProcessError:  # reaped elsewhere
@@ -233,7 +252,8 @@ class ManagedProcess:
                 self.popen.poll()
             if pid:
                 self.popen.returncode = os.waitstatus_to_exitcode(status)
-                self.usage = Usage(ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024)
+                peak = self._peak_rss_mb if self._peak_rss_mb is not None else ru.ru_maxrss / 1024
+                self.usage = Usage(ru.ru_utime + ru.ru_stime, peak)
         return self.popen.returncode
 
     def wait(self, timeout_s: float) -> int:
@@ -508,11 +528,17 @@ class Team:
         """
         emulator = self.processes[EMULATOR]
         deadline = time.monotonic() + timeout_s
+        sample_at = 0.0
         while emulator.poll() is None:
             if fail_fast and self._failed():
                 return self.result()
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 raise TimeoutError(f"the emulator did not finish within {timeout_s:g} s")
+            if now >= sample_at:  # every process's memory high-water mark (Usage.max_rss_mb)
+                for p in self.processes.values():
+                    p.poll()
+                sample_at = now + RSS_SAMPLE_S
             time.sleep(POLL_S)
         deadline = time.monotonic() + agent_timeout_s
         for p in self.processes.values():

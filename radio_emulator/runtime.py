@@ -32,6 +32,7 @@ from radio_emulator.channel import ChannelConfig, warm_up_draws
 from radio_emulator.histogram import LogHistogram
 from radio_emulator.medium import Exchange, Medium, Ranging
 from radio_emulator.runs import RunRecorder, RunResult, RunSpec
+from radio_emulator.scoring import warm_up_scoring
 from rfloc_agent import protocol
 from rfloc_agent.messages import Clock, MessageError, Row, RunInfo, format_run
 from rfloc_agent.transport import (
@@ -218,6 +219,7 @@ class EmulatorRuntime:
         token = s.liveliness().declare_token(self.keys.emulator_token(self.run_id))
         log.info("run %s", format_run(self.run_id))
         warm_up_draws()
+        warm_up_scoring()
         freeze_startup_heap()
         start = time.perf_counter()
         try:

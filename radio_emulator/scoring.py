@@ -276,6 +276,27 @@ class LinkErrors:
         return W
 
 
+def warm_up_scoring() -> None:
+    """Score one made-up estimate of a 3-robot team, so that this process has loaded the
+    scoring's kernels (alignments, the Cramér-Rao bound) and the LAPACK they use (scipy's,
+    about 0.3 s to import) before its run goes live: a realtime emulator that did it at its
+    first scored chunk stalled for 0.1-0.25 s and made every agent's estimates of three slots
+    late (issue 12). Changes no state."""
+    truth = np.array([[0.0, 0.0], [4.0, 0.0], [1.0, 3.0]])
+    estimate = Estimate(
+        src=1,
+        slot=0,
+        t=0.0,
+        ids=(1, 2, 3),
+        pos_m=truth + 0.1,
+        cov_m2=np.broadcast_to(np.eye(2), (3, 2, 2)).copy(),
+        profile="improved",
+        measured=(2, 3),
+        link_var_m2=np.full((3, 3), 0.5),
+    )
+    Scorer._score_group(1, (1, 2, 3), [(estimate, truth)])
+
+
 def actual_bounds(
     samples: Samples,
     truth_m: NDArray[np.float64],

@@ -1,11 +1,25 @@
-"""Just-in-time compilation of the numerical kernels with numba.
+"""Compilation of the numerical kernels: numba just in time, or a native module built ahead.
 
 The estimator's inner loops (Jacobi eigen-decomposition for MDS, the Eq. 6-9 alignment, the
 Kalman updates) run on tiny matrices, where numpy's per-call overhead dominates; numba compiles
 them to machine code once and caches the result next to the source (``__pycache__``).
 
-Set ``RFLOC_NO_JIT=1`` to run the same kernels as plain Python (slow, but steppable in a
-debugger); results agree to rounding.
+Loading numba costs a process about 130 MB (its LLVM library and, at the first kernel call,
+its typing and target machinery), most of an agent's memory. ``rfloc-kernels build``
+(:mod:`radio_emulator.kernels_cli`) therefore compiles the same kernels ahead of time into one
+native extension module (``docs/design.md`` §9). When that module exists for the sources in
+this checkout, :func:`njit` hands out its functions and the process never imports numba. Its
+name carries a hash of the package's sources, the numba version, Python and the CPU, so a
+module built for other sources is never used; without one, everything runs as before, just in
+time.
+
+Environment:
+
+* ``RFLOC_NO_JIT=1`` runs the kernels as plain Python (slow, but steppable in a debugger);
+  results agree to rounding.
+* ``RFLOC_NATIVE=0`` ignores the native module (just-in-time compilation only).
+* ``RFLOC_KERNEL_DIR`` is where the native module is built and looked for (default
+  ``$XDG_CACHE_HOME/rfloc/kernels``, else ``~/.cache/rfloc/kernels``).
 
 **The rule for kernels** (``docs/design.md`` §9): a function compiled with :func:`njit` is a
 *kernel* and its name ends in ``_kernel``. A kernel checks nothing: shapes, dtypes, contiguity
@@ -18,15 +32,218 @@ name stands beside the kernel (:func:`rfloc_agent.mds.classical_mds` over ``mds_
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib.machinery
+import importlib.metadata
+import importlib.util
+import json
 import os
+import platform
+import sys
+import warnings
 from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
 from typing import Any, TypeVar
+
+import numpy as np
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 JIT_ENABLED = os.environ.get("RFLOC_NO_JIT", "") not in ("1", "true", "yes")
+NATIVE_WANTED = JIT_ENABLED and os.environ.get("RFLOC_NATIVE", "") not in ("0", "false", "no")
+PACKAGE_DIR = Path(__file__).resolve().parent
 
-if JIT_ENABLED:
+
+def kernel_dir() -> Path:
+    """The directory of the native kernel module (``RFLOC_KERNEL_DIR`` or the user's cache)."""
+    configured = os.environ.get("RFLOC_KERNEL_DIR")
+    if configured:
+        return Path(configured)
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "rfloc" / "kernels"
+
+
+def _cpu_fingerprint() -> str:
+    """The machine and, on Linux, its CPU's feature flags (the module is built for this CPU)."""
+    flags = ""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as info:
+            for line in info:
+                if line.startswith(("flags", "Features")):
+                    flags = line
+                    break
+    except OSError:
+        pass
+    return f"{platform.machine()} {flags}"
+
+
+def native_module_name() -> str:
+    """Name of the native module that matches this checkout, numba, Python and CPU.
+
+    Any edit of a source file of the package (or another numba, numpy or Python) changes it, so
+    a stale module is never loaded (a rebuild is ``rfloc-kernels build``).
+    """
+    digest = hashlib.sha256()
+    for source in sorted(PACKAGE_DIR.glob("*.py")):
+        digest.update(source.name.encode())
+        digest.update(source.read_bytes())
+    versions = []
+    for package in ("numba", "numpy"):
+        try:
+            versions.append(importlib.metadata.version(package))
+        except importlib.metadata.PackageNotFoundError:
+            versions.append("none")
+    digest.update(f"{versions} {sys.version} {_cpu_fingerprint()}".encode())
+    return f"rfloc_kernels_{digest.hexdigest()[:16]}"
+
+
+def native_module_path() -> Path:
+    """Where the native module that matches this checkout is (or would be) [file]."""
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    return kernel_dir() / f"{native_module_name()}{suffix}"
+
+
+def native_manifest_path() -> Path:
+    """The native module's manifest: each kernel's exports and their argument types [file]."""
+    return kernel_dir() / f"{native_module_name()}.json"
+
+
+def export_name(func: Callable[..., Any], variant: int | None = None) -> str:
+    """The name under which the native module exports kernel ``func`` (``module__name``)."""
+    name = f"{func.__module__.rsplit('.', 1)[-1]}__{func.__name__}"
+    return name if variant is None else f"{name}__{variant}"
+
+
+def _load_native() -> tuple[ModuleType, dict[str, Any]] | None:
+    if not NATIVE_WANTED:
+        return None
+    path, manifest = native_module_path(), native_manifest_path()
+    if not (path.is_file() and manifest.is_file()):
+        return None
+    try:
+        spec = importlib.util.spec_from_file_location(path.name.split(".")[0], path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module, json.loads(manifest.read_text())
+    except (ImportError, OSError, ValueError, AssertionError) as error:
+        warnings.warn(
+            f"cannot load the native kernels {path} ({error}); compiling just in time "
+            "instead (`rfloc-kernels clean` and `rfloc-kernels build` make them again)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+
+
+_NATIVE = _load_native()
+
+
+def kernel_backend() -> str:
+    """How this process runs its kernels: ``"native"``, ``"numba"`` or ``"python"``."""
+    if not JIT_ENABLED:
+        return "python"
+    return "native" if _NATIVE is not None else "numba"
+
+
+def _argument_test(spec: str, name: str) -> str:
+    """A Python expression true when argument ``name`` is what ``spec`` says the native
+    function takes (``spec`` as :mod:`radio_emulator.kernels_cli` writes it)."""
+    kind, *detail = spec.split(":")
+    if kind == "array":
+        dtype, ndim, layout = np.dtype(detail[0]), int(detail[1]), detail[2]
+        contiguous = "c_contiguous" if layout == "C" else "f_contiguous"
+        return (
+            f"(type({name}) is ndarray and {name}.ndim == {ndim} and "
+            f"({name}.dtype is dt_{dtype.name} or {name}.dtype == dt_{dtype.name}) and "
+            f"{name}.flags.{contiguous})"
+        )
+    if kind == "tuple":
+        return f"(type({name}) is tuple and len({name}) == {int(detail[0])})"
+    if kind == "bool":
+        return f"isinstance({name}, (bool, bool_))"
+    if kind in ("int", "uint"):
+        return f"(isinstance({name}, (int, integer)) and not isinstance({name}, bool))"
+    if kind == "float":
+        return f"isinstance({name}, (float, int, floating, integer))"
+    raise ValueError(f"unknown native argument type {spec!r}")
+
+
+def _arguments_check(specs: list[str]) -> Callable[..., bool]:
+    """A function of the arguments: are they, in number and type, what ``specs`` say?
+
+    A native function reinterprets whatever it is given (an int array as floats, a 4-tuple as
+    a 5-tuple), so every call is checked; the check is one generated expression (about 0.1 us
+    per argument).
+    """
+    names = [f"a{k}" for k in range(len(specs))]
+    tests = " and ".join(_argument_test(s, name) for s, name in zip(specs, names, strict=True))
+    namespace: dict[str, Any] = {
+        "ndarray": np.ndarray,
+        "bool_": np.bool_,
+        "integer": np.integer,
+        "floating": np.floating,
+        **{f"dt_{dtype}": np.dtype(dtype) for dtype in ("float64", "int64", "uint64", "bool")},
+    }
+    exec(f"def check({', '.join(names)}):\n    return {tests or 'True'}", namespace)
+    return namespace["check"]  # type: ignore[no-any-return]
+
+
+def _native_kernel(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``func``'s compiled twin from the native module, argument types checked on each call."""
+    assert _NATIVE is not None
+    module, manifest = _NATIVE
+    qualified = f"{func.__module__}.{func.__name__}"
+    variants = [
+        (getattr(module, entry["export"]), len(entry["args"]), _arguments_check(entry["args"]))
+        for entry in manifest.get(export_name(func), ())
+    ]
+    if not variants:
+
+        def missing(*args: Any, **kwargs: Any) -> Any:
+            raise RuntimeError(
+                f"kernel {qualified} is not in the native module {native_module_path()}: "
+                "rebuild it with `rfloc-kernels build`, or set RFLOC_NATIVE=0 to compile "
+                "just in time"
+            )
+
+        return functools.wraps(func)(missing)
+    defaults = func.__defaults__ or ()
+    params = func.__code__.co_argcount
+
+    @functools.wraps(func)
+    def call(*args: Any) -> Any:
+        if len(args) < params and defaults:
+            args = args + defaults[len(args) - params :]
+        for native, count, check in variants:
+            if len(args) == count and check(*args):
+                return native(*args)
+        raise TypeError(
+            f"kernel {qualified} has no native version for arguments "
+            f"{tuple(_describe(a) for a in args)}"
+        )
+
+    return call
+
+
+def _describe(arg: Any) -> str:
+    if isinstance(arg, np.ndarray):
+        order = "C" if arg.flags.c_contiguous else "F" if arg.flags.f_contiguous else "A"
+        return f"array({arg.dtype}, {arg.ndim}d, {order})"
+    if isinstance(arg, tuple):
+        return f"tuple of {len(arg)}"
+    return type(arg).__name__
+
+
+if _NATIVE is not None:
+
+    def njit(func: F) -> F:
+        """``func``'s twin from the native module built ahead of time."""
+        return _native_kernel(func)  # type: ignore[return-value]
+
+elif JIT_ENABLED:
     from numba import njit as _numba_njit
 
     def njit(func: F) -> F:
@@ -34,9 +251,6 @@ if JIT_ENABLED:
         return _numba_njit(cache=True, nogil=True)(func)  # type: ignore[no-any-return]
 
 else:
-    import functools
-
-    import numpy as np
 
     def njit(func: F) -> F:
         """Run ``func`` as plain Python; unsigned overflow wraps silently, as compiled."""

@@ -89,6 +89,24 @@ def _child(code: str, tmp_path: Path, name: str) -> ManagedProcess:
     return ManagedProcess(name, popen, log)
 
 
+BALLAST_MB = 300
+
+
+def test_peak_memory_is_the_process_own_not_its_parents(tmp_path):
+    """ru_maxrss of a child includes its parent's memory at the exec; the harness reports the
+    child's own high-water mark."""
+    ballast = bytearray(BALLAST_MB << 20)  # touched: resident in this process
+    small = _child("import time; time.sleep(1.0)", tmp_path, "small")
+    big = _child(
+        f"b = bytearray({BALLAST_MB} << 20); import time; time.sleep(1.0)", tmp_path, "big"
+    )
+    assert small.wait(EXIT_TIMEOUT_S) == 0 and big.wait(EXIT_TIMEOUT_S) == 0
+    assert small.usage is not None and big.usage is not None
+    assert small.usage.max_rss_mb < BALLAST_MB / 3
+    assert big.usage.max_rss_mb > BALLAST_MB
+    del ballast
+
+
 def test_a_process_that_exits_is_reaped_with_its_usage(tmp_path):
     p = _child("sum(range(3_000_000))", tmp_path, "busy")
     assert p.wait(EXIT_TIMEOUT_S) == 0

@@ -183,3 +183,41 @@ def test_the_actual_bound_is_the_bound_of_the_true_geometry_for_whole_team_estim
     assert np.all(np.isnan(got[samples.agent == 2]))
     W[1, 2] = W[2, 1] = math.inf  # a link never measured: no bound at all
     assert np.all(np.isnan(actual_bounds(samples, truth, IDS, W)))
+
+
+FIRST_CHUNK = """
+import sys, time
+import numpy as np
+from radio_emulator.channel import warm_up_draws
+from radio_emulator.scoring import Scorer, warm_up_scoring
+from rfloc_agent.messages import Estimate
+warm_up_draws()
+warm_up_scoring()
+before = set(sys.modules)
+ids = (1, 2, 3, 4, 5)
+truth = np.array([[0.0, 0.0], [6.0, 1.0], [2.0, 7.0], [9.0, 9.0], [12.0, 3.0]])
+scorer = Scorer(chunk=4)
+for slot in range(4):
+    pos = truth - truth[1] + 0.2 * slot
+    pos[1] = 0.0
+    cov = np.broadcast_to(np.eye(2), (5, 2, 2)).copy()
+    scorer.add(Estimate(src=2, slot=slot, t=0.05 * slot, ids=ids, pos_m=pos, cov_m2=cov,
+                        profile="improved", measured=(1, 3, 4, 5),
+                        link_var_m2=np.full((5, 5), 0.5)), truth, ids)
+assert scorer.count == 4 and len(scorer._scored) == 1  # the chunk was scored
+assert np.isfinite(scorer.samples().crb_m2).all()  # with its bound
+print(sorted(set(sys.modules) - before))
+"""
+
+
+def test_after_the_warm_up_scoring_a_chunk_loads_nothing():
+    """A realtime emulator scores its first chunk mid-run: everything that needs loading
+    (kernels, scipy's LAPACK) must have been loaded by the warm-up before the run."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", FIRST_CHUNK], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

@@ -1,0 +1,184 @@
+"""The native kernel module (``rfloc-kernels build``): the same estimates as numba's, without
+numba in the process, every argument checked, and never a module built for other sources."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_jit import SAME_AS_COMPILED, SCRIPT
+
+from radio_emulator import kernels_cli
+from rfloc_agent import jit
+
+ROOT = Path(__file__).resolve().parents[2]
+CHILD_TIMEOUT_S = 300
+
+
+@pytest.fixture(scope="module")
+def kernel_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A native module built for this checkout, in a folder of its own."""
+    folder = tmp_path_factory.mktemp("kernels")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("RFLOC_KERNEL_DIR", str(folder))
+        built = kernels_cli.build()
+        assert built.is_file() and built.parent == folder
+        assert jit.native_manifest_path().is_file()
+    return folder
+
+
+def _python(code: str, kernel_dir: Path, *args: str, native: str = "1") -> str:
+    env = dict(os.environ, RFLOC_KERNEL_DIR=str(kernel_dir), RFLOC_NATIVE=native)
+    env.pop("RFLOC_NO_JIT", None)
+    done = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=CHILD_TIMEOUT_S,
+        cwd=ROOT,
+        check=True,
+    )
+    return done.stdout
+
+
+BACKEND = "import sys, rfloc_agent.jit as j; print(j.kernel_backend(), 'numba' in sys.modules)"
+
+
+@pytest.mark.parametrize("profile", ["paper", "improved"])
+def test_native_kernels_give_numbas_estimates_without_numba(kernel_dir, profile):
+    native = _python(SCRIPT + "\nprint()\n" + BACKEND, kernel_dir, profile)
+    compiled = _python(SCRIPT + "\nprint()\n" + BACKEND, kernel_dir, profile, native="0")
+    native_estimates, native_backend = native.strip().split("\n")
+    compiled_estimates, compiled_backend = compiled.strip().split("\n")
+    assert native_backend == "native False"
+    assert compiled_backend == "numba True"
+    a, b = np.array(json.loads(native_estimates)), np.array(json.loads(compiled_estimates))
+    assert a.shape == b.shape and a.size > 0
+    np.testing.assert_allclose(a, b, rtol=0, atol=SAME_AS_COMPILED)
+
+
+WRONG_ARGUMENTS = """
+import numpy as np
+from rfloc_agent import alignment, jit, keyed_random, smacof
+assert jit.kernel_backend() == "native"
+G = np.ones((4, 4)); w = np.ones((4, 4)); X = np.ones((4, 2))
+print(smacof.stress_kernel(G, w, X))
+for args in [(G.astype(np.int64), w, X), (G.ravel(), w, X), (np.asfortranarray(G[:, :3]), w, X),
+             (G, w), ([[1.0]], w, X)]:
+    try:
+        smacof.stress_kernel(*args)
+        print("accepted")
+    except TypeError as error:
+        print("TypeError", "stress_kernel" in str(error))
+try:
+    keyed_random._stream_id_kernel((1, 2, 3, 4, 5, 6, 7, 8, 9))
+except TypeError as error:
+    print("TypeError", "tuple of 9" in str(error))
+# a default argument is passed for the caller
+P = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]]); R = P @ np.array([[0.0, -1.0], [1.0, 0.0]])
+use = np.ones(3, dtype=bool); out1 = np.empty((3, 2)); out2 = np.empty((3, 2))
+m1 = alignment.align_about_self_kernel(P, R, use, 0, out1)
+m2 = alignment.align_about_self_kernel(P, R, use, 0, out2, True)
+print(m1 == m2, np.array_equal(out1, out2), np.allclose(out1, R))
+"""
+
+
+def test_native_kernels_refuse_arguments_of_other_types(kernel_dir):
+    lines = _python(WRONG_ARGUMENTS, kernel_dir).strip().split("\n")
+    assert lines[0] == "6.0"
+    assert lines[1:6] == ["TypeError True"] * 5
+    assert lines[6] == "TypeError True"
+    assert lines[7] == "True True True"
+
+
+def test_the_native_module_is_ignored_when_asked(kernel_dir):
+    assert _python(BACKEND, kernel_dir, native="0").split() == ["numba", "True"]
+
+
+def test_a_module_built_for_other_sources_is_never_loaded(tmp_path, monkeypatch):
+    package = tmp_path / "rfloc_agent"
+    shutil.copytree(jit.PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(jit, "PACKAGE_DIR", package)
+    before = jit.native_module_name()
+    assert before == jit.native_module_name()
+    source = package / "smacof.py"
+    source.write_text(source.read_text() + "\n# an edit\n")
+    after = jit.native_module_name()
+    assert after != before and after.startswith("rfloc_kernels_")
+
+
+def test_clean_removes_only_modules_of_other_sources(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RFLOC_KERNEL_DIR", str(tmp_path))
+    current = jit.native_module_path()
+    current.write_bytes(b"")
+    jit.native_manifest_path().write_text("{}")
+    stale = [tmp_path / "rfloc_kernels_0123456789abcdef.json", tmp_path / "rfloc_kernels_00.so"]
+    for path in stale:
+        path.write_text("")
+    other = tmp_path / "notes.txt"
+    other.write_text("kept")
+    assert kernels_cli.main(["clean"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [current.name, jit.native_manifest_path().name, other.name]
+    )
+    out = capsys.readouterr().out
+    assert all(f"removed {path}" in out for path in stale)
+
+
+def test_status_says_which_backend_a_process_would_use(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RFLOC_KERNEL_DIR", str(tmp_path))
+    monkeypatch.delenv("RFLOC_NATIVE", raising=False)
+    monkeypatch.delenv("RFLOC_NO_JIT", raising=False)
+    assert kernels_cli.main(["status"]) == 0
+    out = capsys.readouterr().out
+    assert "backend of a process started now: numba" in out and "(not built)" in out
+
+
+def test_a_failed_build_says_what_it_needs(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RFLOC_KERNEL_DIR", str(tmp_path))
+    monkeypatch.setattr(kernels_cli, "CHILD_MODULE", "radio_emulator.no_such_module")
+    assert kernels_cli.main(["build"]) == 1
+    err = capsys.readouterr().err
+    assert "building the native kernels failed" in err and "C compiler" in err
+    assert not jit.native_module_path().exists()
+
+
+def test_a_broken_module_falls_back_to_numba_with_a_warning(tmp_path):
+    code = (
+        "import warnings, sys\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        "    warnings.simplefilter('always')\n"
+        "    import rfloc_agent.jit as j\n"
+        "print(j.kernel_backend(), any('cannot load the native kernels' in str(w.message)"
+        " for w in caught))\n"
+    )
+    env = dict(os.environ, RFLOC_KERNEL_DIR=str(tmp_path))
+    env.pop("RFLOC_NATIVE", None)
+    name = subprocess.run(
+        [sys.executable, "-c", "from rfloc_agent import jit; print(jit.native_module_path())"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=CHILD_TIMEOUT_S,
+        check=True,
+        cwd=ROOT,
+    ).stdout.strip()
+    Path(name).write_bytes(b"not an extension module")
+    Path(name).with_name(Path(name).name.split(".")[0] + ".json").write_text("{}")
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=CHILD_TIMEOUT_S,
+        check=True,
+        cwd=ROOT,
+    ).stdout.split()
+    assert out == ["numba", "True"]
