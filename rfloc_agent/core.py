@@ -101,6 +101,11 @@ class AgentCore:
         self.t = 0.0
         self._finished = True
 
+    @property
+    def mates(self) -> tuple[int, ...]:
+        """The team mates' ids, in the order of :attr:`links` (one ranging filter each)."""
+        return tuple(self._mates)
+
     # ----------------------------------------------------------------------------- slot events
     def owns(self, slot: int) -> bool:
         """Whether this robot transmits in ``slot``."""
