@@ -104,3 +104,11 @@ def test_slot_protocol_errors():
 def test_unknown_profile_is_rejected():
     with pytest.raises(ValueError, match="unknown profile"):
         AgentConfig(profile="magic")
+
+
+def test_mates_name_the_ranging_filters_in_order():
+    core = AgentCore(5, (9, 5, 2, 7), AgentConfig())
+    assert core.mates == (2, 7, 9)
+    core.start_slot(0, 0.0)
+    core.on_range(7, 4.0 + core.config.ranging.tof_bias_m, -50.0)
+    assert core.links.initialised.tolist() == [False, True, False]
