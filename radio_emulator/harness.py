@@ -198,7 +198,8 @@ class Usage:
     max_rss_mb: float
     """Peak resident set size [MiB]: the process's own high-water mark (``VmHWM``), read each
     time the harness polled it while it ran. Not ``wait4``'s ``ru_maxrss``: on Linux that
-    includes the memory of the process that spawned it, as it was at the ``exec``."""
+    includes the memory of the process that spawned it, as it was at the ``exec``; that is
+    used only for a process that exited before it was ever polled."""
 
 
 def peak_rss_mb(pid: int) -> float | None:

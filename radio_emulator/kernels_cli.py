@@ -9,15 +9,15 @@ The build runs in a child process that compiles just in time (``RFLOC_NATIVE=0``
 empty numba cache of its own, so that every kernel a call reaches is compiled there, and drives
 every code path that calls a kernel: each profile's estimator on a small and a large team of
 the in-process simulator (whose emulated medium also makes the channel's keyed draws and whose
-scoring computes the Cramér-Rao bound) and the checked front-ends. The signatures with which
-each kernel was compiled are then compiled ahead of time by numba's ``pycc`` into one extension
-module, under the name :func:`rfloc_agent.jit.native_module_name` gives, in
-:func:`rfloc_agent.jit.kernel_dir`.
+scoring computes the Cramér-Rao bound), and keyed draws with keys of every length in
+:data:`KEY_FIELDS`. The signatures with which each kernel was compiled are then compiled ahead
+of time by numba's ``pycc`` into one extension module, under the name
+:func:`rfloc_agent.jit.native_module_name` gives, in :func:`rfloc_agent.jit.kernel_dir`.
 
 Normalisation of the traced signatures: a read-only array becomes writable (the native
 function accepts both), a literal its plain type, an omitted argument the type of its default
-(:func:`rfloc_agent.jit.njit` passes the default). A kernel that Python calls with two distinct
-signatures is exported once per signature (``module__name__0``, ``__1``).
+(:func:`rfloc_agent.jit.njit` passes the default). A kernel compiled with two signatures that
+stay distinct after this is exported once per signature (``module__name__0``, ``__1``).
 
 Building needs a C compiler (``cc``) and setuptools. Exit codes: 0 on success, 1 when the
 build fails, 2 on bad options.

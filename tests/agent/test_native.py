@@ -159,26 +159,9 @@ def test_a_broken_module_falls_back_to_numba_with_a_warning(tmp_path):
         "print(j.kernel_backend(), any('cannot load the native kernels' in str(w.message)"
         " for w in caught))\n"
     )
-    env = dict(os.environ, RFLOC_KERNEL_DIR=str(tmp_path))
-    env.pop("RFLOC_NATIVE", None)
-    name = subprocess.run(
-        [sys.executable, "-c", "from rfloc_agent import jit; print(jit.native_module_path())"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=CHILD_TIMEOUT_S,
-        check=True,
-        cwd=ROOT,
-    ).stdout.strip()
-    Path(name).write_bytes(b"not an extension module")
-    Path(name).with_name(Path(name).name.split(".")[0] + ".json").write_text("{}")
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=CHILD_TIMEOUT_S,
-        check=True,
-        cwd=ROOT,
-    ).stdout.split()
+    paths = "import rfloc_agent.jit as j; print(j.native_module_path(), j.native_manifest_path())"
+    module, manifest = map(Path, _python(paths, tmp_path).split())
+    module.write_bytes(b"not an extension module")
+    manifest.write_text("{}")
+    out = _python(code, tmp_path).split()
     assert out == ["numba", "True"]
