@@ -5,13 +5,15 @@ size, delivery 0.94, seed ``--seed``: not the seeds the profiles were tuned on),
 simulator, least-squares frame, warm-up 10 s excluded. One row per team size and profile:
 mean and p90 error, coverage at 1/2/3 sigma, mean NEES, RMS error over the bound with the
 agents' own link variances (RMS/CRB) and with the links' actual errors (RMS/CRBa), the
-simulator's speed and one agent's mean estimation time per slot.
+simulator's speed and one agent's mean estimation time per slot. ``improved`` also runs with
+the ``neediest`` ranging schedule (the owner ranges its most uncertain link), an option.
 
 Targets (``improved``, every n): coverage within 5 points of 39.3 / 86.5 / 98.9 %, mean NEES
 in [1.6, 2.6]; at n = 20 mean error <= 1.6 m and one agent's time per slot < 2 ms. Exits 1
-when one is missed.
+when one is missed by a default (round-robin) row; the option's rows say their verdict too.
 
-Usage: ``python benchmarks/bench_teams.py [--jobs N] [--runs N] [--duration S] [--sizes 10,15,20]``
+Usage: ``python benchmarks/bench_teams.py [--jobs N] [--runs N] [--duration S] [--sizes 10,15,20]
+[--schedules round-robin,neediest]``
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ from radio_emulator.scenarios import build_runs  # noqa: E402
 from radio_emulator.scoring import Samples, ideal_coverage, summarise  # noqa: E402
 from radio_emulator.simulation import run  # noqa: E402
 from rfloc_agent.config import AgentConfig  # noqa: E402
+from rfloc_agent.tdma import RANGING_SCHEDULES  # noqa: E402
 
 PROFILES = ("paper", "improved")
+DEFAULT_SCHEDULE = "round-robin"
 WARMUP_S = 10.0
 COVERAGE_TOLERANCE = 0.05
 NEES_RANGE = (1.6, 2.6)
@@ -40,17 +44,17 @@ MEAN_ERROR_AT_20_M = 1.6
 SLOT_CPU_AT_20_MS = 2.0
 
 
-def _one(job: tuple[RunSpec, str]) -> tuple[Samples, float, float]:
-    spec, profile = job
+def _one(job: tuple[RunSpec, str, str]) -> tuple[Samples, float, float]:
+    spec, profile, schedule = job
     start = time.process_time()
-    result = run(spec, AgentConfig(profile=profile))
+    result = run(spec, AgentConfig(profile=profile, ranging_schedule=schedule))
     cpu = time.process_time() - start
     return result.samples, result.simulated_s / result.wall_s, cpu
 
 
-def evaluate(n: int, profile: str, args, pool) -> dict:
+def evaluate(n: int, profile: str, schedule: str, args, pool) -> dict:
     specs = build_runs("paper", args.runs, args.duration, args.seed, robots=n)
-    parts = list(pool.map(_one, [(s, profile) for s in specs]))
+    parts = list(pool.map(_one, [(s, profile, schedule) for s in specs]))
     out = summarise(Samples.concatenate([p[0] for p in parts]), WARMUP_S)
     out["speed_x"] = sum(p[1] for p in parts) / len(parts)
     slots = sum(s.slots for s in specs)
@@ -83,27 +87,42 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=300)
     parser.add_argument("--sizes", default="10,15,20", help="team sizes, comma-separated")
+    parser.add_argument(
+        "--schedules",
+        default="round-robin,neediest",
+        help="ranging schedules of the improved rows, comma-separated (paper: round-robin)",
+    )
     args = parser.parse_args(argv)
     sizes = [int(x) for x in args.sizes.split(",")]
+    schedules = args.schedules.split(",")
+    for s in schedules:
+        if s not in RANGING_SCHEDULES:
+            parser.error(f"--schedules: {s!r} is not one of {', '.join(RANGING_SCHEDULES)}")
+    variants = [("paper", DEFAULT_SCHEDULE)] + [("improved", s) for s in schedules]
     print(
         f"Teams, generated paper-scenario trajectories, {args.runs} run(s) x {args.duration:g} s, "
         f"delivery 0.94, seed {args.seed}; LS frame, warm-up {WARMUP_S:g} s excluded"
     )
     head = (
-        f"{'robots':>6} {'profile':>9} {'mean [m]':>9} {'p90 [m]':>8} {'cov 1s':>7} {'2s':>6} "
+        f"{'robots':>6} {'profile':>9} {'schedule':>11} {'mean [m]':>9} {'p90 [m]':>8} "
+        f"{'cov 1s':>7} {'2s':>6} "
         f"{'3s':>6} {'NEES':>8} {'RMS/CRB':>8} {'RMS/CRBa':>9} {'speed':>6} {'ms/slot':>8}"
     )
     print(f"{head}  verdict")
     ok = True
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for n in sizes:
-            for profile in PROFILES:
-                r = evaluate(n, profile, args, pool)
+            for profile, schedule in variants:
+                r = evaluate(n, profile, schedule, args, pool)
                 hit, said = verdict(n, profile, r)
-                ok &= hit
+                if schedule == DEFAULT_SCHEDULE:
+                    ok &= hit
+                elif said:
+                    said += " (option)"
                 c = r["coverage"]
                 print(
-                    f"{n:>6} {profile:>9} {r['mean_error_m']:>9.2f} {r['p90_error_m']:>8.2f} "
+                    f"{n:>6} {profile:>9} {schedule:>11} {r['mean_error_m']:>9.2f} "
+                    f"{r['p90_error_m']:>8.2f} "
                     f"{100 * c['1']:>6.1f}% {100 * c['2']:>5.1f}% {100 * c['3']:>5.1f}% "
                     f"{r['nees_mean']:>8.3g} {r['rms_over_crb']:>8.2f} "
                     f"{r['rms_over_crb_actual']:>9.2f} {r['speed_x']:>5.1f}x "
@@ -112,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
     ideal = ideal_coverage()
     print(
-        f"{'ideal':>16} {'':>18} {100 * ideal['1']:>6.1f}% {100 * ideal['2']:>5.1f}% "
+        f"{'ideal':>16} {'':>30} {100 * ideal['1']:>6.1f}% {100 * ideal['2']:>5.1f}% "
         f"{100 * ideal['3']:>5.1f}% {2:>8}"
     )
     print(

@@ -154,6 +154,7 @@ class AgentOptions:
     seed: int = 0
     profile: str | None = None
     mc_draws: int | None = None
+    ranging_schedule: str | None = None
     range_timeout_s: float | None = None
     exit_at_end: bool = True
     """Exit after the run's end (False: wait for the next run, as on a robot computer)."""
@@ -173,6 +174,7 @@ class AgentOptions:
             str(self.seed),
             *_flag("--profile", self.profile),
             *_flag("--mc-draws", self.mc_draws),
+            *_flag("--ranging-schedule", self.ranging_schedule),
             *_flag("--range-timeout-s", self.range_timeout_s),
             *(["--exit-at-end"] if self.exit_at_end else []),
             *_flag("--claim-wait-s", self.claim_wait_s),

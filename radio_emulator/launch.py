@@ -34,7 +34,9 @@ from radio_emulator.results_io import load_run
 from radio_emulator.scenarios import build_runs
 from radio_emulator.sim_cli import add_scenario_arguments
 from radio_emulator.trajectory import TrajectoryError
+from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
+from rfloc_agent.tdma import RANGING_SCHEDULES
 
 VIEW_PORT = 8765
 AGENT_EXIT_S = 15.0
@@ -51,6 +53,12 @@ def main(argv: list[str] | None = None) -> int:
         help=f"estimator profile of every agent (default {DEFAULT_PROFILE})",
     )
     parser.add_argument("--mc-draws", type=int, default=10)
+    parser.add_argument(
+        "--ranging-schedule",
+        choices=RANGING_SCHEDULES,
+        default=None,
+        help="whom each agent ranges in its slot (default: the profile's, round-robin)",
+    )
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
     parser.add_argument("--deadline-s", type=float, default=1.0)
@@ -143,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                     seed=spec.seed,
                     profile=args.profile,
                     mc_draws=args.mc_draws,
+                    ranging_schedule=args.ranging_schedule,
                     log_level=args.log_level,
                 )
                 for rid in spec.trajectory.ids
@@ -199,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
             "seed": args.seed,
             "delivery": args.delivery,
             "mc_draws": args.mc_draws,
+            "ranging_schedule": AgentConfig(
+                profile=args.profile, ranging_schedule=args.ranging_schedule
+            ).ranging_schedule,
             "mode": args.mode,
             "processes": len(specs[0].trajectory.ids) + 1,
             "channel": dataclasses.asdict(channel),

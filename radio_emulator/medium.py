@@ -133,6 +133,8 @@ class Medium:
         for rid in live or ():
             self.agent_up(rid)
         self._held: list[tuple[int, int, int, Any]] = []
+        self._queried: dict[int, int] = {}
+        """The slot of each robot's latest ranging query: one exchange per slot."""
 
     # ----------------------------------------------------------------------------- the clock
     def start_slot(self, slot: int) -> tuple[Clock, list[Ranging]]:
@@ -170,25 +172,33 @@ class Medium:
         agents send theirs one slot early, ``docs/design.md`` §2) is held with ``handle``
         until that slot starts, or ended if the run never reaches it.
 
+        Whom the owner ranges is its ranging schedule's choice (round robin, or the link that
+        most needs it: :data:`rfloc_agent.tdma.RANGING_SCHEDULES`); the medium, like a radio,
+        answers any team mate, but only one exchange per slot.
+
         Raises
         ------
         OutOfPlaceError
             If the query is of another run, ``src`` does not own ``slot``, ``slot`` is neither
-            the current nor the next one, or ``dst`` is not ``src``'s round-robin target in it.
+            the current nor the next one, ``dst`` is not a team mate of ``src``, or ``src``
+            has already sent a query for ``slot``.
         """
         if run is not None:
             self.check_run(run, "ranging query", src)
         early = slot == self.slot + 1
         if (slot != self.slot and not early) or self.schedule.owner(slot) != src:
             raise OutOfPlaceError(f"robot {src} may not range in slot {slot}")
-        if dst != self.schedule.ranging_target(slot):
-            raise OutOfPlaceError(f"robot {src} ranges {dst} out of turn")
+        if dst == src or dst not in self.index:
+            raise OutOfPlaceError(f"robot {src} ranges {dst}, not a team mate")
+        if early and (slot >= self.slots or self.ended):
+            return Ranging(Exchange.ENDED, handle=handle)
+        if slot <= self._queried.get(src, -1):
+            raise OutOfPlaceError(f"robot {src} ranges a second time in slot {slot}")
+        self._queried[src] = slot
         if not early:
             return self._exchange(slot, src, dst, handle)
-        if slot < self.slots and not self.ended:
-            self._held.append((slot, src, dst, handle))
-            return Ranging(Exchange.HELD, handle=handle)
-        return Ranging(Exchange.ENDED, handle=handle)
+        self._held.append((slot, src, dst, handle))
+        return Ranging(Exchange.HELD, handle=handle)
 
     def exchange(self, slot: int, src: int, dst: int) -> RangeReply | None:
         """The ranging exchange of ``src`` with ``dst`` in ``slot`` (Eq. 18-20), or None when

@@ -25,6 +25,7 @@ from radio_emulator.simulation import run
 from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
+from rfloc_agent.tdma import RANGING_SCHEDULES
 
 
 def _positive_float(text: str) -> float:
@@ -123,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
         help=f"estimator profile (default {DEFAULT_PROFILE})",
     )
     e.add_argument(
+        "--ranging-schedule",
+        choices=RANGING_SCHEDULES,
+        default=None,
+        help="whom each robot ranges in its slot (default: the profile's, round-robin)",
+    )
+    e.add_argument(
         "--mc-draws",
         type=int,
         default=10,
@@ -140,7 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
     try:
-        agent = AgentConfig(profile=args.profile, mc_draws=args.mc_draws)
+        agent = AgentConfig(
+            profile=args.profile, mc_draws=args.mc_draws, ranging_schedule=args.ranging_schedule
+        )
         channel = ChannelConfig(delivery=args.delivery)
         specs = build_runs(
             scenario, args.runs, args.duration, args.seed, args.trajectory, robots=args.robots

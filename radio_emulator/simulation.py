@@ -6,8 +6,10 @@ Per slot ``k`` (paper Fig. 2), in this order:
 
 1. the medium starts the slot; every agent starts it too (predicts its ranging EKFs to
    ``t = k * slot_s``);
-2. the slot's owner ranges its round-robin target: with probability ``delivery`` it gets ToF and
-   RSSI, otherwise nothing (:meth:`Medium.exchange`);
+2. the slot's owner ranges its target: with probability ``delivery`` it gets ToF and RSSI,
+   otherwise nothing (:meth:`Medium.exchange`). The owner chose the target at the end of slot
+   ``k - 2``, where a distributed agent sends its query one slot early (``docs/design.md``
+   §2); in slots 0 and 1 it is the round-robin target;
 3. the owner builds its row and broadcasts it; each other robot receives it with probability
    ``delivery``, with the RSSI it measures (:meth:`Medium.deliveries`);
 4. every agent finishes the slot and produces its estimate, scored against the truth of slot
@@ -63,6 +65,8 @@ class Simulation:
             for rid in self.schedule.team
         }
         self.row: Row | None = None
+        self._targets: dict[int, int] = {}
+        """Targets chosen for the next two slots, by slot."""
 
     def step(self, slot: int) -> list[Estimate]:
         """Run slot ``slot`` (the next one); returns every agent's estimate of it."""
@@ -71,14 +75,21 @@ class Simulation:
         for agent in self.agents.values():
             agent.start_slot(slot, clock.t)
         owner = self.agents[clock.owner]
-        target = self.schedule.ranging_target(slot)
+        target = self._targets.pop(slot, None)
+        if target is None:
+            target = self.schedule.ranging_target(slot)
         reply = medium.exchange(slot, clock.owner, target)
         if reply is not None:
             owner.on_range(target, reply.tof_m, reply.rssi_dbm)
         row = self.row = owner.own_row()
         for rid, rssi in medium.deliveries(row):
             self.agents[rid].on_row(row, rssi)
-        return [e for e in (a.finish_slot() for a in self.agents.values()) if e is not None]
+        estimates = [e for e in (a.finish_slot() for a in self.agents.values()) if e is not None]
+        ahead = slot + 2
+        target = self.agents[self.schedule.owner(ahead)].ranging_target(ahead)
+        assert target is not None
+        self._targets[ahead] = target
+        return estimates
 
 
 def run(

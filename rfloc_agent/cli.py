@@ -23,6 +23,7 @@ from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
 from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
 from rfloc_agent.session import EARLY_QUERY_WAIT_S
+from rfloc_agent.tdma import RANGING_SCHEDULES
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -36,7 +37,12 @@ from rfloc_agent.transport import (
 log = logging.getLogger("rfloc.agent")
 
 
-def load_agent_config(path: Path | None, profile: str, mc_draws: int | None) -> AgentConfig:
+def load_agent_config(
+    path: Path | None,
+    profile: str | None,
+    mc_draws: int | None,
+    ranging_schedule: str | None = None,
+) -> AgentConfig:
     """An :class:`AgentConfig` from an optional TOML file (``[agent]`` and ``[ranging]``
     tables), with command-line overrides. Errors name the file and the field."""
     import dataclasses
@@ -66,6 +72,8 @@ def load_agent_config(path: Path | None, profile: str, mc_draws: int | None) -> 
     agent_fields["profile"] = profile or agent_fields.get("profile", DEFAULT_PROFILE)
     if mc_draws is not None:
         agent_fields["mc_draws"] = mc_draws
+    if ranging_schedule is not None:
+        agent_fields["ranging_schedule"] = ranging_schedule
     try:
         ranging = RangingConfig.for_profile(agent_fields["profile"], **ranging_fields)
         return AgentConfig(ranging=ranging, **agent_fields)
@@ -84,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"estimator profile (default {DEFAULT_PROFILE})",
     )
     parser.add_argument("--mc-draws", type=int, default=None, help="Monte-Carlo runs per slot")
+    parser.add_argument(
+        "--ranging-schedule",
+        choices=RANGING_SCHEDULES,
+        default=None,
+        help="whom the robot ranges in its slot: round robin, or the mate whose link is the "
+        "most uncertain (default: the profile's, round-robin)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
     parser.add_argument("--config", type=Path, help="TOML file with [agent] and [ranging] tables")
     parser.add_argument(
@@ -136,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         return config
 
     try:
-        config = load_agent_config(args.config, args.profile, args.mc_draws)
+        config = load_agent_config(args.config, args.profile, args.mc_draws, args.ranging_schedule)
         keys = protocol.Keys.for_team(args.team, args.prefix)
         # validates the Zenoh options now, so that mistakes exit with status 2
         make_config()

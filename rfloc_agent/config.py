@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from rfloc_agent.profiles import DEFAULT_PROFILE, profile_class
 from rfloc_agent.smacof import DEFAULT_MAX_ITERATIONS, DEFAULT_TOLERANCE
+from rfloc_agent.tdma import RANGING_SCHEDULES
 
 EMULATED_TOF_BIAS_M = 0.3842 * math.sqrt(0.4)
 """ToF bias of the emulated radio [m]: ``E[a_d] * sigma_d`` from Eq. 20 (about 0.243 m)."""
@@ -108,6 +109,10 @@ class AgentConfig:
         Fewest robots (self included) an estimate is made for.
     ranging : RangingConfig, optional
         Per-link EKF tuning; default :meth:`RangingConfig.for_profile` of ``profile``.
+    ranging_schedule : str, optional
+        Whom the robot ranges in its slot, one of :data:`rfloc_agent.tdma.RANGING_SCHEDULES`;
+        default the profile's (``round-robin`` for both: ``neediest`` did not win by measurement,
+        ``docs/design.md`` §10).
     stale_speed_m_s : float or None
         ``improved``: RMS relative speed of two robots [m/s]; a row received ``a`` seconds
         ago has its variances grown by ``(speed a)^2``, and a robot not measured for ``a``
@@ -134,6 +139,7 @@ class AgentConfig:
     mc_draws: int = 10
     min_robots: int = 3
     ranging: RangingConfig = None  # type: ignore[assignment]  # set in __post_init__
+    ranging_schedule: str = None  # type: ignore[assignment]  # set in __post_init__
     stale_speed_m_s: float | None = None
     stale_speed_floor_m_s: float = 0.05
     smacof_max_iterations: int = DEFAULT_MAX_ITERATIONS
@@ -145,6 +151,14 @@ class AgentConfig:
         profile_class(self.profile)  # raises for an unknown name
         if self.ranging is None:
             object.__setattr__(self, "ranging", RangingConfig.for_profile(self.profile))
+        if self.ranging_schedule is None:
+            schedule = profile_class(self.profile).ranging_schedule
+            object.__setattr__(self, "ranging_schedule", schedule)
+        if self.ranging_schedule not in RANGING_SCHEDULES:
+            raise ValueError(
+                f"ranging_schedule must be one of {', '.join(RANGING_SCHEDULES)}, "
+                f"got {self.ranging_schedule!r}"
+            )
         if self.mc_draws < 2:
             raise ValueError(f"mc_draws must be >= 2 to estimate a covariance, got {self.mc_draws}")
         if self.stale_speed_m_s is not None and not self.stale_speed_m_s >= 0:

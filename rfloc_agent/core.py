@@ -112,8 +112,18 @@ class AgentCore:
         return self.schedule.owner(slot) == self.robot_id
 
     def ranging_target(self, slot: int) -> int | None:
-        """The robot this one ranges in ``slot``, or None if the slot is not its own."""
-        return self.schedule.ranging_target(slot) if self.owns(slot) else None
+        """The robot this one ranges in ``slot``, or None if the slot is not its own.
+
+        By ``config.ranging_schedule``: round robin, or the mate whose link had the largest
+        variance ``W`` in the last finished slot (before the first one, every link is equally
+        unknown: the round-robin target). The choice depends on the robot's state, so the
+        session and the simulator ask at the same point of the run (``docs/design.md`` §2).
+        """
+        if not self.owns(slot):
+            return None
+        if self.config.ranging_schedule == "round-robin":
+            return self.schedule.ranging_target(slot)
+        return self.schedule.neediest_target(slot, self._W[self.self_index])
 
     def start_slot(self, slot: int, t: float) -> None:
         """Begin slot ``slot`` at virtual time ``t`` [s]: predict every ranging EKF to ``t``."""

@@ -59,6 +59,8 @@ class Profile:
     """The profile's name on the command line, in configs and on the wire."""
     ranging_defaults: ClassVar[Mapping[str, Any]] = {}
     """:class:`rfloc_agent.config.RangingConfig` fields that differ from its defaults."""
+    ranging_schedule: ClassVar[str] = "round-robin"
+    """The default :attr:`rfloc_agent.config.AgentConfig.ranging_schedule`."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

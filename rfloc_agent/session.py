@@ -26,12 +26,14 @@ The rules (``docs/design.md`` §2):
 * ``clock(k)`` finishes slot ``k - 1`` (publish its estimate; before the robot can estimate,
   itself alone, so that the emulator knows the slot is done) and starts slot ``k`` (predict
   every ranging filter to ``t``).
-* In its own slot the robot ranges its round-robin target, applies the result (or counts the
-  exchange lost) and then broadcasts its row. The query goes out one slot early, right after
-  ``estimate(k - 2)`` when ``clock(k - 1)`` shows the robot owns slot ``k``; the emulator holds
-  it and answers as slot ``k`` starts. A robot that has no early query for its slot (it just
-  joined) sends it at ``clock(k)``, before the estimate of ``k - 1``. Either way the exchange is
-  slot ``k``'s and is applied after slot ``k``'s prediction, as in the simulator.
+* In its own slot the robot ranges its target, applies the result (or counts the exchange lost)
+  and then broadcasts its row. The target is the core's choice when the query is sent
+  (:meth:`AgentCore.ranging_target`); without a core yet, the round-robin target. The query
+  goes out one slot early, right after ``estimate(k - 2)`` when ``clock(k - 1)`` shows the
+  robot owns slot ``k``; the emulator holds it and answers as slot ``k`` starts. A robot that
+  has no early query for its slot (it just joined) sends it at ``clock(k)``, before the
+  estimate of ``k - 1``. Either way the exchange is slot ``k``'s and is applied after slot
+  ``k``'s prediction, as in the simulator.
 * While the robot waits for its own slot's exchange, clocks and frames that arrive wait in
   the session, in order, and are handled once the row is out.
 * The final clock (``end``) finishes the run's last slot. Then the session waits for the next
@@ -492,13 +494,13 @@ class AgentSession:
         early, self._early = self._early, None
         mine = None
         if owner:
-            target = schedule.ranging_target(clock.slot)
             q = self._queries.get(early) if early is not None else None
-            if q is not None and (q.slot, q.target) == (clock.slot, target):
+            if q is not None and q.slot == clock.slot:
                 mine = early
             else:
                 # no query went out early (the robot just joined): send it now, so that its
                 # round trip overlaps the estimate of the previous slot
+                target = self._target(clock.slot)
                 action = self._query(clock.slot, target, self.range_timeout_s)
                 mine = action.query
                 actions.append(action)
@@ -513,7 +515,7 @@ class AgentSession:
             # after estimate(k - 1), which it must not delay; in lockstep the emulator still
             # waits for this slot's row, so it holds the query until clock(k + 1)
             wait = self.range_timeout_s + EARLY_QUERY_WAIT_S
-            action = self._query(following, schedule.ranging_target(following), wait)
+            action = self._query(following, self._target(following), wait)
             self._early = action.query
             actions.append(action)
         if clock.end:
@@ -543,6 +545,16 @@ class AgentSession:
                 f"run {format_run(run)} ended after {clock.slot} slots; waiting for the next run",
             )
         ]
+
+    def _target(self, slot: int) -> int:
+        """Whom this robot ranges in its slot ``slot``: the core's choice from its state now
+        (the last slot it finished), or round robin before the run's first slot here."""
+        core = self.core
+        target = None if core is None else core.ranging_target(slot)
+        if target is None:
+            assert self._schedule is not None
+            target = self._schedule.ranging_target(slot)
+        return target
 
     def _query(self, slot: int, target: int, timeout_s: float) -> SendRangeQuery:
         query = self._next_query

@@ -1,16 +1,25 @@
 """TDMA schedule (docs/design.md §2; paper section 4.2).
 
 Slot ``k`` lasts ``slot_s`` (50 ms) and belongs to the robot at position ``k mod n`` of the team
-list (ids sorted ascending). In its own slot a robot ranges one team mate, round robin over the
-others in ascending id order, the next one each time its slot comes, and then broadcasts its row.
+list (ids sorted ascending). In its own slot a robot ranges one team mate and then broadcasts its
+row. Which mate is the ranging schedule's choice (:data:`RANGING_SCHEDULES`): ``round-robin`` (the
+paper's) takes the others in ascending id order, the next one each time the robot's slot comes;
+``neediest`` takes the mate whose link is the most uncertain, ties broken in round-robin order.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 SLOT_S = 0.05
 """Default TDMA slot length [s]."""
+
+RANGING_SCHEDULES: tuple[str, ...] = ("round-robin", "neediest")
+"""Ways of choosing whom the slot's owner ranges (:meth:`Schedule.ranging_target`,
+:meth:`Schedule.neediest_target`)."""
 
 
 @dataclass(frozen=True)
@@ -57,3 +66,31 @@ class Schedule:
         others = self.team[:owner_index] + self.team[owner_index + 1 :]
         turn = slot // self.n
         return others[turn % len(others)]
+
+    def neediest_target(self, slot: int, need: NDArray[np.float64]) -> int:
+        """Id of the team mate with the largest ``need`` that the owner of ``slot`` ranges.
+
+        Parameters
+        ----------
+        slot : int
+        need : ndarray of shape (n,)
+            How much each robot's link with the owner needs a ranging exchange, in team order
+            (the owner's link variances [m^2], ``+inf`` for a link never measured); the owner's
+            own entry is ignored.
+
+        Returns
+        -------
+        int
+            The mate with the largest need; of equal ones, the first in round-robin order from
+            :meth:`ranging_target` on, so that equal needs (a robot that has measured nothing)
+            give the round-robin target.
+        """
+        n = self.n
+        owner_index = slot % n
+        start = self.team.index(self.ranging_target(slot))
+        best, best_need = start, -np.inf
+        for step in range(n):
+            k = (start + step) % n
+            if k != owner_index and need[k] > best_need:
+                best, best_need = k, need[k]
+        return self.team[best]

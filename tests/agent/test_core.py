@@ -112,3 +112,26 @@ def test_mates_name_the_ranging_filters_in_order():
     core.start_slot(0, 0.0)
     core.on_range(7, 4.0 + core.config.ranging.tof_bias_m, -50.0)
     assert core.links.initialised.tolist() == [False, True, False]
+
+
+def test_the_ranging_target_follows_the_configured_schedule():
+    team = (1, 2, 3, 4)  # robot 1 owns slots 0, 4, 8: round robin ranges 2, 3, 4
+    cores = {
+        name: AgentCore(1, team, AgentConfig(ranging_schedule=name))
+        for name in ("round-robin", "neediest")
+    }
+    for core in cores.values():
+        assert core.ranging_target(1) is None  # not its slot
+        assert core.ranging_target(0) == 2  # nothing measured yet: every link equally unknown
+        core.start_slot(0, 0.0)
+        core.on_range(3, 4.0 + core.config.ranging.tof_bias_m, -50.0)  # link 1-3 known
+        core.finish_slot()
+    assert cores["round-robin"].ranging_target(4) == 3
+    # links 1-2 and 1-4 are unknown (infinite variance); of the two, the first from the
+    # round-robin target (3) on
+    assert cores["neediest"].ranging_target(4) == 4
+
+
+def test_an_unknown_ranging_schedule_is_rejected():
+    with pytest.raises(ValueError, match="ranging_schedule must be one of round-robin, neediest"):
+        AgentConfig(ranging_schedule="random")

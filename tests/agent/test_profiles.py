@@ -80,3 +80,17 @@ def test_profile_defaults_and_overrides():
         RangingConfig.for_profile("best")
     with pytest.raises(ValueError, match="prior_sd_fraction"):
         AgentConfig(profile="improved", prior_sd_fraction=0.0)
+
+
+def test_an_agent_config_file_names_the_schedule_and_the_command_line_overrides_it(tmp_path):
+    from rfloc_agent.cli import load_agent_config
+
+    path = tmp_path / "agent.toml"
+    path.write_text('[agent]\nprofile = "paper"\nranging_schedule = "neediest"\n')
+    config = load_agent_config(path, None, None)
+    assert (config.profile, config.ranging_schedule) == ("paper", "neediest")
+    assert load_agent_config(path, None, None, "round-robin").ranging_schedule == "round-robin"
+    assert load_agent_config(None, "improved", None).ranging_schedule == "round-robin"
+    path.write_text('[agent]\nranging_schedule = "random"\n')
+    with pytest.raises(ValueError, match=f"{path}: ranging_schedule must be one of"):
+        load_agent_config(path, None, None)

@@ -389,6 +389,8 @@ class LockstepLink:
         self.sessions = sessions
         self.estimates: dict[tuple[int, int], Estimate] = {}
         self.stopped: set[int] = set()
+        self.targets: dict[int, int] = {}
+        """Whom each slot's owner queried, by slot."""
         self._pending: deque = deque()
 
     def run(self, slots: int) -> None:
@@ -418,6 +420,7 @@ class LockstepLink:
         while self._pending:
             rid, action = self._pending.popleft()
             if isinstance(action, SendRangeQuery):
+                self.targets[action.slot] = action.target
                 outcome = self.medium.range_query(
                     rid, action.target, action.slot, (rid, action.query)
                 )
@@ -439,10 +442,13 @@ class LockstepLink:
                 raise AssertionError(f"unexpected {action}")
 
 
-@pytest.mark.parametrize("profile", ["paper", "improved"])
-def test_sessions_over_the_medium_reproduce_the_simulator(profile):
+@pytest.mark.parametrize(
+    "profile, schedule",
+    [("paper", "round-robin"), ("improved", "round-robin"), ("improved", "neediest")],
+)
+def test_sessions_over_the_medium_reproduce_the_simulator(profile, schedule):
     spec = build_runs("paper", 1, 15.0, seed=3)[0]
-    config = AgentConfig(profile=profile)
+    config = AgentConfig(profile=profile, ranging_schedule=schedule)
     team = spec.trajectory.ids
     sessions = {rid: AgentSession(rid, config, spec.seed, exit_at_end=True) for rid in team}
     medium = Medium(spec, live=team, run=RUN)
@@ -466,3 +472,9 @@ def test_sessions_over_the_medium_reproduce_the_simulator(profile):
     lost = sum(s.stats.ranging_lost for s in sessions.values())
     ok = sum(s.stats.ranging_ok for s in sessions.values())
     assert ok + lost == spec.slots and 0 < lost < 0.15 * spec.slots
+    assert sorted(link.targets) == list(range(spec.slots + 1))  # and one for after the end
+    out_of_turn = sum(t != medium.schedule.ranging_target(k) for k, t in link.targets.items())
+    if schedule == "round-robin":
+        assert out_of_turn == 0
+    else:  # the owners chose: the simulator's estimates above hold only if it chose the same
+        assert out_of_turn > 0.2 * spec.slots

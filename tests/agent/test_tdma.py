@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from rfloc_agent.tdma import Schedule
@@ -25,3 +26,31 @@ def test_slot_time():
 def test_bad_team(team, message):
     with pytest.raises(ValueError, match=message):
         Schedule(team)
+
+
+INF = float("inf")
+
+
+def test_the_neediest_target_is_the_mate_with_the_largest_need():
+    s = Schedule((1, 2, 3, 4, 5))
+    # slot 0 belongs to robot 1; the owner's own entry never counts, however large
+    assert s.neediest_target(0, np.array([99.0, 1.0, 4.0, 2.0, 3.0])) == 3
+    assert s.neediest_target(0, np.array([0.0, 1.0, INF, 2.0, INF])) == 3  # unknown links first
+    # slot 7 belongs to robot 3, whose round-robin target is 2
+    assert s.neediest_target(7, np.array([5.0, 1.0, 0.0, 5.0, 1.0])) == 4
+
+
+def test_equal_needs_give_the_round_robin_target():
+    s = Schedule((1, 2, 3, 4, 5))
+    for slot in range(40):
+        tie = s.neediest_target(slot, np.zeros(5))
+        assert tie == s.ranging_target(slot)
+        # of the tied ones, the first from the round-robin target on, in team order
+        need = np.zeros(5)
+        others = [k for k in range(5) if s.team[k] != s.owner(slot)]
+        need[others] = 1.0
+        need[s.team.index(s.ranging_target(slot))] = 0.0
+        start = s.team.index(s.ranging_target(slot))
+        after = [k % 5 for k in range(start + 1, start + 5)]
+        following = next(k for k in after if s.team[k] != s.owner(slot))
+        assert s.neediest_target(slot, need) == s.team[following]

@@ -86,10 +86,31 @@ def test_queries_out_of_turn_are_refused():
         m.range_query(s.owner(12), s.ranging_target(11), 11)  # not the owner
     with pytest.raises(OutOfPlaceError, match="may not range in slot 9"):
         m.range_query(s.owner(9), s.ranging_target(9), 9)  # stale
-    wrong = next(r for r in m.team if r not in (s.owner(10), s.ranging_target(10)))
-    with pytest.raises(OutOfPlaceError, match="out of turn"):
-        m.range_query(s.owner(10), wrong, 10)
+    with pytest.raises(OutOfPlaceError, match="not a team mate"):
+        m.range_query(s.owner(10), s.owner(10), 10)
+    with pytest.raises(OutOfPlaceError, match="not a team mate"):
+        m.range_query(s.owner(10), 99, 10)
     assert m.release_all() == []  # nothing was held
+
+
+def test_the_owner_ranges_any_mate_but_once_a_slot():
+    m = medium()
+    for k in range(11):
+        m.start_slot(k)
+    s = m.schedule
+    owner, turn = s.owner(10), s.ranging_target(10)
+    other = next(r for r in m.team if r not in (owner, turn))
+    answer = m.range_query(owner, other, 10)  # not the round-robin target: the agent's choice
+    assert answer.exchange in (Exchange.ANSWERED, Exchange.LOST)
+    if answer.exchange is Exchange.ANSWERED:
+        assert (answer.reply.src, answer.reply.dst) == (owner, other)
+    with pytest.raises(OutOfPlaceError, match="second time in slot 10"):
+        m.range_query(owner, turn, 10)
+    mate = next(r for r in m.team if r != s.owner(11))
+    early = m.range_query(s.owner(11), mate, 11, "q")  # held, and then it counts as sent
+    assert early.exchange is Exchange.HELD
+    with pytest.raises(OutOfPlaceError, match="second time in slot 11"):
+        m.range_query(s.owner(11), mate, 11)
 
 
 def test_held_queries_end_without_reply_when_their_slot_never_comes():
