@@ -1,4 +1,4 @@
-"""``rfloc-launch`` runs the whole paper scenario as processes and reports what the in-process
+"""``rfloc-launch`` runs the paper scenario as processes and reports what the in-process
 simulator reports."""
 
 from __future__ import annotations
@@ -17,14 +17,16 @@ from radio_emulator.report_cli import main as report_main
 from radio_emulator.sim_cli import main as sim_main
 
 LAUNCH_TIMEOUT_S = 900.0
+RUNS = 3
 
 
 def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsys):
-    """The whole paper scenario (9 runs x 300 s, 5 robots) as processes, in lockstep, each run
-    recorded: the report equals the in-process simulator's, and the report of the 9
+    """The paper scenario's runs (5 robots; 3 runs x 100 s, one in each arena: the README's
+    demo is 9 x 300 s, 10 minutes of CI on this machine) as processes, in lockstep, each run
+    recorded: the report equals the in-process simulator's, and the report of the
     recordings alone equals the launcher's."""
     prepare()
-    common = ["--scenario", "paper", "--seed", "5"]
+    common = ["--scenario", "paper", "--seed", "5", "--runs", str(RUNS), "--duration", "100"]
     launched = tmp_path / "launch.json"
     proc = subprocess.Popen(
         [
@@ -73,8 +75,10 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
     for ra, rb in zip(a["per_run"], b["per_run"], strict=True):
         assert ra["all_links_measured_s"] == rb["all_links_measured_s"]
         assert ra["samples"] == rb["samples"]
-    assert sorted(p.name for p in (tmp_path / "launch").iterdir()) == [f"run{r}" for r in range(9)]
-    recordings = [tmp_path / "recordings" / f"run{r}.mcap" for r in range(9)]
+    assert sorted(p.name for p in (tmp_path / "launch").iterdir()) == [
+        f"run{r}" for r in range(RUNS)
+    ]
+    recordings = [tmp_path / "recordings" / f"run{r}.mcap" for r in range(RUNS)]
     recorded = tmp_path / "recorded.json"
     assert report_main([*map(str, recordings), "--report-json", str(recorded)]) == 0
     capsys.readouterr()
