@@ -194,10 +194,18 @@ class ImprovedProfile(Profile):
     """Ours, chosen by measurement (``docs/design.md`` §4 and §10)."""
 
     name = "improved"
-    ranging_defaults: ClassVar[Mapping[str, Any]] = {"rssi_censor_margin_db": 4.5}
+    ranging_defaults: ClassVar[Mapping[str, Any]] = {
+        "rssi_censor_margin_db": 4.5,
+        "rssi_var_dbm2": 160.0,
+    }
     """Skip RSSI readings predicted within one noise standard deviation (4.5 dB) of
     saturation: removes the heavy error tail of close robots
-    (:attr:`rfloc_agent.config.RangingConfig.rssi_censor_margin_db`)."""
+    (:attr:`rfloc_agent.config.RangingConfig.rssi_censor_margin_db`). And weigh each RSSI
+    reading as if its variance were 160 dB^2, eight times the channel's 20: with the channel's
+    own variance the link filters, between two ToFs, trust RSSI far more than its errors
+    allow (the joint estimate of distance and path-loss parameters from RSSI alone is not
+    the linear problem the EKF assumes), which is what made teams of 15 and 20 robots
+    over-confident (``docs/design.md`` §10)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
