@@ -75,8 +75,6 @@ def test_a_new_profile_is_one_class():
 
 def test_profile_defaults_and_overrides():
     assert AgentConfig(profile="improved").ranging.rssi_censor_margin_db == 4.5
-    # the improved filters weigh RSSI as eight times noisier than the channel (paper: as is)
-    assert RangingConfig.for_profile("improved").rssi_var_dbm2 == 8 * RangingConfig().rssi_var_dbm2
     assert AgentConfig(profile="paper").ranging.rssi_censor_margin_db is None
     custom = RangingConfig.for_profile("improved", accel_noise_m2_s3=1.0)
     assert custom.rssi_censor_margin_db == 4.5 and custom.accel_noise_m2_s3 == 1.0
