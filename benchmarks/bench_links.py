@@ -9,9 +9,14 @@ profile), this compares the filter's distance with the true one and its variance
 squared error: RMS error, claimed standard deviation and mean err^2/var (1 when the filter's
 variance is honest) per age bin of the link's last own ToF.
 
+``--rate-time-constant`` and ``--accel-noise`` replace the profile's link model (constant
+velocity, ``q_a = 0.5 m^2/s^3``) to measure another, e.g. Singer's mean-reverting rate
+(:class:`rfloc_agent.config.RangingConfig`).
+
 A diagnostic: no target, exit status 0.
 
-Usage: ``python benchmarks/bench_links.py [--teams 5,10,20] [--duration 60] [--seed 5]``
+Usage: ``python benchmarks/bench_links.py [--teams 5,10,20] [--duration 60] [--seed 5]
+[--rate-time-constant S] [--accel-noise Q]``
 """
 
 from __future__ import annotations
@@ -28,18 +33,21 @@ sys.path.insert(0, str(ROOT))
 from radio_emulator.arena import cyberrescue_arena, generate_trajectory  # noqa: E402
 from radio_emulator.runs import RunSpec  # noqa: E402
 from radio_emulator.simulation import Simulation  # noqa: E402
-from rfloc_agent.config import AgentConfig  # noqa: E402
+from rfloc_agent.config import AgentConfig, RangingConfig  # noqa: E402
 
 WARMUP_S = 10.0
 AGE_EDGES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 20.0, np.inf)
 MIN_SAMPLES = 20
 
 
-def link_samples(n: int, duration_s: float, seed: int) -> np.ndarray:
+def link_samples(
+    n: int, duration_s: float, seed: int, ranging: RangingConfig | None = None
+) -> np.ndarray:
     """Rows (age of the last own ToF [s], error [m], claimed variance [m^2]) over the run."""
     trajectory = generate_trajectory(cyberrescue_arena("F"), n, duration_s, seed=seed)
     spec = RunSpec(trajectory, seed, duration_s)
-    sim = Simulation(spec, AgentConfig(profile="improved"))
+    ranging = ranging or RangingConfig.for_profile("improved")
+    sim = Simulation(spec, AgentConfig(profile="improved", ranging=ranging))
     schedule, medium = sim.schedule, sim.medium
     last_tof = {(a, b): -(10**9) for a in schedule.team for b in schedule.team if a != b}
     out = []
@@ -65,9 +73,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--teams", default="5,10,20", help="team sizes")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds")
     parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument(
+        "--rate-time-constant", type=float, help="Singer's rate time constant tau [s]"
+    )
+    parser.add_argument("--accel-noise", type=float, help="q_a of the link filters [m^2/s^3]")
     args = parser.parse_args(argv)
+    overrides = {}
+    if args.rate_time_constant is not None:
+        overrides["rate_time_constant_s"] = args.rate_time_constant
+    if args.accel_noise is not None:
+        overrides["accel_noise_m2_s3"] = args.accel_noise
+    ranging = RangingConfig.for_profile("improved", **overrides)
+    print(
+        f"link model: q_a {ranging.accel_noise_m2_s3:g} m^2/s^3, "
+        + (
+            "constant velocity"
+            if ranging.rate_time_constant_s is None
+            else f"rate time constant {ranging.rate_time_constant_s:g} s (Singer)"
+        )
+    )
     for n in (int(t) for t in args.teams.split(",")):
-        a = link_samples(n, args.duration, args.seed)
+        a = link_samples(n, args.duration, args.seed, ranging)
         age, err, var = a[:, 0], a[:, 1], a[:, 2]
         print(
             f"\n{n} robots, {args.duration:.0f} s, seed {args.seed}: a directed link's ToF every "

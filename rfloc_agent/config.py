@@ -27,6 +27,12 @@ class RangingConfig:
 
     accel_noise_m2_s3: float = 0.5
     """White-acceleration spectral density ``q_a`` of the distance [m^2/s^3]."""
+    rate_time_constant_s: float | None = None
+    """If set, the distance rate is mean-reverting with this time constant ``tau`` [s] (Singer's
+    model: ``d_dot`` an Ornstein-Uhlenbeck process driven by the same ``q_a``, stationary
+    variance ``q_a tau / 2``) instead of a random walk (constant velocity, the default). Robots
+    turn and stop, so over gaps much longer than ``tau`` the distance spreads like ``q_a tau^2 t``
+    rather than ``q_a t^3 / 3``."""
     rho0_walk_dbm2_s: float = 1e-3
     """Random-walk spectral density of ``rho0`` [dBm^2/s]."""
     alpha_walk_1_s: float = 1e-5
@@ -76,6 +82,11 @@ class RangingConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RangingConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.rate_time_constant_s is not None and not self.rate_time_constant_s > 0:
+            raise ValueError(
+                f"RangingConfig.rate_time_constant_s must be > 0 or None, "
+                f"got {self.rate_time_constant_s}"
+            )
         if self.rssi_censor_margin_db is not None and not self.rssi_censor_margin_db >= 0:
             raise ValueError(
                 f"RangingConfig.rssi_censor_margin_db must be >= 0 or None, "

@@ -197,6 +197,7 @@ class ImprovedProfile(Profile):
     ranging_defaults: ClassVar[Mapping[str, Any]] = {
         "rssi_censor_margin_db": 4.5,
         "rssi_var_dbm2": 160.0,
+        "rate_time_constant_s": 16.0,
     }
     """Skip RSSI readings predicted within one noise standard deviation (4.5 dB) of
     saturation: removes the heavy error tail of close robots
@@ -205,7 +206,12 @@ class ImprovedProfile(Profile):
     own variance the link filters, between two ToFs, trust RSSI far more than its errors
     allow (the joint estimate of distance and path-loss parameters from RSSI alone is not
     the linear problem the EKF assumes), which is what made teams of 15 and 20 robots
-    over-confident (``docs/design.md`` §10)."""
+    over-confident (``docs/design.md`` §10). And let each link's distance rate revert to zero
+    with a 16-s time constant (Singer's model) instead of keeping it forever: over the long
+    gaps between a large team's ToFs a link's variance then grows more slowly than with
+    constant velocity. 16 s is a measured compromise, not the motion's own time constant
+    (about 3 s, with which the links alone are calibrated but the positions over-confident:
+    the links of one robot err together as it moves, ``docs/design.md`` §10)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)

@@ -9,7 +9,8 @@ distance [m], its rate [m/s], and the link's log-distance path-loss parameters, 
 intercept at 1 m ``rho0`` [dBm] and exponent ``alpha`` [-].
 
 * Predict: constant velocity for ``[d, d_dot]`` driven by white acceleration of spectral density
-  ``q_a``; random walks for ``rho0`` and ``alpha``.
+  ``q_a`` (or, with a rate time constant, a mean-reverting rate: Singer's model); random walks
+  for ``rho0`` and ``alpha``.
 * ToF update: ``z = d + b + v``, ``H = [1, 0, 0, 0]``, ``R = sigma_d^2``; ``b`` is the radio's
   calibrated bias (configuration, not estimated).
 * RSSI update, in the RSSI domain (inverting RSSI to a distance is biased):
@@ -34,20 +35,60 @@ _LN10 = math.log(10.0)
 _H_TOF = np.array([1.0, 0.0, 0.0, 0.0])
 
 
+def transition(dt: float, config: RangingConfig) -> tuple[float, float]:
+    """The ``[d, d_dot]`` block ``F = [[1, a], [0, b]]`` of the ranging transition over ``dt`` [s].
+
+    Returns
+    -------
+    a : float
+        How far the rate carries the distance [s]: ``dt`` (constant velocity) or, with a rate
+        time constant ``tau``, ``tau (1 - exp(-dt / tau))``.
+    b : float
+        How much of the rate remains [-]: 1 or ``exp(-dt / tau)``.
+    """
+    tau = config.rate_time_constant_s
+    if tau is None:
+        return dt, 1.0
+    return -tau * math.expm1(-dt / tau), math.exp(-dt / tau)
+
+
+def _singer_spread(x: float) -> float:
+    """``2x - 3 + 4 exp(-x) - exp(-2x)``, by its series where the closed form cancels."""
+    if x > 0.5:
+        return 2.0 * x - 3.0 + 4.0 * math.exp(-x) - math.exp(-2.0 * x)
+    total, term = 0.0, 1.0  # term = (-x)^k / k!, k from 0
+    for k in range(1, 16):
+        term *= -x / k
+        if k >= 3:
+            total += (4.0 - 2.0**k) * term
+    return total
+
+
 def process_noise(dt: float, config: RangingConfig) -> NDArray[np.float64]:
     """Discrete process noise of the ranging state over ``dt`` seconds.
 
     Returns
     -------
     ndarray of shape (4, 4)
-        ``q_a [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` for ``[d, d_dot]``, and ``q dt`` on the
-        diagonal for ``rho0`` and ``alpha``.
+        For ``[d, d_dot]``: ``q_a [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (constant velocity) or,
+        with a rate time constant ``tau`` and ``x = dt / tau`` (Singer's model),
+        ``q_a tau / 2 [[tau^2 (2x - 3 + 4 e^-x - e^-2x), tau (1 - e^-x)^2],
+        [tau (1 - e^-x)^2, 1 - e^-2x]]``, which tends to the former as ``tau`` grows. ``q dt`` on
+        the diagonal for ``rho0`` and ``alpha``.
     """
     q = config.accel_noise_m2_s3
+    tau = config.rate_time_constant_s
     Q = np.zeros((4, 4))
-    Q[0, 0] = q * dt**3 / 3.0
-    Q[0, 1] = Q[1, 0] = q * dt**2 / 2.0
-    Q[1, 1] = q * dt
+    if tau is None:
+        Q[0, 0] = q * dt**3 / 3.0
+        Q[0, 1] = Q[1, 0] = q * dt**2 / 2.0
+        Q[1, 1] = q * dt
+    else:
+        x = dt / tau
+        half = 0.5 * q * tau
+        Q[0, 0] = half * tau**2 * _singer_spread(x)
+        Q[0, 1] = Q[1, 0] = half * tau * math.expm1(-x) ** 2
+        Q[1, 1] = -half * math.expm1(-2.0 * x)
     Q[2, 2] = config.rho0_walk_dbm2_s * dt
     Q[3, 3] = config.alpha_walk_1_s * dt
     return Q
@@ -166,16 +207,19 @@ def _write_row_kernel(x, P, initialised, skip, d_row, var_row):
 
 
 @njit
-def _predict_links_kernel(x, P, dt, Q, min_distance):
-    """Constant-velocity prediction of every link, in place: ``x = F x``, ``P = F P F' + Q``
-    with ``F = [[1, dt, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]``."""
+def _predict_links_kernel(x, P, a, b, Q, min_distance):
+    """Prediction of every link, in place: ``x = F x``, ``P = F P F' + Q`` with
+    ``F = [[1, a, 0, 0], [0, b, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]`` (:func:`transition`)."""
     for k in range(x.shape[0]):
-        x[k, 0] = max(x[k, 0] + dt * x[k, 1], min_distance)
-        # F P: row 0 += dt * row 1; then (F P) F': column 0 += dt * column 1
+        x[k, 0] = max(x[k, 0] + a * x[k, 1], min_distance)
+        x[k, 1] *= b
+        # F P: row 0 += a * row 1, row 1 *= b; then (F P) F' the same on the columns
         for j in range(4):
-            P[k, 0, j] += dt * P[k, 1, j]
+            P[k, 0, j] += a * P[k, 1, j]
+            P[k, 1, j] *= b
         for i in range(4):
-            P[k, i, 0] += dt * P[k, i, 1]
+            P[k, i, 0] += a * P[k, i, 1]
+            P[k, i, 1] *= b
         for i in range(4):
             for j in range(4):
                 P[k, i, j] += Q[i, j]
@@ -210,6 +254,7 @@ class LinkFilters:
         self.rejected = 0
         self._cached_dt: float | None = None
         self._Q = np.zeros((4, 4))
+        self._F = (0.0, 1.0)
         self._gate = 0.0 if config.gate_chi2 is None else float(config.gate_chi2)
         self._rssi_var = config.rssi_total_var_dbm2
 
@@ -226,8 +271,10 @@ class LinkFilters:
             return
         if dt != self._cached_dt:
             self._Q = process_noise(dt, self.config)
+            self._F = transition(dt, self.config)
             self._cached_dt = dt
-        _predict_links_kernel(self.x, self.P, dt, self._Q, self.config.min_distance_m)
+        a, b = self._F
+        _predict_links_kernel(self.x, self.P, a, b, self._Q, self.config.min_distance_m)
 
     def update_tof(self, link: int, tof_m: float) -> bool:
         """Apply a ToF measurement ``z = d + b + v`` [m] to ``link``; initialises it the first time.

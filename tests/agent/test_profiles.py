@@ -38,6 +38,9 @@ def test_ranging_defaults_come_from_the_profile():
     assert AgentConfig(profile="improved").ranging.rssi_censor_margin_db == 4.5
     # the improved filters weigh RSSI as eight times noisier than the channel (paper: as is)
     assert RangingConfig.for_profile("improved").rssi_var_dbm2 == 8 * RangingConfig().rssi_var_dbm2
+    # and let the links' rates revert in 16 s; the paper's links keep constant velocity
+    assert RangingConfig.for_profile("improved").rate_time_constant_s == 16.0
+    assert RangingConfig().rate_time_constant_s is None
 
 
 def test_a_second_profile_of_one_name_is_refused():

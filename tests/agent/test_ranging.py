@@ -4,10 +4,11 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from radio_emulator.channel import Channel, ChannelConfig
 from rfloc_agent.config import RangingConfig
-from rfloc_agent.ranging import LinkFilters, process_noise, scalar_update
+from rfloc_agent.ranging import LinkFilters, process_noise, scalar_update, transition
 from rfloc_agent.tdma import SLOT_S
 
 TIGHT = 1e-12
@@ -23,6 +24,65 @@ def test_process_noise_known_answer():
     expected[2, 2] = 0.25
     expected[3, 3] = 0.05
     np.testing.assert_allclose(Q, expected, atol=TIGHT)
+
+
+def _van_loan(dt: float, q: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """``F`` and ``Q`` of ``[d, d_dot]`` for ``d_dot' = -d_dot / tau + w``, ``E[w w'] = q``,
+    by Van Loan's matrix exponential: an independent route to the closed form."""
+    A = np.array([[0.0, 1.0], [0.0, -1.0 / tau]])
+    M = np.zeros((4, 4))
+    M[:2, :2] = -A
+    M[:2, 2:] = np.array([[0.0, 0.0], [0.0, q]])
+    M[2:, 2:] = A.T
+    E = scipy.linalg.expm(M * dt)
+    F = E[2:, 2:].T
+    return F, F @ E[:2, 2:]
+
+
+@pytest.mark.parametrize(("tau", "dt"), [(3.0, 0.05), (3.0, 10.0), (0.7, 1.3), (1.0, 0.5)])
+def test_singer_process_noise_and_transition_match_van_loan(tau, dt):
+    cfg = RangingConfig(accel_noise_m2_s3=0.3, rate_time_constant_s=tau)
+    F, Q = _van_loan(dt, 0.3, tau)
+    a, b = transition(dt, cfg)
+    np.testing.assert_allclose([[1.0, a], [0.0, b]], F, rtol=1e-12, atol=TIGHT)
+    np.testing.assert_allclose(process_noise(dt, cfg)[:2, :2], Q, rtol=1e-9, atol=1e-16)
+
+
+def test_singer_tends_to_constant_velocity_for_long_time_constants():
+    cv, singer = RangingConfig(), RangingConfig(rate_time_constant_s=1e7)
+    for dt in (0.05, 2.0):
+        np.testing.assert_allclose(process_noise(dt, singer), process_noise(dt, cv), rtol=1e-5)
+        np.testing.assert_allclose(transition(dt, singer), transition(dt, cv), rtol=1e-5)
+
+
+def test_singer_spread_grows_linearly_and_the_rate_settles():
+    """Over gaps much longer than tau the distance variance grows by q tau^2 per second and the
+    rate's variance settles at q tau / 2 (the stationary variance of the rate)."""
+    cfg = RangingConfig(accel_noise_m2_s3=0.3, rate_time_constant_s=2.0)
+    q1, q2 = process_noise(100.0, cfg), process_noise(101.0, cfg)
+    assert q2[0, 0] - q1[0, 0] == pytest.approx(0.3 * 2.0**2, rel=1e-9)
+    assert q1[1, 1] == pytest.approx(0.3 * 2.0 / 2, rel=1e-12)
+
+
+def test_singer_prediction_decays_the_rate():
+    cfg = RangingConfig(rate_time_constant_s=2.0)
+    f = LinkFilters(1, cfg)
+    f.predict(0.0)
+    f.update_tof(0, 5.0)
+    f.x[0, 1] = 0.5
+    P0 = f.P[0].copy()
+    f.predict(2.0)
+    a, b = 2.0 * (1 - math.exp(-1.0)), math.exp(-1.0)
+    assert f.x[0, 0] == pytest.approx(5.0 - cfg.tof_bias_m + a * 0.5)
+    assert f.x[0, 1] == pytest.approx(0.5 * b)
+    F = np.eye(4)
+    F[0, 1], F[1, 1] = a, b
+    np.testing.assert_allclose(f.P[0], F @ P0 @ F.T + process_noise(2.0, cfg), rtol=1e-12)
+
+
+def test_rate_time_constant_must_be_positive():
+    with pytest.raises(ValueError, match="rate_time_constant_s"):
+        RangingConfig(rate_time_constant_s=0.0)
 
 
 def test_first_tof_initialises_with_bias_removed_and_priors():
