@@ -82,18 +82,15 @@ class RangingConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RangingConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.rate_time_constant_s is not None and not self.rate_time_constant_s > 0:
-            raise ValueError(
-                f"RangingConfig.rate_time_constant_s must be > 0 or None, "
-                f"got {self.rate_time_constant_s}"
-            )
         if self.rssi_censor_margin_db is not None and not self.rssi_censor_margin_db >= 0:
             raise ValueError(
                 f"RangingConfig.rssi_censor_margin_db must be >= 0 or None, "
                 f"got {self.rssi_censor_margin_db}"
             )
-        if self.gate_chi2 is not None and not self.gate_chi2 > 0:
-            raise ValueError(f"RangingConfig.gate_chi2 must be > 0 or None, got {self.gate_chi2}")
+        for name in ("rate_time_constant_s", "gate_chi2"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"RangingConfig.{name} must be > 0 or None, got {value}")
 
     @classmethod
     def for_profile(cls, profile: str, **overrides) -> RangingConfig:
