@@ -3,7 +3,8 @@ and the simulator run without loading numba (``docs/design.md`` §9; :mod:`rfloc
 
 ``rfloc-kernels build`` builds it for this checkout unless it exists (about a minute on 2 cores),
 ``rfloc-kernels status`` says which backend a process started now would use and where the
-module is, ``rfloc-kernels clean`` removes every module built for other sources.
+module is, ``rfloc-kernels clean`` removes every module built for other sources and numba's
+caches of other sources.
 
 The build runs in a child process that compiles just in time (``RFLOC_NATIVE=0``) with an
 empty numba cache of its own, so that every kernel a call reaches is compiled there, and drives
@@ -28,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -230,12 +232,18 @@ def _child(output_dir: Path, module_name: str) -> None:
 
 
 def clean() -> list[Path]:
-    """Remove the native modules (and manifests) built for other sources; returns them."""
+    """Remove the native modules (and manifests) built for other sources, and numba's caches
+    of other sources (:func:`rfloc_agent.jit.numba_cache_dir`); returns them."""
     keep = {jit.native_module_path().name, jit.native_manifest_path().name}
     removed = []
     for path in sorted(jit.kernel_dir().glob("rfloc_kernels_*")):
         if path.name not in keep and path.is_file():
             path.unlink()
+            removed.append(path)
+    current = jit.numba_cache_dir()
+    for path in sorted(jit.numba_caches().glob("rfloc_kernels_*")):
+        if path != current and path.is_dir():
+            shutil.rmtree(path)
             removed.append(path)
     return removed
 
@@ -261,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"backend of a process started now: {_backend_now()}")
         state = "built" if path.is_file() else "not built"
         print(f"native module for these sources: {path} ({state})")
+        print(f"numba's cache for these sources: {jit.numba_cache_dir()}")
         return 0
     if args.action == "clean":
         for removed in clean():

@@ -2,7 +2,8 @@
 
 The estimator's inner loops (Jacobi eigen-decomposition for MDS, the Eq. 6-9 alignment, the
 Kalman updates) run on tiny matrices, where numpy's per-call overhead dominates; numba compiles
-them to machine code once and caches the result next to the source (``__pycache__``).
+them to machine code once and caches the result on disk (:func:`numba_cache_dir`, one cache per
+version of the sources).
 
 Loading numba costs a process about 130 MB (its LLVM library and, at the first kernel call,
 its typing and target machinery), most of an agent's memory. ``rfloc-kernels build``
@@ -56,13 +57,33 @@ NATIVE_WANTED = JIT_ENABLED and os.environ.get("RFLOC_NATIVE", "") not in ("0", 
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 
+def _user_cache() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")) / "rfloc"
+
+
 def kernel_dir() -> Path:
     """The directory of the native kernel module (``RFLOC_KERNEL_DIR`` or the user's cache)."""
     configured = os.environ.get("RFLOC_KERNEL_DIR")
     if configured:
         return Path(configured)
-    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(cache) / "rfloc" / "kernels"
+    return _user_cache() / "kernels"
+
+
+def numba_caches() -> Path:
+    """The directory of numba's caches, one per version of the sources (:func:`numba_cache_dir`)."""
+    return _user_cache() / "numba"
+
+
+def numba_cache_dir() -> Path:
+    """Where numba caches the kernels compiled from these sources (unless ``NUMBA_CACHE_DIR``
+    says otherwise): named like the native module, after every source file of the package.
+
+    numba invalidates a kernel's cache when the kernel's own file changes, not when a kernel
+    it calls in another file does (an edited ``smacof.py`` left ``measurement.py``'s cached
+    kernels running the old SMACOF); a cache per version of the sources never serves a kernel
+    compiled from others.
+    """
+    return numba_caches() / native_module_name()
 
 
 def _cpu_fingerprint() -> str:
@@ -244,7 +265,11 @@ if _NATIVE is not None:
         return _native_kernel(func)  # type: ignore[return-value]
 
 elif JIT_ENABLED:
+    import numba
     from numba import njit as _numba_njit
+
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        numba.config.CACHE_DIR = str(numba_cache_dir())
 
     def njit(func: F) -> F:
         """Compile ``func`` in nopython mode with an on-disk cache."""

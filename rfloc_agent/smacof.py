@@ -28,12 +28,15 @@ DEFAULT_TOLERANCE = 1e-7
 
 
 @njit
-def stress_kernel(G, w, X):
+def stress_kernel(G, w, X, D):
+    """The weighted stress of ``X`` (m, 2); fills the upper triangle of ``D`` (m, m) with its
+    distances [m] (SMACOF's next Guttman transform needs them)."""
     m = G.shape[0]
     s = 0.0
     for i in range(m):
         for j in range(i + 1, m):
             d = math.hypot(X[i, 0] - X[j, 0], X[i, 1] - X[j, 1])
+            D[i, j] = d
             s += w[i, j] * (d - G[i, j]) ** 2
     return s
 
@@ -60,16 +63,19 @@ def v_pinv_kernel(w):
 @njit
 def smacof_kernel(G, w, Vp, X, max_iterations, tolerance):
     """Run the Guttman transform from ``X`` (m, 2), in place; returns the final stress."""
+    # the distances that give an iterate's stress are those its Guttman transform needs: each
+    # is computed once per iteration
     m = G.shape[0]
     B = np.empty((m, m))
     BX = np.empty((m, 2))
-    stress = stress_kernel(G, w, X)
+    D = np.empty((m, m))
+    stress = stress_kernel(G, w, X, D)
     for _ in range(max_iterations):
         for i in range(m):
             B[i, i] = 0.0
         for i in range(m):
             for j in range(i + 1, m):
-                d = math.hypot(X[i, 0] - X[j, 0], X[i, 1] - X[j, 1])
+                d = D[i, j]
                 b = -w[i, j] * G[i, j] / d if d > 1e-12 else 0.0
                 B[i, j] = B[j, i] = b
                 B[i, i] -= b
@@ -86,7 +92,7 @@ def smacof_kernel(G, w, Vp, X, max_iterations, tolerance):
                 for j in range(m):
                     acc += Vp[i, j] * BX[j, c]
                 X[i, c] = acc
-        new = stress_kernel(G, w, X)
+        new = stress_kernel(G, w, X, D)
         done = stress - new <= tolerance * stress
         stress = new
         if done:

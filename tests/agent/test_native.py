@@ -68,10 +68,10 @@ WRONG_ARGUMENTS = """
 import numpy as np
 from rfloc_agent import alignment, jit, keyed_random, smacof
 assert jit.kernel_backend() == "native"
-G = np.ones((4, 4)); w = np.ones((4, 4)); X = np.ones((4, 2))
-print(smacof.stress_kernel(G, w, X))
-for args in [(G.astype(np.int64), w, X), (G.ravel(), w, X), (np.asfortranarray(G[:, :3]), w, X),
-             (G, w), ([[1.0]], w, X)]:
+G = np.ones((4, 4)); w = np.ones((4, 4)); X = np.ones((4, 2)); D = np.empty((4, 4))
+print(smacof.stress_kernel(G, w, X, D))
+for args in [(G.astype(np.int64), w, X, D), (G.ravel(), w, X, D),
+             (np.asfortranarray(G[:, :3]), w, X, D), (G, w, X), ([[1.0]], w, X, D)]:
     try:
         smacof.stress_kernel(*args)
         print("accepted")
@@ -114,8 +114,36 @@ def test_a_module_built_for_other_sources_is_never_loaded(tmp_path, monkeypatch)
     assert after != before and after.startswith("rfloc_kernels_")
 
 
+def test_numba_caches_the_kernels_of_each_version_of_the_sources_apart(tmp_path):
+    # numba invalidates a kernel's cache when its own file changes, not when a kernel it calls
+    # in another file does: the cache is named after every source file instead
+    code = (
+        "import numba, rfloc_agent.jit as j\n"
+        "print(numba.config.CACHE_DIR)\n"
+        "print(j.numba_caches() / j.native_module_name())\n"
+    )
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path), RFLOC_NATIVE="0")
+    env.pop("NUMBA_CACHE_DIR", None)
+    env.pop("RFLOC_NO_JIT", None)
+    run = dict(capture_output=True, text=True, timeout=CHILD_TIMEOUT_S, cwd=ROOT, check=True)
+    used, expected = subprocess.run([sys.executable, "-c", code], env=env, **run).stdout.split()
+    assert used == expected
+    assert Path(used).parent == tmp_path / "rfloc" / "numba"
+    assert Path(used).name.startswith("rfloc_kernels_")
+    # the user's own choice wins
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    used, _ = subprocess.run([sys.executable, "-c", code], env=env, **run).stdout.split()
+    assert used == str(tmp_path / "mine")
+
+
 def test_clean_removes_only_modules_of_other_sources(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("RFLOC_KERNEL_DIR", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    current_cache = jit.numba_cache_dir()
+    stale_cache = current_cache.parent / "rfloc_kernels_0123456789abcdef"
+    for folder in (current_cache, stale_cache):
+        folder.mkdir(parents=True)
+        (folder / "smacof.smacof_kernel-50.py311.nbi").write_text("")
     current = jit.native_module_path()
     current.write_bytes(b"")
     jit.native_manifest_path().write_text("{}")
@@ -126,10 +154,12 @@ def test_clean_removes_only_modules_of_other_sources(tmp_path, monkeypatch, caps
     other.write_text("kept")
     assert kernels_cli.main(["clean"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        [current.name, jit.native_manifest_path().name, other.name]
+        [current.name, jit.native_manifest_path().name, other.name, "cache"]
     )
     out = capsys.readouterr().out
     assert all(f"removed {path}" in out for path in stale)
+    assert f"removed {stale_cache}" in out
+    assert not stale_cache.exists() and current_cache.is_dir()
 
 
 def test_status_says_which_backend_a_process_would_use(tmp_path, monkeypatch, capsys):

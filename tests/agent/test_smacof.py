@@ -33,11 +33,36 @@ def test_smacof_never_raises_the_stress(seed):
     w = inverse_variance_weights(W)
     Vp = v_pinv_kernel(w)
     X = rng.normal(0, 5, (n, 2))
-    last = stress_kernel(G, w, X)
+    last = stress_kernel(G, w, X, np.empty((n, n)))
     for _ in range(30):
         now = smacof_kernel(G, w, Vp, X, 1, 0.0)
         assert now <= last * (1 + 1e-12)
         last = now
+
+
+GUTTMAN_SAME = 1e-9  # m; rounding differences only
+
+
+@given(st.integers(0, 2**31), st.integers(3, 9), st.integers(1, 12))
+def test_smacof_is_the_guttman_transform_and_returns_its_iterates_stress(seed, n, steps):
+    # X <- V^+ B(X) X (de Leeuw), written out with numpy; the kernel computes each iterate's
+    # distances once, for its stress and for the next transform
+    rng = np.random.default_rng(seed)
+    G = distance_matrix(random_points(rng, n)) + np.triu(rng.uniform(0, 1.0, (n, n)), 1)
+    G = np.triu(G, 1) + np.triu(G, 1).T
+    W = np.where(np.eye(n, dtype=bool), 0.0, rng.uniform(0.1, 2.0, (n, n)))
+    w = inverse_variance_weights(np.maximum(W, W.T))
+    V = np.diag(w.sum(axis=1)) - w
+    X = rng.normal(0, 5, (n, 2))
+    expected = X.copy()
+    for _ in range(steps):
+        d = distance_matrix(expected)
+        B = -np.divide(w * G, d, out=np.zeros_like(d), where=d > 1e-12)
+        B[np.diag_indices(n)] = -B.sum(axis=1)
+        expected = np.linalg.pinv(V) @ B @ expected
+    stress = smacof_kernel(G, w, v_pinv_kernel(w), X, steps, 0.0)
+    np.testing.assert_allclose(X, expected, atol=GUTTMAN_SAME)
+    assert stress == stress_kernel(G, w, X, np.empty((n, n)))
 
 
 def test_smacof_weights_follow_the_variances():
