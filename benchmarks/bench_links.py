@@ -47,7 +47,9 @@ def link_samples(
     trajectory = generate_trajectory(cyberrescue_arena("F"), n, duration_s, seed=seed)
     spec = RunSpec(trajectory, seed, duration_s)
     ranging = ranging or RangingConfig.for_profile("improved")
-    sim = Simulation(spec, AgentConfig(profile="improved", ranging=ranging))
+    sim = Simulation(
+        spec, AgentConfig(profile="improved", ranging=ranging, ranging_schedule="round-robin")
+    )
     schedule, medium = sim.schedule, sim.medium
     last_tof = {(a, b): -(10**9) for a in schedule.team for b in schedule.team if a != b}
     out = []

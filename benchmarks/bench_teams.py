@@ -1,19 +1,20 @@
 """Large teams: accuracy, calibration and cost of both profiles at n = 10, 15 and 20 robots.
 
 Generated trajectories of the paper scenario (``--runs`` runs of ``--duration`` s per team
-size, delivery 0.94, seed ``--seed``: not the seeds the profiles were tuned on), in-process
-simulator, least-squares frame, warm-up 10 s excluded. One row per team size and profile:
+size, delivery 0.94, seed ``--seed``, default 400: not a seed the profiles were tuned on),
+in-process simulator, least-squares frame, warm-up 10 s excluded. One row per team size and profile:
 mean and p90 error, coverage at 1/2/3 sigma, mean NEES, RMS error over the bound with the
 agents' own link variances (RMS/CRB) and with the links' actual errors (RMS/CRBa), the
-simulator's speed and one agent's mean estimation time per slot. ``improved`` also runs with
-the ``neediest`` ranging schedule (the owner ranges its most uncertain link), an option.
+simulator's speed and one agent's mean estimation time per slot. ``improved`` runs with its
+own ranging schedule (``auto``: round robin in teams of fewer than 10 robots, the owner's most
+uncertain link from 10 on) and, for comparison, with the others of ``--schedules``.
 
 Targets (``improved``, every n): coverage within 5 points of 39.3 / 86.5 / 98.9 %, mean NEES
 in [1.6, 2.6]; at n = 20 mean error <= 1.6 m and one agent's time per slot < 2 ms. Exits 1
-when one is missed by a default (round-robin) row; the option's rows say their verdict too.
+when one is missed by a profile's own row; the other schedules' rows say their verdict too.
 
 Usage: ``python benchmarks/bench_teams.py [--jobs N] [--runs N] [--duration S] [--sizes 10,15,20]
-[--schedules round-robin,neediest]``
+[--schedules auto,round-robin]``
 """
 
 from __future__ import annotations
@@ -33,10 +34,10 @@ from radio_emulator.scenarios import build_runs  # noqa: E402
 from radio_emulator.scoring import Samples, ideal_coverage, summarise  # noqa: E402
 from radio_emulator.simulation import run  # noqa: E402
 from rfloc_agent.config import AgentConfig  # noqa: E402
+from rfloc_agent.profiles import profile_class  # noqa: E402
 from rfloc_agent.tdma import RANGING_SCHEDULES  # noqa: E402
 
 PROFILES = ("paper", "improved")
-DEFAULT_SCHEDULE = "round-robin"
 WARMUP_S = 10.0
 COVERAGE_TOLERANCE = 0.05
 NEES_RANGE = (1.6, 2.6)
@@ -85,12 +86,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=120.0)
-    parser.add_argument("--seed", type=int, default=300)
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=400,
+        help="base seed (400: held out; 300 helped choose settings)",
+    )
     parser.add_argument("--sizes", default="10,15,20", help="team sizes, comma-separated")
     parser.add_argument(
         "--schedules",
-        default="round-robin,neediest",
-        help="ranging schedules of the improved rows, comma-separated (paper: round-robin)",
+        default="auto,round-robin",
+        help="ranging schedules of the improved rows, comma-separated (paper: its own, "
+        "round-robin)",
     )
     args = parser.parse_args(argv)
     sizes = [int(x) for x in args.sizes.split(",")]
@@ -98,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     for s in schedules:
         if s not in RANGING_SCHEDULES:
             parser.error(f"--schedules: {s!r} is not one of {', '.join(RANGING_SCHEDULES)}")
-    variants = [("paper", DEFAULT_SCHEDULE)] + [("improved", s) for s in schedules]
+    own = {profile: profile_class(profile).ranging_schedule for profile in PROFILES}
+    variants = [("paper", own["paper"])] + [("improved", s) for s in schedules]
     print(
         f"Teams, generated paper-scenario trajectories, {args.runs} run(s) x {args.duration:g} s, "
         f"delivery 0.94, seed {args.seed}; LS frame, warm-up {WARMUP_S:g} s excluded"
@@ -115,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             for profile, schedule in variants:
                 r = evaluate(n, profile, schedule, args, pool)
                 hit, said = verdict(n, profile, r)
-                if schedule == DEFAULT_SCHEDULE:
+                if schedule == own[profile]:
                     ok &= hit
                 elif said:
                     said += " (option)"

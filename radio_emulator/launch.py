@@ -57,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         "--ranging-schedule",
         choices=RANGING_SCHEDULES,
         default=None,
-        help="whom each agent ranges in its slot (default: the profile's, round-robin)",
+        help="whom each agent ranges in its slot; auto: round robin in teams of fewer than 10 "
+        "robots, neediest from 10 on (default: the profile's; paper round-robin, improved auto)",
     )
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")

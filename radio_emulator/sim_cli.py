@@ -127,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         "--ranging-schedule",
         choices=RANGING_SCHEDULES,
         default=None,
-        help="whom each robot ranges in its slot (default: the profile's, round-robin)",
+        help="whom each robot ranges in its slot; auto: round robin in teams of fewer than 10 "
+        "robots, neediest from 10 on (default: the profile's; paper round-robin, improved auto)",
     )
     e.add_argument(
         "--mc-draws",

@@ -97,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=RANGING_SCHEDULES,
         default=None,
         help="whom the robot ranges in its slot: round robin, or the mate whose link is the "
-        "most uncertain (default: the profile's, round-robin)",
+        "most uncertain, or auto: round robin in teams of fewer than 10 robots, neediest from 10 "
+        "on (default: the profile's; paper round-robin, improved auto)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
     parser.add_argument("--config", type=Path, help="TOML file with [agent] and [ranging] tables")

@@ -119,14 +119,18 @@ class AgentConfig:
         Per-link EKF tuning; default :meth:`RangingConfig.for_profile` of ``profile``.
     ranging_schedule : str, optional
         Whom the robot ranges in its slot, one of :data:`rfloc_agent.tdma.RANGING_SCHEDULES`;
-        default the profile's (``round-robin`` for both: ``neediest`` did not win by measurement,
-        ``docs/design.md`` §10).
+        default the profile's (``paper``: ``round-robin``; ``improved``: ``auto``, round robin
+        in teams of fewer than 10 robots and ``neediest`` from 10 on, ``docs/design.md`` §10).
     stale_speed_m_s : float or None
         ``improved``: RMS relative speed of two robots [m/s]; a row received ``a`` seconds
         ago has its variances grown by ``(speed a)^2``, and a robot not measured for ``a``
         seconds its position variance by the same. None: estimated every slot from the
-        robot's own links, ``sqrt(mean(d_dot^2 + var(d_dot)))``, at least
-        ``stale_speed_floor_m_s``.
+        robot's own links, ``sqrt(mean(d_dot^2 + min(var(d_dot), stale_rate_var_cap_m2_s2)))``,
+        at least ``stale_speed_floor_m_s``.
+    stale_rate_var_cap_m2_s2 : float
+        Most of a link's rate variance that the estimated speed counts [m^2/s^2]: beyond it,
+        the variance is the link model's bound for a link long without ToF, not the team's
+        speed (``docs/design.md`` §10).
     stale_speed_floor_m_s : float
         Least estimated relative speed [m/s].
     smacof_max_iterations, smacof_tolerance : int, float
@@ -150,6 +154,7 @@ class AgentConfig:
     ranging_schedule: str = None  # type: ignore[assignment]  # set in __post_init__
     stale_speed_m_s: float | None = None
     stale_speed_floor_m_s: float = 0.05
+    stale_rate_var_cap_m2_s2: float = 1.0
     smacof_max_iterations: int = DEFAULT_MAX_ITERATIONS
     smacof_tolerance: float = DEFAULT_TOLERANCE
     prior_sd_fraction: float = 0.5
@@ -171,6 +176,10 @@ class AgentConfig:
             raise ValueError(f"mc_draws must be >= 2 to estimate a covariance, got {self.mc_draws}")
         if self.stale_speed_m_s is not None and not self.stale_speed_m_s >= 0:
             raise ValueError(f"stale_speed_m_s must be >= 0 or None, got {self.stale_speed_m_s}")
+        if not self.stale_rate_var_cap_m2_s2 >= 0:
+            raise ValueError(
+                f"stale_rate_var_cap_m2_s2 must be >= 0, got {self.stale_rate_var_cap_m2_s2}"
+            )
         if not self.stale_speed_floor_m_s >= 0:
             raise ValueError(
                 f"stale_speed_floor_m_s must be >= 0, got {self.stale_speed_floor_m_s}"

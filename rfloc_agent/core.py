@@ -32,7 +32,7 @@ from rfloc_agent.messages import Estimate, Row
 from rfloc_agent.profiles import Profile, profile_class
 from rfloc_agent.ranging import LinkFilters
 from rfloc_agent.rows import select_connected_kernel
-from rfloc_agent.tdma import SLOT_S, Schedule
+from rfloc_agent.tdma import SLOT_S, Schedule, resolve_schedule
 from rfloc_agent.tracker import PositionTracker
 
 
@@ -81,6 +81,8 @@ class AgentCore:
         self._mates = [rid for rid in self.team if rid != self.robot_id]
         self._link_of = {rid: k for k, rid in enumerate(self._mates)}
         self.links = LinkFilters(self.n - 1, self.config.ranging)
+        self.ranging_schedule = resolve_schedule(self.config.ranging_schedule, self.n)
+        """``round-robin`` or ``neediest``: the configured schedule for this team's size."""
         # Row table (Eq. 1-2): row i is what robot i last broadcast, with its slot.
         self.D = np.zeros((self.n, self.n))
         self.V = np.full((self.n, self.n), np.inf)
@@ -114,14 +116,14 @@ class AgentCore:
     def ranging_target(self, slot: int) -> int | None:
         """The robot this one ranges in ``slot``, or None if the slot is not its own.
 
-        By ``config.ranging_schedule``: round robin, or the mate whose link had the largest
+        By :attr:`ranging_schedule`: round robin, or the mate whose link had the largest
         variance ``W`` in the last finished slot (before the first one, every link is equally
         unknown: the round-robin target). The choice depends on the robot's state, so the
         session and the simulator ask at the same point of the run (``docs/design.md`` §2).
         """
         if not self.owns(slot):
             return None
-        if self.config.ranging_schedule == "round-robin":
+        if self.ranging_schedule == "round-robin":
             return self.schedule.ranging_target(slot)
         return self.schedule.neediest_target(slot, self._W[self.self_index])
 

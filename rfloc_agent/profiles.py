@@ -199,6 +199,9 @@ class ImprovedProfile(Profile):
         "rssi_var_dbm2": 160.0,
         "rate_time_constant_s": 16.0,
     }
+    ranging_schedule: ClassVar[str] = "auto"
+    """Round robin in teams of fewer than 10 robots, the neediest link from 10 on
+    (:data:`rfloc_agent.tdma.AUTO_NEEDIEST_FROM`)."""
     """Skip RSSI readings predicted within one noise standard deviation (4.5 dB) of
     saturation: removes the heavy error tail of close robots
     (:attr:`rfloc_agent.config.RangingConfig.rssi_censor_margin_db`). And weigh each RSSI
@@ -254,16 +257,25 @@ class ImprovedProfile(Profile):
 
     def _stale_speed(self, links: LinkFilters) -> float:
         """Relative speed [m/s] by which old rows and unmeasured robots age: the configured
-        one, or the RMS radial rate of this robot's links with its uncertainty (the team
-        moves as fast as its links change)."""
-        fixed = self.config.stale_speed_m_s
-        if fixed is not None:
-            return fixed
+        one, or the RMS radial rate of this robot's links with its uncertainty, the latter
+        counted up to ``stale_rate_var_cap_m2_s2`` (the team moves as fast as its links
+        change).
+
+        Between two ToFs a link's rate variance climbs towards the link model's stationary
+        ``q tau / 2`` (4 m^2/s^2 in ``improved``, a bound the filter keeps for safety, against
+        the generated paths' 0.29): counted whole, it aged every row as if the robots moved at
+        1-2 m/s, and the ellipses were too wide for most estimates (15 robots: 47 % inside
+        1 sigma, median NEES 1.08 against 1.39); not counted at all, too narrow at 20 robots
+        (``docs/design.md`` §10).
+        """
+        c = self.config
+        if c.stale_speed_m_s is not None:
+            return c.stale_speed_m_s
         ok = links.initialised
         if not ok.any():
-            return self.config.stale_speed_floor_m_s
-        rate2 = links.x[ok, 1] ** 2 + links.P[ok, 1, 1]
-        return max(math.sqrt(float(rate2.mean())), self.config.stale_speed_floor_m_s)
+            return c.stale_speed_floor_m_s
+        rate2 = links.x[ok, 1] ** 2 + np.minimum(links.P[ok, 1, 1], c.stale_rate_var_cap_m2_s2)
+        return max(math.sqrt(float(rate2.mean())), c.stale_speed_floor_m_s)
 
 
 PROFILES: tuple[str, ...] = tuple(_REGISTRY)

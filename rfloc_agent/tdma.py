@@ -4,7 +4,9 @@ Slot ``k`` lasts ``slot_s`` (50 ms) and belongs to the robot at position ``k mod
 list (ids sorted ascending). In its own slot a robot ranges one team mate and then broadcasts its
 row. Which mate is the ranging schedule's choice (:data:`RANGING_SCHEDULES`): ``round-robin`` (the
 paper's) takes the others in ascending id order, the next one each time the robot's slot comes;
-``neediest`` takes the mate whose link is the most uncertain, ties broken in round-robin order.
+``neediest`` takes the mate whose link is the most uncertain, ties broken in round-robin order;
+``auto`` (the ``improved`` profile's) is round robin in teams of fewer than
+:data:`AUTO_NEEDIEST_FROM` robots and neediest from there on (:func:`resolve_schedule`).
 """
 
 from __future__ import annotations
@@ -17,9 +19,26 @@ from numpy.typing import NDArray
 SLOT_S = 0.05
 """Default TDMA slot length [s]."""
 
-RANGING_SCHEDULES: tuple[str, ...] = ("round-robin", "neediest")
+RANGING_SCHEDULES: tuple[str, ...] = ("round-robin", "neediest", "auto")
 """Ways of choosing whom the slot's owner ranges (:meth:`Schedule.ranging_target`,
-:meth:`Schedule.neediest_target`)."""
+:meth:`Schedule.neediest_target`, :func:`resolve_schedule`)."""
+
+AUTO_NEEDIEST_FROM = 10
+"""Team size from which ``auto`` ranges the neediest link instead of round robin. Round robin
+ranges a pair once every ``n (n - 1)`` slots: 1 s at 5 robots, 4.5 s at 10, 19 s at 20, against
+the about 3 s in which the robots' relative motion decorrelates. Measured (``docs/design.md``
+§10): neediest is the more accurate from 10 robots on (3 x 120 s, seeds 1 and 300: 0.88 / 0.93
+against 0.96 / 0.95 m at 10, 1.16 / 1.17 against 1.28 / 1.35 m at 15, 1.53 / 1.60 against
+1.65 / 1.72 m at 20) and the less accurate at 5 (paper scenario 0.62 against 0.61 m, MR.CLAM 6
+0.61 against 0.59 m)."""
+
+
+def resolve_schedule(schedule: str, n: int) -> str:
+    """The schedule a team of ``n`` robots ranges by: ``round-robin`` or ``neediest`` (``auto``
+    resolved by :data:`AUTO_NEEDIEST_FROM`)."""
+    if schedule == "auto":
+        return "neediest" if n >= AUTO_NEEDIEST_FROM else "round-robin"
+    return schedule
 
 
 @dataclass(frozen=True)

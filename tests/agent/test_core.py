@@ -7,7 +7,7 @@ from helpers import distance_matrix
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.core import AgentCore
 from rfloc_agent.messages import Row
-from rfloc_agent.tdma import SLOT_S
+from rfloc_agent.tdma import AUTO_NEEDIEST_FROM, SLOT_S
 
 TIGHT = 1e-9
 
@@ -130,6 +130,21 @@ def test_the_ranging_target_follows_the_configured_schedule():
     # links 1-2 and 1-4 are unknown (infinite variance); of the two, the first from the
     # round-robin target (3) on
     assert cores["neediest"].ranging_target(4) == 4
+
+
+@pytest.mark.parametrize(
+    "n, schedule, target",
+    [(AUTO_NEEDIEST_FROM - 1, "round-robin", 3), (AUTO_NEEDIEST_FROM, "neediest", 4)],
+)
+def test_auto_ranges_round_robin_in_small_teams_and_the_neediest_link_from_10(n, schedule, target):
+    team = tuple(range(1, n + 1))  # robot 1 owns slots 0 and n: round robin ranges 2, then 3
+    core = AgentCore(1, team, AgentConfig(ranging_schedule="auto"))
+    assert core.ranging_schedule == schedule
+    core.start_slot(0, 0.0)
+    core.on_range(3, 4.0 + core.config.ranging.tof_bias_m, -50.0)  # link 1-3 known
+    core.finish_slot()
+    # neediest: of the unknown links, the first from the round-robin target (3) on
+    assert core.ranging_target(n) == target
 
 
 def test_an_unknown_ranging_schedule_is_rejected():

@@ -95,7 +95,30 @@ def test_an_agent_config_file_names_the_schedule_and_the_command_line_overrides_
     config = load_agent_config(path, None, None)
     assert (config.profile, config.ranging_schedule) == ("paper", "neediest")
     assert load_agent_config(path, None, None, "round-robin").ranging_schedule == "round-robin"
-    assert load_agent_config(None, "improved", None).ranging_schedule == "round-robin"
+    assert load_agent_config(None, "improved", None).ranging_schedule == "auto"
+    assert load_agent_config(None, "paper", None).ranging_schedule == "round-robin"
     path.write_text('[agent]\nranging_schedule = "random"\n')
     with pytest.raises(ValueError, match=f"{path}: ranging_schedule must be one of"):
         load_agent_config(path, None, None)
+
+
+def test_old_rows_age_at_the_links_rms_rate_with_their_uncertainty_counted_up_to_a_cap():
+    core = AgentCore(1, (1, 2, 3, 4), AgentConfig(profile="improved"))
+    cap = core.config.stale_rate_var_cap_m2_s2
+    assert cap == 1.0
+    links = core.links
+    links.initialised[:] = [True, True, False]
+    links.x[:, 1] = [0.3, -0.4, 9.0]  # m/s; the third link has never been measured
+    links.P[:, 1, 1] = [0.2, 4.0, 9.0]  # (m/s)^2; 4: the link model's stationary bound
+    expected = np.sqrt((0.3**2 + 0.2 + 0.4**2 + cap) / 2)
+    assert core.profile._stale_speed(links) == pytest.approx(expected, rel=1e-12)
+    links.x[:, 1] = 0.0  # at rest and certain of it: the floor
+    links.P[:, 1, 1] = 0.0
+    floor = core.config.stale_speed_floor_m_s
+    assert core.profile._stale_speed(links) == floor
+    links.initialised[:] = False
+    assert core.profile._stale_speed(links) == floor
+    fixed = AgentCore(1, (1, 2, 3, 4), AgentConfig(profile="improved", stale_speed_m_s=0.7))
+    assert fixed.profile._stale_speed(links) == 0.7
+    with pytest.raises(ValueError, match="stale_rate_var_cap_m2_s2 must be >= 0"):
+        AgentConfig(stale_rate_var_cap_m2_s2=-1.0)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rfloc_agent.tdma import Schedule
+from rfloc_agent.tdma import AUTO_NEEDIEST_FROM, Schedule, resolve_schedule
 
 
 def test_owner_cycles_through_sorted_team():
@@ -54,3 +54,12 @@ def test_equal_needs_give_the_round_robin_target():
         after = [k % 5 for k in range(start + 1, start + 5)]
         following = next(k for k in after if s.team[k] != s.owner(slot))
         assert s.neediest_target(slot, need) == s.team[following]
+
+
+def test_auto_is_round_robin_below_10_robots_and_neediest_from_10():
+    assert AUTO_NEEDIEST_FROM == 10
+    assert [resolve_schedule("auto", n) for n in (2, 5, 9, 10, 20)] == (
+        ["round-robin"] * 3 + ["neediest"] * 2
+    )
+    for named in ("round-robin", "neediest"):  # a named schedule is kept at any size
+        assert {resolve_schedule(named, n) for n in (2, 9, 10, 20)} == {named}
