@@ -199,9 +199,6 @@ class ImprovedProfile(Profile):
         "rssi_var_dbm2": 160.0,
         "rate_time_constant_s": 16.0,
     }
-    ranging_schedule: ClassVar[str] = "auto"
-    """Round robin in teams of fewer than 10 robots, the neediest link from 10 on
-    (:data:`rfloc_agent.tdma.AUTO_NEEDIEST_FROM`)."""
     """Skip RSSI readings predicted within one noise standard deviation (4.5 dB) of
     saturation: removes the heavy error tail of close robots
     (:attr:`rfloc_agent.config.RangingConfig.rssi_censor_margin_db`). And weigh each RSSI
@@ -215,6 +212,9 @@ class ImprovedProfile(Profile):
     constant velocity. 16 s is a measured compromise, not the motion's own time constant
     (about 3 s, with which the links alone are calibrated but the positions over-confident:
     the links of one robot err together as it moves, ``docs/design.md`` §10)."""
+    ranging_schedule: ClassVar[str] = "auto"
+    """Round robin in teams of fewer than 10 robots, the neediest link from 10 on
+    (:data:`rfloc_agent.tdma.AUTO_NEEDIEST_FROM`)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
