@@ -36,7 +36,7 @@ from radio_emulator.sim_cli import add_scenario_arguments
 from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
-from rfloc_agent.tdma import RANGING_SCHEDULES
+from rfloc_agent.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
 
 VIEW_PORT = 8765
 AGENT_EXIT_S = 15.0
@@ -57,8 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         "--ranging-schedule",
         choices=RANGING_SCHEDULES,
         default=None,
-        help="whom each agent ranges in its slot; auto: round robin in teams of fewer than 10 "
-        "robots, neediest from 10 on (default: the profile's; paper round-robin, improved auto)",
+        help=f"whom each agent ranges in its slot: {RANGING_SCHEDULES_HELP}",
     )
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")

@@ -25,7 +25,7 @@ from radio_emulator.simulation import run
 from radio_emulator.trajectory import TrajectoryError
 from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
-from rfloc_agent.tdma import RANGING_SCHEDULES
+from rfloc_agent.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
 
 
 def _positive_float(text: str) -> float:
@@ -127,8 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         "--ranging-schedule",
         choices=RANGING_SCHEDULES,
         default=None,
-        help="whom each robot ranges in its slot; auto: round robin in teams of fewer than 10 "
-        "robots, neediest from 10 on (default: the profile's; paper round-robin, improved auto)",
+        help=f"whom each robot ranges in its slot: {RANGING_SCHEDULES_HELP}",
     )
     e.add_argument(
         "--mc-draws",

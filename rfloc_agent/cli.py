@@ -23,7 +23,7 @@ from rfloc_agent.config import AgentConfig
 from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
 from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
 from rfloc_agent.session import EARLY_QUERY_WAIT_S
-from rfloc_agent.tdma import RANGING_SCHEDULES
+from rfloc_agent.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
 from rfloc_agent.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -96,9 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--ranging-schedule",
         choices=RANGING_SCHEDULES,
         default=None,
-        help="whom the robot ranges in its slot: round robin, or the mate whose link is the "
-        "most uncertain, or auto: round robin in teams of fewer than 10 robots, neediest from 10 "
-        "on (default: the profile's; paper round-robin, improved auto)",
+        help=f"whom the robot ranges in its slot: {RANGING_SCHEDULES_HELP}",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
     parser.add_argument("--config", type=Path, help="TOML file with [agent] and [ranging] tables")

@@ -33,6 +33,14 @@ against 0.96 / 0.95 m at 10, 1.16 / 1.17 against 1.28 / 1.35 m at 15, 1.53 / 1.6
 0.61 against 0.59 m)."""
 
 
+RANGING_SCHEDULES_HELP = (
+    "round-robin, neediest (the mate whose link is the most uncertain) or auto (round robin in "
+    f"teams of fewer than {AUTO_NEEDIEST_FROM} robots, neediest from {AUTO_NEEDIEST_FROM} on); "
+    "default: the profile's (paper round-robin, improved auto)"
+)
+"""What the schedules are, for the command lines' ``--ranging-schedule``."""
+
+
 def resolve_schedule(schedule: str, n: int) -> str:
     """The schedule a team of ``n`` robots ranges by: ``round-robin`` or ``neediest`` (``auto``
     resolved by :data:`AUTO_NEEDIEST_FROM`)."""
