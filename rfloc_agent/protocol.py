@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,9 +41,14 @@ from rfloc_agent.messages import (
     format_run,
 )
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """2: every message carries its run's id (``run``), and the clock the run's length (``slots``)
-and pacing (``lockstep``)."""
+and pacing (``lockstep``). 3: arrays travel as bytes (:func:`_floats`)."""
+READ_VERSIONS = (2, 3)
+"""Schema versions decoded: version 2's arrays, nested lists of numbers, still decode (a
+recording made before version 3 replays)."""
+WIRE_FLOAT = np.dtype("<f8")
+"""An array entry on the wire: little-endian IEEE 754 binary64."""
 MAX_PAYLOAD_BYTES = 64 * 1024
 """Payloads larger than this are dropped before they are unpacked."""
 MAX_ROBOTS = 256
@@ -63,8 +69,12 @@ class ProtocolError(MessageError):
 
 
 # ------------------------------------------------------------------------------------ encode
-def _floats(a: NDArray[np.float64]) -> list:
-    return np.asarray(a, dtype=float).tolist()
+def _floats(a: NDArray[np.float64]) -> bytes:
+    """An array as it travels: its entries in C order as :data:`WIRE_FLOAT`, a msgpack
+    ``bin``; the shape follows from the message's ``ids``. Against nested lists of msgpack
+    floats, decoding an estimate of 20 robots took a tenth of the time (``docs/design.md``
+    §3)."""
+    return np.ascontiguousarray(a, dtype=WIRE_FLOAT).tobytes()
 
 
 def encode(
@@ -187,7 +197,7 @@ def _unpack(payload: bytes, expected_type: str, max_str_len: int = 256) -> dict[
             max_array_len=MAX_ROBOTS * 4,
             max_map_len=32,
             max_str_len=max_str_len,
-            max_bin_len=0,
+            max_bin_len=MAX_PAYLOAD_BYTES,
             max_ext_len=0,
         )
     except Exception as exc:  # msgpack raises several types for malformed input
@@ -195,8 +205,10 @@ def _unpack(payload: bytes, expected_type: str, max_str_len: int = 256) -> dict[
     if not isinstance(body, dict):
         raise ProtocolError(f"payload must be a map, got {type(body).__name__}")
     version = body.get("v")
-    if version != SCHEMA_VERSION or type(version) is not int:
-        raise ProtocolError(f"unsupported schema version {version!r} (expected {SCHEMA_VERSION})")
+    if type(version) is not int or version not in READ_VERSIONS:
+        raise ProtocolError(
+            f"unsupported schema version {version!r} (expected one of {READ_VERSIONS})"
+        )
     if body.get("type") != expected_type:
         raise ProtocolError(f"expected type {expected_type!r}, got {body.get('type')!r}")
     return body
@@ -287,9 +299,39 @@ def _array(
     what: str,
     allow_posinf: bool = False,
 ) -> NDArray[np.float64]:
-    """:func:`_numbers` as a float array of ``shape``."""
-    flat = _numbers(body, name, shape, bounds, what, allow_posinf)
-    return np.array(flat, dtype=np.float64).reshape(shape)
+    """Field ``name`` as a float array of ``shape``, every entry in ``bounds`` (and finite
+    unless ``allow_posinf``): bytes of :data:`WIRE_FLOAT` (version 3), or nested lists
+    (version 2, :func:`_numbers`)."""
+    raw = _field(body, name)
+    if type(raw) is not bytes:
+        flat = _numbers(body, name, shape, bounds, what, allow_posinf)
+        return np.array(flat, dtype=np.float64).reshape(shape)
+    size = math.prod(shape)
+    if len(raw) != size * WIRE_FLOAT.itemsize:
+        raise ProtocolError(
+            f"field {name!r} must hold {size} entries of {WIRE_FLOAT.itemsize} bytes (shape"
+            f" {shape}), got {len(raw)} bytes"
+        )
+    low, high = bounds
+    if size <= _CHECKED_ONE_BY_ONE:
+        values = struct.unpack(f"<{size}d", raw)
+        for x in values:
+            if not low <= x <= high and not (allow_posinf and x == math.inf):  # NaN fails
+                raise ProtocolError(f"field {name!r} must be {what}, got {x!r}")
+        return np.array(values).reshape(shape)
+    a = np.frombuffer(raw, dtype=WIRE_FLOAT).reshape(shape)
+    if not (a.min() >= low and a.max() <= high):  # NaN fails both: the entries, one by one
+        ok = (a >= low) & (a <= high)
+        if allow_posinf:
+            ok |= a == math.inf
+        if not ok.all():
+            raise ProtocolError(f"field {name!r} must be {what}, got {a[~ok].flat[0]!r}")
+    return a  # a read-only view of the payload; the message's constructor copies it
+
+
+_CHECKED_ONE_BY_ONE = 64
+"""Arrays of up to this many entries are checked in a Python loop, larger ones by numpy: one
+numpy call costs about as much as 30 entries checked one by one."""
 
 
 def _run(body: dict) -> int:
@@ -385,8 +427,8 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
     ids = _ids(body)
     n = len(ids)
     pos = _array(body, "pos_m", (n, 2), _POSITION_BOUNDS, "finite positions within 1e6 m")
-    cov = _numbers(body, "cov_m2", (n, 2, 2), _COVARIANCE_BOUNDS, "finite covariances")
-    if min(cov[0::4]) < 0 or min(cov[3::4]) < 0:  # the diagonals of the 2x2 blocks
+    cov = _array(body, "cov_m2", (n, 2, 2), _COVARIANCE_BOUNDS, "finite covariances")
+    if cov[:, 0, 0].min() < 0 or cov[:, 1, 1].min() < 0:  # the diagonals of the 2x2 blocks
         raise ProtocolError("field 'cov_m2' has negative variances")
     if src not in ids:
         raise ProtocolError(f"estimate of robot {src} does not list it in 'ids'")
@@ -409,7 +451,7 @@ def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:
         _float(body, "t", 0.0, 1e12),
         ids,
         pos,
-        np.array(cov, dtype=np.float64).reshape(n, 2, 2),
+        cov,
         profile,
         link_var_m2=link_var,
         run=_run(body),

@@ -1,6 +1,7 @@
 """Wire protocol: round trips (hypothesis), validation of every field, key expressions."""
 
 import math
+import struct
 
 import msgpack
 import numpy as np
@@ -169,6 +170,8 @@ def test_the_run_given_to_encode_replaces_the_messages_own():
 
 
 def _row_body(**changes):
+    """A row's payload in schema version 2 (arrays as nested lists, as recordings made before
+    version 3 hold them), with ``changes``; ``...`` removes a field."""
     body = {
         "v": 2,
         "type": "row",
@@ -189,7 +192,7 @@ def _row_body(**changes):
         (b"\xc1\x00garbage", "not msgpack"),
         (msgpack.packb([1, 2, 3]), "must be a map"),
         (_row_body(v=1), "unsupported schema version"),
-        (_row_body(v=3), "unsupported schema version"),
+        (_row_body(v=4), "unsupported schema version"),
         (_row_body(run=...), "missing field 'run'"),
         (_row_body(run=-1), "'run' must be an integer"),
         (_row_body(run="0a"), "'run' must be an integer"),
@@ -346,3 +349,84 @@ def test_rx_frame_encoder_equals_encode(row, rssi):
     frame = RxFrame(row, rssi, run=row.run)
     assert p.RxFrameEncoder(row).encode(rssi) == p.encode(frame)
     assert p.RxFrameEncoder(row, 9).encode(rssi) == p.encode(frame, 9)
+
+
+def _wire(values) -> bytes:
+    """Entries as version 3 sends them: little-endian float64 bytes."""
+    return np.asarray(values, dtype="<f8").tobytes()
+
+
+def test_arrays_travel_as_little_endian_float64_bytes():
+    row = Row(1, 4, (1, 2, 3), [0.0, 2.0, 3.0], [0.0, 0.5, math.inf], run=1)
+    body = msgpack.unpackb(p.encode(row))
+    assert body["v"] == p.SCHEMA_VERSION == 3
+    assert body["d_m"] == struct.pack("<3d", 0.0, 2.0, 3.0)
+    assert body["var_m2"] == struct.pack("<3d", 0.0, 0.5, math.inf)
+
+
+@given(estimates())
+def test_version_2_payloads_decode_as_version_3(est):
+    """A recording made before version 3 (arrays as nested lists) decodes to the same
+    message."""
+    body = msgpack.unpackb(p.encode(est))
+    shapes = {"pos_m": est.pos_m.shape, "cov_m2": est.cov_m2.shape}
+    if est.link_var_m2 is not None:
+        shapes["link_var_m2"] = est.link_var_m2.shape
+    old = dict(body, v=2)
+    for name, shape in shapes.items():
+        old[name] = np.frombuffer(body[name], dtype="<f8").reshape(shape).tolist()
+    back, back_old = p.decode_estimate(p.encode(est)), p.decode_estimate(msgpack.packb(old))
+    for name in shapes:
+        np.testing.assert_array_equal(getattr(back_old, name), getattr(back, name))
+        np.testing.assert_array_equal(getattr(back, name), getattr(est, name))
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"d_m": _wire([0.0, 2.0])}, "must hold 3 entries of 8 bytes"),
+        ({"d_m": _wire([0.0, 2.0, 3.0])[:-1]}, "must hold 3 entries"),
+        ({"d_m": b""}, "must hold 3 entries"),
+        ({"d_m": _wire([0.0, math.nan, 3.0])}, "finite distances"),
+        ({"d_m": _wire([0.0, math.inf, 3.0])}, "finite distances"),
+        ({"d_m": _wire([0.0, -2.0, 3.0])}, "finite distances"),
+        ({"d_m": _wire([0.0, 2e6, 3.0])}, "finite distances"),
+        ({"var_m2": _wire([0.0, -0.5, 1.0])}, "variances"),
+        ({"var_m2": _wire([0.0, math.nan, 1.0])}, "variances"),
+        ({"var_m2": _wire([0.0, -math.inf, 1.0])}, "variances"),
+        ({"d_m": "abc"}, "must have shape"),
+    ],
+)
+def test_bad_arrays_in_bytes_are_rejected_with_a_reason(changes, message):
+    good = {"v": 3, "d_m": _wire([0.0, 2.0, 3.0]), "var_m2": _wire([0.0, 0.5, math.inf])}
+    assert p.decode_row(_row_body(**good), 1).var_m2[2] == math.inf
+    with pytest.raises(p.ProtocolError, match=message):
+        p.decode_row(_row_body(**{**good, **changes}), 1)
+
+
+@pytest.mark.parametrize("n", [3, 8, 9, 20])
+def test_large_and_small_arrays_are_checked_alike(n):
+    """Arrays of more than 64 entries are checked by numpy, smaller ones one by one: both
+    refuse the same entries and keep +inf only as an unknown variance."""
+    ids = tuple(range(1, n + 1))
+    link_var = np.ones((n, n))
+    link_var[0, 1] = math.inf
+    est = Estimate(
+        1, 5, 0.25, ids, np.zeros((n, 2)), np.zeros((n, 2, 2)), "improved", link_var_m2=link_var
+    )
+    body = msgpack.unpackb(p.encode(est))
+    assert p.decode_estimate(msgpack.packb(body), 1).link_var_m2[0, 1] == math.inf
+    for bad in (math.nan, -1.0, -math.inf, 2 * p.MAX_VARIANCE_M2):
+        values = link_var.copy()
+        values[-1, -2] = bad
+        with pytest.raises(p.ProtocolError, match="variances in"):
+            p.decode_estimate(msgpack.packb(dict(body, link_var_m2=_wire(values))), 1)
+    for bad in (math.inf, math.nan, 2 * p.MAX_POSITION_M):
+        pos = np.zeros((n, 2))
+        pos[-1, 1] = bad
+        with pytest.raises(p.ProtocolError, match="finite positions"):
+            p.decode_estimate(msgpack.packb(dict(body, pos_m=_wire(pos))), 1)
+    cov = np.zeros((n, 2, 2))
+    cov[-1, 1, 1] = -1.0
+    with pytest.raises(p.ProtocolError, match="negative variances"):
+        p.decode_estimate(msgpack.packb(dict(body, cov_m2=_wire(cov))), 1)
