@@ -35,7 +35,11 @@ def stress_kernel(G, w, X, D):
     s = 0.0
     for i in range(m):
         for j in range(i + 1, m):
-            d = math.hypot(X[i, 0] - X[j, 0], X[i, 1] - X[j, 1])
+            # not math.hypot: its care for overflow made it most of SMACOF's time (positions
+            # are within 1e6 m, where the plain square root is as accurate, to about an ulp)
+            dx = X[i, 0] - X[j, 0]
+            dy = X[i, 1] - X[j, 1]
+            d = math.sqrt(dx * dx + dy * dy)
             D[i, j] = d
             s += w[i, j] * (d - G[i, j]) ** 2
     return s
@@ -80,18 +84,25 @@ def smacof_kernel(G, w, Vp, X, max_iterations, tolerance):
                 B[i, j] = B[j, i] = b
                 B[i, i] -= b
                 B[j, j] -= b
+        # both coordinates in one pass: two independent sums, each in the order of j
         for i in range(m):
-            for c in range(2):
-                acc = 0.0
-                for j in range(m):
-                    acc += B[i, j] * X[j, c]
-                BX[i, c] = acc
+            a0 = 0.0
+            a1 = 0.0
+            for j in range(m):
+                b = B[i, j]
+                a0 += b * X[j, 0]
+                a1 += b * X[j, 1]
+            BX[i, 0] = a0
+            BX[i, 1] = a1
         for i in range(m):
-            for c in range(2):
-                acc = 0.0
-                for j in range(m):
-                    acc += Vp[i, j] * BX[j, c]
-                X[i, c] = acc
+            a0 = 0.0
+            a1 = 0.0
+            for j in range(m):
+                v = Vp[i, j]
+                a0 += v * BX[j, 0]
+                a1 += v * BX[j, 1]
+            X[i, 0] = a0
+            X[i, 1] = a1
         new = stress_kernel(G, w, X, D)
         done = stress - new <= tolerance * stress
         stress = new
