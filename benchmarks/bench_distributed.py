@@ -26,6 +26,7 @@ Usage: ``python benchmarks/bench_distributed.py [--duration S] [--realtime S]``
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -119,8 +120,12 @@ def large_team(seconds: float, robots: int, work: Path) -> bool:
     )
     emu = usage["emulator"]["cpu_s"]
     agents = [u for n, u in usage.items() if n != "emulator"]
+    per_slot = [1e3 * u["cpu_s"] / s["slots"] for u in agents]
+    cores = os.cpu_count() or 1
     print(
-        f"emulator CPU {1e3 * emu / s['slots']:.2f} ms per slot; agents' peak RSS "
+        f"emulator CPU {1e3 * emu / s['slots']:.2f} ms per slot; each agent's "
+        f"{min(per_slot):.2f}-{max(per_slot):.2f} ms, all agents' {sum(per_slot):.1f} ms of the "
+        f"{1e3 * SLOT_S * cores:.0f} ms that {cores} cores have per slot; agents' peak RSS "
         f"{min(u['max_rss_mb'] for u in agents):.0f}-{max(u['max_rss_mb'] for u in agents):.0f}"
         " MB (CPU includes start-up)"
     )
