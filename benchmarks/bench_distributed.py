@@ -91,6 +91,8 @@ def run_team(
     if done.failed or done.emulator_stats is None:
         raise RuntimeError(f"the run failed: {done.exit_codes}; see {workdir / mode}")
     usage = {name: {"cpu_s": u.cpu_s, "max_rss_mb": u.max_rss_mb} for name, u in done.usage.items()}
+    for rid, stats in done.agent_stats.items():
+        usage[f"agent {rid}"]["predicted_only"] = stats.get("predicted_only", 0)
     return done.emulator_stats, usage
 
 
@@ -109,17 +111,23 @@ def large_team(seconds: float, robots: int, work: Path) -> bool:
     late_share = late / max(expected, 1)
     hit = lat["p99_ms"] < LARGE_P99_TARGET_MS and late_share < LARGE_LATE_TARGET
     print(f"Real time, {robots} robots on one machine, {seconds:.0f} s of 50 ms slots")
+    agents = [u for n, u in usage.items() if n != "emulator"]
+    predicted = sum(u.get("predicted_only", 0) for u in agents)
     print(
-        f"{'estimates':>10} {'missed':>7} {'late':>6} {'late [%]':>9} {'latency med [ms]':>17}"
-        f" {'p99':>7}  targets p99 < {LARGE_P99_TARGET_MS:.0f} ms, late < "
+        f"{'estimates':>10} {'missed':>7} {'late':>6} {'late [%]':>9} {'predicted [%]':>14} "
+        f"{'latency med [ms]':>17} {'p99':>7}  targets p99 < {LARGE_P99_TARGET_MS:.0f} ms, late < "
         f"{100 * LARGE_LATE_TARGET:.1f} %"
     )
     print(
         f"{lat['count']:>10} {expected - lat['count']:>7} {late:>6} {100 * late_share:>9.2f} "
-        f"{lat['median_ms']:>17.2f} {lat['p99_ms']:>7.2f}  {'ok' if hit else 'MISSED'}"
+        f"{100 * predicted / max(expected, 1):>14.2f} {lat['median_ms']:>17.2f} "
+        f"{lat['p99_ms']:>7.2f}  {'ok' if hit else 'MISSED'}"
+    )
+    print(
+        "(predicted: estimates an agent behind real time finished with its tracker's "
+        "prediction only, on time but without that slot's MDS)"
     )
     emu = usage["emulator"]["cpu_s"]
-    agents = [u for n, u in usage.items() if n != "emulator"]
     per_slot = [1e3 * u["cpu_s"] / s["slots"] for u in agents]
     cores = os.cpu_count() or 1
     print(

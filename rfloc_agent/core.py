@@ -175,8 +175,15 @@ class AgentCore:
         i = self.self_index
         return Row(self.robot_id, self._current_slot(), self.team, self.D[i], self.V[i])
 
-    def finish_slot(self) -> Estimate | None:
+    def finish_slot(self, measure: bool = True) -> Estimate | None:
         """Estimate the team's positions from the slot's data (docs/design.md §4).
+
+        Parameters
+        ----------
+        measure : bool
+            False: only predict the tracker, as in a slot without a measurement, and skip the
+            MDS (the dear part of the slot); the ranging filters and rows have taken the
+            slot's data all the same. An agent behind real time does so (§2).
 
         Returns
         -------
@@ -197,7 +204,7 @@ class AgentCore:
         select_connected_kernel(W, self.self_index, selected)
         count = int(np.count_nonzero(selected))
         tracker.predict(self._process_var)
-        if count >= self.config.min_robots:
+        if measure and count >= self.config.min_robots:
             measured, Q = self._measure(G, W, selected, count, slot)
             profile.track(tracker, measured, Q, selected)
             measured_ids = self.team if count == self.n else self._ids_of(selected)[1]

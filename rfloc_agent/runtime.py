@@ -265,7 +265,7 @@ class AgentRuntime:
         agent = self.agent
         try:
             if kind == CLOCK:
-                actions = agent.on_clock(protocol.decode_clock(payload), extra)
+                actions = agent.on_clock(protocol.decode_clock(payload), extra, time.monotonic())
             elif kind == RX:
                 actions = agent.on_frame(protocol.decode_rx_frame(payload))
             elif kind == RANGE_END:

@@ -25,7 +25,9 @@ The rules (``docs/design.md`` §2):
   agent's link to it broke, and the clocks meanwhile went to nobody).
 * ``clock(k)`` finishes slot ``k - 1`` (publish its estimate; before the robot can estimate,
   itself alone, so that the emulator knows the slot is done) and starts slot ``k`` (predict
-  every ranging filter to ``t``).
+  every ranging filter to ``t``). In realtime, a clock that waited more than
+  :data:`BEHIND_SLOTS` in the agent (the agent is behind real time) finishes its slot with the
+  tracker's prediction only, without the MDS, so that the agent catches up.
 * In its own slot the robot ranges its target, applies the result (or counts the exchange lost)
   and then broadcasts its row. The target is the core's choice when the query is sent
   (:meth:`AgentCore.ranging_target`); without a core yet, the round-robin target. The query
@@ -69,6 +71,12 @@ EARLY_QUERY_WAIT_S = 10.0
 [s]. In lockstep the emulator may spend two deadlines (1 s each by default) on the slot before
 it; a held query is answered or ended as soon as its slot starts (or the run ends), so the
 bound only matters when the emulator is gone."""
+
+BEHIND_SLOTS = 0.5
+"""In realtime, a clock that waited longer than this many slots in the agent before it was
+handled finds the agent behind real time: the estimate it finishes is only the tracker's
+prediction (no MDS), so that the agent catches up instead of carrying a backlog of late
+estimates (``docs/design.md`` §2)."""
 
 
 # ------------------------------------------------------------------------------------ actions
@@ -133,6 +141,8 @@ class SessionStats:
     """Clocks accepted more than one slot after the last one (realtime, after a stall)."""
     foreign_clocks: int = 0
     """Clocks of a second live emulator's run, dropped."""
+    predicted_only: int = 0
+    """Estimates only predicted because the agent was behind real time (:data:`BEHIND_SLOTS`)."""
 
 
 @dataclass
@@ -224,8 +234,12 @@ class AgentSession:
         return self._emulators[self.run] > 0
 
     # ------------------------------------------------------------------------------- events
-    def on_clock(self, clock: Clock, received_s: float = 0.0) -> list[Action]:
-        """The emulator's clock of a slot, received at ``received_s`` (a monotonic time [s]).
+    def on_clock(
+        self, clock: Clock, received_s: float = 0.0, handled_s: float | None = None
+    ) -> list[Action]:
+        """The emulator's clock of a slot, received at ``received_s`` and handed to the session
+        at ``handled_s`` (monotonic times [s]; None: at once). In realtime, a clock that waited
+        more than :data:`BEHIND_SLOTS` finishes its slot with a predicted estimate only.
 
         Raises
         ------
@@ -264,6 +278,8 @@ class AgentSession:
         if ahead <= 0:
             raise OutOfPlaceError(f"clock {clock.slot} does not advance ({last_slot})")
         actions: list[Action] = []
+        waited = 0.0 if handled_s is None else handled_s - received_s
+        self._behind = not self._lockstep and waited > BEHIND_SLOTS * self.slot_s
         resync, self._resync = self._resync, False
         if ahead > 1:
             elapsed = received_s - last_received
@@ -423,6 +439,8 @@ class AgentSession:
         self._resync = False
         """The run's emulator was gone (this agent's link to it broke): its next clock may
         be any number of slots ahead."""
+        self._behind = False
+        """The last clock accepted found the agent behind real time (:data:`BEHIND_SLOTS`)."""
 
     def _other_run(self, clock: Clock, received_s: float) -> list[Action]:
         """A clock of a run that is not the one followed: follow it if it may be."""
@@ -563,7 +581,10 @@ class AgentSession:
         return SendRangeQuery(query, slot, target, timeout_s)
 
     def _estimate(self, core: AgentCore) -> Estimate:
-        estimate = core.finish_slot()
+        measure = not self._behind
+        if not measure:
+            self.stats.predicted_only += 1
+        estimate = core.finish_slot(measure)
         if estimate is None:
             assert core.slot is not None
             return Estimate.alone(self.robot_id, core.slot, core.t, self.config.profile)

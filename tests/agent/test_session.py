@@ -203,6 +203,68 @@ def test_in_lockstep_a_clock_that_skips_a_slot_is_dropped_not_adopted():
     assert kinds(step(s, clock(11), received_s=160.0)) == ["PublishEstimate"]
 
 
+def drive(s: AgentSession, slots: int, lockstep: bool, waits_s: dict[int, float]) -> list:
+    """Run ``s`` through clocks 0 .. ``slots - 1``, one slot apart, with every team mate's
+    frame in its own slot and the session's own exchanges lost; clock ``k`` is handed to the
+    session ``waits_s.get(k, 0)`` s after its reception. Returns the estimates published."""
+    estimates, queries = [], {}
+
+    def carry_out(actions):
+        for a in actions:
+            if isinstance(a, SendRangeQuery):
+                queries[a.slot] = a.query
+            elif isinstance(a, PublishEstimate):
+                estimates.append(a.estimate)
+
+    for k in range(slots):
+        received = k * SLOT_S
+        carry_out(s.on_clock(clock(k, lockstep=lockstep), received, received + waits_s.get(k, 0)))
+        owner = SCHEDULE.owner(k)
+        if owner != s.robot_id:
+            carry_out(s.on_frame(frame(owner, k)))
+        elif k in queries:
+            carry_out(s.on_range_end(queries.pop(k)))
+    return estimates
+
+
+BEHIND_S = 0.5 * SLOT_S
+"""How long a clock may wait in the agent before the agent counts as behind real time (the
+session's BEHIND_SLOTS of one slot)."""
+
+
+@pytest.mark.parametrize("wait_s", [0.0, 0.9 * BEHIND_S])
+def test_a_clock_handled_within_half_a_slot_of_its_arrival_finishes_a_measured_slot(wait_s):
+    estimates = drive(session(3), 8, lockstep=False, waits_s={7: wait_s})
+    assert estimates[-1].slot == 6 and estimates[-1].measured == TEAM
+
+
+def test_in_realtime_an_agent_behind_real_time_finishes_its_slot_with_a_prediction_only():
+    """Clock 7 waited more than half a slot in the agent: slot 6's estimate is the tracker's
+    prediction (no robot measured, covariances grown by the process noise), the next clock on
+    time measures again, and the stats count the one predicted estimate."""
+    on_time = drive(session(3), 9, lockstep=False, waits_s={})
+    s = session(3)
+    late = drive(s, 9, lockstep=False, waits_s={7: 1.1 * BEHIND_S})
+    assert [e.slot for e in late] == [e.slot for e in on_time]
+    predicted, measured = late[-2], late[-1]
+    assert predicted.slot == 6 and predicted.measured == () and on_time[-2].measured == TEAM
+    assert measured.slot == 7 and measured.measured == TEAM
+    before = late[-3]  # slot 5, measured: the prediction starts from it and only grows
+    assert before.measured == TEAM
+    for i, rid in enumerate(predicted.ids):
+        if rid != 3:  # self sits at the origin, without covariance
+            assert np.trace(predicted.cov_m2[i]) > np.trace(before.cov_m2[i])
+    assert s.stats.predicted_only == 1
+
+
+def test_in_lockstep_a_clock_that_waited_still_finishes_a_measured_slot():
+    """Lockstep is deterministic: how long a clock waited changes nothing."""
+    s = session(3)
+    estimates = drive(s, 8, lockstep=True, waits_s={7: 10 * SLOT_S})
+    assert estimates[-1].slot == 6 and estimates[-1].measured == TEAM
+    assert s.stats.predicted_only == 0
+
+
 def test_in_realtime_a_gap_that_the_elapsed_time_explains_is_accepted_and_logged():
     s = session(3)
     step(s, clock(10, lockstep=False), received_s=100.0)
