@@ -107,6 +107,12 @@ FOLD_SAME_MODE_M = 0.25
 same mode [m]."""
 FOLD_NEIGHBOURS = 2
 """Each robot is folded across the lines through pairs of its this many nearest robots."""
+FOLD_MAX_ROBOTS = 12
+"""Teams of more robots are not searched for folds: each robot has links enough that its
+folded alternatives hardly widen the ellipses, while the search (one SMACOF polish per robot)
+was about half of the measurement's time (issue 12: on seed 1, 3 x 120 s, coverage at
+1 / 2 / 3 sigma moved by at most 0.2 points and mean NEES by at most 0.03 at n = 15 and 20;
+``docs/design.md`` §10)."""
 
 
 @njit
@@ -119,10 +125,11 @@ def fold_spread_kernel(G, w, Vp, X, stress, self_index, fold_prior, out):
     iterations and translated so self is at the origin, enters with weight
     ``exp(-(stress_k - stress) / 2)`` (the likelihood ratio of the two least-squares fits) and
     adds ``pi_k d_k d_k'`` to the covariance, ``d_k`` its displacement from ``X`` and ``pi_k``
-    its normalised weight: the second moment of the mixture about the chosen mode.
+    its normalised weight: the second moment of the mixture about the chosen mode. Teams of
+    fewer than 4 or more than :data:`FOLD_MAX_ROBOTS` robots add nothing.
     """
     m = X.shape[0]
-    if m < 4:
+    if m < 4 or m > FOLD_MAX_ROBOTS:
         return
     k_near = min(FOLD_NEIGHBOURS, m - 1)
     dist = np.empty(m)

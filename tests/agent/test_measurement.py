@@ -7,7 +7,11 @@ from helpers import distance_matrix, inverse_variance_weights, random_points
 from rfloc_agent.alignment import align_least_squares, rotation_matrix
 from rfloc_agent.covariance import fisher_covariance
 from rfloc_agent.mds import classical_mds
-from rfloc_agent.measurement import fold_spread_kernel, improved_measurement_kernel
+from rfloc_agent.measurement import (
+    FOLD_MAX_ROBOTS,
+    fold_spread_kernel,
+    improved_measurement_kernel,
+)
 from rfloc_agent.smacof import v_pinv_kernel, weighted_smacof
 
 CRB_TOLERANCE = 0.1
@@ -30,6 +34,30 @@ def _fold_case(w_self_r):
     out = np.zeros((6, 6))
     fold_spread_kernel(G, w, v_pinv_kernel(w), X - X.mean(0), 0.0, 0, 1.0, out)
     return out
+
+
+def _fold_case_in_a_team(robots):
+    """:func:`_fold_case`'s ambiguous robot in a team of ``robots``: the others far off, on a
+    line, with links that say next to nothing (as uncertain as self's link to r)."""
+    X = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 2.0], [7.0, 1.0]])
+    far = np.column_stack([np.full(robots - 4, -40.0), 7.0 * np.arange(robots - 4)])
+    X = np.vstack([X, far])
+    G = distance_matrix(X)
+    W = np.full((robots, robots), 1e4)
+    W[:4, :4] = 0.01
+    np.fill_diagonal(W, 0.0)
+    W[0, 3] = W[3, 0] = 1e4
+    w = inverse_variance_weights(W)
+    out = np.zeros((2 * (robots - 1), 2 * (robots - 1)))
+    fold_spread_kernel(G, w, v_pinv_kernel(w), X - X.mean(0), 0.0, 0, 1.0, out)
+    return out
+
+
+def test_teams_beyond_the_fold_limit_are_not_searched_for_folds():
+    at_limit = _fold_case_in_a_team(FOLD_MAX_ROBOTS)
+    r = slice(4, 6)  # robot r's block: self is row 0, so r is the third of the others
+    assert np.trace(at_limit[r, r]) > 1.0  # m^2: r may sit on either side of A-B
+    assert not _fold_case_in_a_team(FOLD_MAX_ROBOTS + 1).any()
 
 
 def test_weighted_smacof_reaches_the_bound_where_classical_mds_does_not(rng):
