@@ -65,6 +65,24 @@ def v_pinv_kernel(w):
 
 
 @njit
+def _times_positions_kernel(A, P, out):
+    """``out`` (m, 2) = ``A`` (m, m) times positions ``P`` (m, 2); ``out`` is not ``P``.
+
+    Both coordinates in one pass over ``A``: two independent sums, each in the order of the
+    columns, as two separate products would add them."""
+    m = A.shape[0]
+    for i in range(m):
+        a0 = 0.0
+        a1 = 0.0
+        for j in range(m):
+            a = A[i, j]
+            a0 += a * P[j, 0]
+            a1 += a * P[j, 1]
+        out[i, 0] = a0
+        out[i, 1] = a1
+
+
+@njit
 def smacof_kernel(G, w, Vp, X, max_iterations, tolerance):
     """Run the Guttman transform from ``X`` (m, 2), in place; returns the final stress."""
     # the distances that give an iterate's stress are those its Guttman transform needs: each
@@ -84,25 +102,8 @@ def smacof_kernel(G, w, Vp, X, max_iterations, tolerance):
                 B[i, j] = B[j, i] = b
                 B[i, i] -= b
                 B[j, j] -= b
-        # both coordinates in one pass: two independent sums, each in the order of j
-        for i in range(m):
-            a0 = 0.0
-            a1 = 0.0
-            for j in range(m):
-                b = B[i, j]
-                a0 += b * X[j, 0]
-                a1 += b * X[j, 1]
-            BX[i, 0] = a0
-            BX[i, 1] = a1
-        for i in range(m):
-            a0 = 0.0
-            a1 = 0.0
-            for j in range(m):
-                v = Vp[i, j]
-                a0 += v * BX[j, 0]
-                a1 += v * BX[j, 1]
-            X[i, 0] = a0
-            X[i, 1] = a1
+        _times_positions_kernel(B, X, BX)
+        _times_positions_kernel(Vp, BX, X)
         new = stress_kernel(G, w, X, D)
         done = stress - new <= tolerance * stress
         stress = new
