@@ -278,8 +278,6 @@ class AgentSession:
         if ahead <= 0:
             raise OutOfPlaceError(f"clock {clock.slot} does not advance ({last_slot})")
         actions: list[Action] = []
-        waited = 0.0 if handled_s is None else handled_s - received_s
-        self._behind = not self._lockstep and waited > BEHIND_SLOTS * self.slot_s
         resync, self._resync = self._resync, False
         if ahead > 1:
             elapsed = received_s - last_received
@@ -294,6 +292,8 @@ class AgentSession:
             actions.append(
                 Log(logging.WARNING, f"clock gap: {ahead - 1} slot(s) after {last_slot} missed")
             )
+        waited = 0.0 if handled_s is None else handled_s - received_s
+        self._behind = not self._lockstep and waited > BEHIND_SLOTS * self.slot_s
         return actions + self._accept(clock, received_s)
 
     def on_frame(self, frame: RxFrame) -> list[Action]:
