@@ -3,8 +3,9 @@
 Only the runtimes import this module (and ``zenoh``); the estimation core never does.
 
 Defaults are safe for one machine: multicast and gossip scouting off, explicit loopback
-endpoints. A LAN deployment passes ``--connect tcp/<emulator-ip>:7447`` or a config file from
-``deploy/`` (which is the only way to turn multicast scouting on).
+endpoints, shared memory off (:data:`SHARED_MEMORY`). A LAN deployment passes ``--connect
+tcp/<emulator-ip>:7447`` or a config file from ``deploy/`` (which is the only way to turn
+multicast scouting on).
 """
 
 from __future__ import annotations
@@ -27,6 +28,15 @@ and accept work runs on the single application worker instead of three pools of 
 Each process handles a few small messages per 50 ms slot, so the threads mostly hand work to
 each other; with fewer of them, lockstep runs 13-19 % faster on 2 cores (A/B, 6 runs each:
 median 22.3x -> 25.1x) and no latency is lost."""
+
+
+SHARED_MEMORY = False
+"""Zenoh's shared-memory transport, off in every rfloc config (``docs/design.md`` §1). Zenoh
+1.x turns it on by default and sets it up lazily, in the put of the first message over 3 KB:
+at n = 20 an estimate passes that size about 16 s into a run, and then every process on
+the machine maps a 16 MB pool and starts two watchdog threads in the same second. On
+2 cores that second of set-up made ~190 of 24000 estimates late (slots 316-324, every run).
+rfloc's messages are a few KB and robots sit on different computers, so it saves nothing."""
 
 
 def use_lean_runtime() -> None:
@@ -190,6 +200,7 @@ def zenoh_config(
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
         config.insert_json5("scouting/gossip/enabled", "false")
+        config.insert_json5("transport/shared_memory/enabled", json.dumps(SHARED_MEMORY))
         mode = args.zenoh_mode or default_mode
         if not args.listen and not default_listen:
             config.insert_json5("listen/endpoints", "[]")

@@ -6,6 +6,7 @@ import gc
 import json
 import os
 import weakref
+from pathlib import Path
 
 import pytest
 
@@ -32,6 +33,29 @@ def test_defaults_are_loopback_without_scouting():
     assert _get(c, "scouting/multicast/enabled") is False
     assert _get(c, "scouting/gossip/enabled") is False
     assert _get(c, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+
+
+DEPLOY_CONFIGS = sorted((Path(__file__).parents[2] / "deploy" / "zenoh").glob("*.json5"))
+
+
+def test_shared_memory_is_off_by_default_and_in_every_shipped_config():
+    import zenoh
+
+    # Zenoh's own default is on (set up lazily by the first put over 3 KB, mid-run)
+    assert _get(zenoh.Config(), "transport/shared_memory/enabled") is True
+    c = transport.zenoh_config(
+        _args(), default_mode="client", default_listen=[], default_connect=[]
+    )
+    assert _get(c, "transport/shared_memory/enabled") is False
+    assert len(DEPLOY_CONFIGS) >= 6
+    for path in DEPLOY_CONFIGS:
+        c = transport.zenoh_config(
+            _args("--zenoh-config", str(path)),
+            default_mode="client",
+            default_listen=[],
+            default_connect=[],
+        )
+        assert _get(c, "transport/shared_memory/enabled") is False, path.name
 
 
 def test_options_override_and_bad_lease_is_refused():
