@@ -22,6 +22,7 @@ RMS bound.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +92,10 @@ def mahalanobis2(error: NDArray[np.float64], cov: NDArray[np.float64]) -> NDArra
     return np.where(det > 0, d2, np.inf)
 
 
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+"""Fractional part of the golden ratio: ``frac(g φ)`` spreads any number of groups evenly."""
+
+
 class Scorer:
     """Collects estimates with their ground truth and scores them in batches, in bounded memory.
 
@@ -101,6 +106,12 @@ class Scorer:
     per group in memory. Scores are the same whatever ``chunk`` and ``spool``: each estimate is
     scored on its own, and :meth:`samples` orders them as one batch would (by group, in the
     order the groups first came, then by arrival).
+
+    The first chunk of the ``g``-th group is shorter by the fraction ``frac(g φ)`` of a chunk
+    (φ the golden ratio), so the groups of a team's agents, which start together and grow at
+    the same rate, fall due in different calls of :meth:`add`: in a realtime emulator a
+    chunk is scored between two clocks, and all 20 agents' chunks of n = 20 at once held its
+    main loop for ~0.5 s every 256 slots.
 
     Parameters
     ----------
@@ -124,6 +135,8 @@ class Scorer:
         self._scored: list[tuple[int, Samples | int]] = []
         """Per scored chunk: its group's number and its scores (or, spooled, their offset)."""
         self._index: dict[tuple[int, ...], dict[int, int]] = {}
+        self._first_due: dict[tuple[int, tuple[int, ...]], int] = {}
+        """Size of each new group's first chunk, until it is scored."""
 
     def add(
         self, estimate: Estimate, truth_m: NDArray[np.float64], truth_ids: tuple[int, ...]
@@ -137,10 +150,13 @@ class Scorer:
         pending = self._pending.get(key)
         if pending is None:
             pending = self._pending[key] = []
-            self._group.setdefault(key, len(self._group))
+            if key not in self._group:
+                group = self._group[key] = len(self._group)
+                self._first_due[key] = self.chunk - int((group * _GOLDEN) % 1.0 * self.chunk)
         pending.append((estimate, truth_m[rows]))
         self.count += 1
-        if len(pending) >= self.chunk:
+        if len(pending) >= self._first_due.get(key, self.chunk):
+            self._first_due.pop(key, None)
             self._score(key)
 
     def _score(self, key: tuple[int, tuple[int, ...]]) -> None:

@@ -185,6 +185,26 @@ def test_the_actual_bound_is_the_bound_of_the_true_geometry_for_whole_team_estim
     assert np.all(np.isnan(actual_bounds(samples, truth, IDS, W)))
 
 
+def test_the_chunks_of_groups_that_start_together_fall_due_in_different_calls():
+    """20 agents of a team each send one estimate per slot from the same slot on: no two of
+    their groups are scored in the same slot, and every estimate is still scored once."""
+    ids = tuple(range(1, 21))
+    truth = np.column_stack([np.arange(20.0), np.arange(20.0) % 7])
+    cov = np.tile(np.eye(2), (20, 1, 1))
+    chunk = 256
+    scorer = Scorer(chunk=chunk)
+    scored_in_slot = []
+    for slot in range(3 * chunk):
+        before = len(scorer._scored)
+        for src in ids:
+            est = Estimate(src, slot, slot * SLOT_S, ids, truth + 0.1, cov, "improved")
+            scorer.add(est, truth, ids)
+        scored_in_slot.append(len(scorer._scored) - before)
+    assert max(scored_in_slot) == 1
+    assert sum(scored_in_slot[:chunk]) == 20  # every group's first chunk within one chunk
+    assert len(scorer.samples()) == 3 * chunk * 20 * 19
+
+
 FIRST_CHUNK = """
 import sys, time
 import numpy as np
