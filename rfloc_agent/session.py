@@ -278,12 +278,12 @@ class AgentSession:
         if ahead <= 0:
             raise OutOfPlaceError(f"clock {clock.slot} does not advance ({last_slot})")
         actions: list[Action] = []
-        resync, self._resync = self._resync, False
         if ahead > 1:
             elapsed = received_s - last_received
-            if resync:
-                pass  # reconnected: the clocks meanwhile went to nobody
-            elif self._lockstep or ahead > 1 + int(elapsed / self.slot_s + 0.5):
+            # after a reconnection (resync) any gap is fine: the clocks meanwhile went to nobody
+            if not self._resync and (
+                self._lockstep or ahead > 1 + int(elapsed / self.slot_s + 0.5)
+            ):
                 raise OutOfPlaceError(
                     f"clock {clock.slot} is {ahead} slots ahead of clock {last_slot}, "
                     f"received {elapsed:.3f} s after it"
@@ -292,6 +292,7 @@ class AgentSession:
             actions.append(
                 Log(logging.WARNING, f"clock gap: {ahead - 1} slot(s) after {last_slot} missed")
             )
+        self._resync = False  # only now: a refused clock changes nothing
         waited = 0.0 if handled_s is None else handled_s - received_s
         self._behind = not self._lockstep and waited > BEHIND_SLOTS * self.slot_s
         return actions + self._accept(clock, received_s)

@@ -288,6 +288,8 @@ def test_after_a_reconnection_the_runs_next_clock_may_be_any_number_of_slots_ahe
     with pytest.raises(OutOfPlaceError, match="whose emulator is not live"):
         step(s, clock(11))  # while it is gone, nothing of the run is followed
     s.on_emulator_seen(RUN)  # reconnected: the emulator went on without this robot
+    with pytest.raises(OutOfPlaceError, match="does not advance"):
+        step(s, clock(10))  # refused: it leaves the reconnection's allowance
     actions = step(s, clock(75))
     assert kinds(actions) == ["PublishEstimate", "SendRangeQuery"] and s.core.slot == 75
     assert logs(actions, logging.WARNING) == ["clock gap: 64 slot(s) after 10 missed"]
