@@ -10,9 +10,9 @@ its typing and target machinery), most of an agent's memory. ``rfloc-kernels bui
 (:mod:`radio_emulator.kernels_cli`) therefore compiles the same kernels ahead of time into one
 native extension module (``docs/design.md`` §9). When that module exists for the sources in
 this checkout, :func:`njit` hands out its functions and the process never imports numba. Its
-name carries a hash of the package's sources, the numba version, Python and the CPU, so a
-module built for other sources is never used; without one, everything runs as before, just in
-time.
+name carries a hash of the sources the kernels are compiled from (:func:`kernel_sources`), the
+numba version, Python and the CPU, so a module built for other sources is never used; without
+one, everything runs as before, just in time.
 
 Environment:
 
@@ -33,6 +33,7 @@ name stands beside the kernel (:func:`rfloc_agent.mds.classical_mds` over ``mds_
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import importlib.machinery
@@ -76,7 +77,8 @@ def numba_caches() -> Path:
 
 def numba_cache_dir() -> Path:
     """Where numba caches the kernels compiled from these sources (unless ``NUMBA_CACHE_DIR``
-    says otherwise): named like the native module, after every source file of the package.
+    says otherwise): named like the native module, after the files the kernels are compiled
+    from (:func:`kernel_sources`).
 
     numba invalidates a kernel's cache when the kernel's own file changes, not when a kernel
     it calls in another file does (an edited ``smacof.py`` left ``measurement.py``'s cached
@@ -100,14 +102,59 @@ def _cpu_fingerprint() -> str:
     return f"{platform.machine()} {flags}"
 
 
+def _package_imports(source: Path) -> tuple[set[str], bool]:
+    """The modules of the package that ``source`` imports anywhere (also inside functions), by
+    file stem, and whether it imports :func:`njit` or a kernel (a name ending in ``_kernel``)."""
+    package = PACKAGE_DIR.name
+    found: set[str] = set()
+    kernels = False
+    for node in ast.walk(ast.parse(source.read_bytes(), filename=str(source))):
+        if isinstance(node, ast.ImportFrom) and node.module is not None and node.level == 0:
+            names = [alias.name for alias in node.names]
+            if node.module == package:  # from rfloc_agent import protocol
+                found.update(names)
+            elif node.module.startswith(package + "."):
+                found.add(node.module.split(".")[1])
+                kernels |= any(n == "njit" or n.endswith("_kernel") for n in names)
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.startswith(package + "."):
+                    found.add(alias.name.split(".")[1])
+    return found, kernels
+
+
+def kernel_sources() -> list[Path]:
+    """The source files the native module depends on: this module, every module of the package
+    that defines or calls a kernel (it imports :func:`njit` or a ``*_kernel``: the calls give
+    the types the module is built for), and every module of the package that those import,
+    transitively (a kernel reads another module's constants as compile-time constants).
+
+    The adapters (the runtime, the session, the codec, the command lines) are not among them, so
+    an edit there leaves the native module in use.
+    """
+    modules = {path.stem: path for path in PACKAGE_DIR.glob("*.py")}
+    parsed = {stem: _package_imports(path) for stem, path in modules.items()}
+    imports = {stem: names for stem, (names, _) in parsed.items()}
+    todo = [Path(__file__).stem] + [stem for stem, (_, kernels) in parsed.items() if kernels]
+    needed: set[str] = set()
+    while todo:
+        stem = todo.pop()
+        if stem in needed or stem not in modules:
+            continue
+        needed.add(stem)
+        todo.extend(imports[stem])
+    return sorted(modules[stem] for stem in needed)
+
+
 def native_module_name() -> str:
     """Name of the native module that matches this checkout, numba, Python and CPU.
 
-    Any edit of a source file of the package (or another numba, numpy or Python) changes it, so
-    a stale module is never loaded (a rebuild is ``rfloc-kernels build``).
+    Any edit of a file the kernels are compiled from (:func:`kernel_sources`), or another
+    numba, numpy or Python, changes it, so a stale module is never loaded (a rebuild is
+    ``rfloc-kernels build``).
     """
     digest = hashlib.sha256()
-    for source in sorted(PACKAGE_DIR.glob("*.py")):
+    for source in kernel_sources():
         digest.update(source.name.encode())
         digest.update(source.read_bytes())
     versions = []

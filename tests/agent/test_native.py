@@ -114,9 +114,37 @@ def test_a_module_built_for_other_sources_is_never_loaded(tmp_path, monkeypatch)
     assert after != before and after.startswith("rfloc_kernels_")
 
 
+ADAPTERS = ("runtime.py", "session.py", "protocol.py", "transport.py", "cli.py", "security.py")
+"""Modules that neither define nor call kernels: an edit there keeps the native module."""
+
+
+def test_the_module_name_follows_the_kernels_sources_and_not_the_adapters(tmp_path, monkeypatch):
+    package = tmp_path / "rfloc_agent"
+    shutil.copytree(jit.PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(jit, "PACKAGE_DIR", package)
+    names = {path.name for path in jit.kernel_sources()}
+    defining = {p.name for p in package.glob("*.py") if "@njit" in p.read_text()}
+    assert defining and defining <= names
+    # config.py is imported by kernel modules (constants), core.py calls kernels
+    assert {"jit.py", "config.py", "core.py"} <= names
+    assert names.isdisjoint(ADAPTERS)
+
+    def edited(name: str) -> str:
+        source = package / name
+        source.write_text(source.read_text() + "\n# an edit\n")
+        return jit.native_module_name()
+
+    before = jit.native_module_name()
+    for adapter in ADAPTERS:
+        assert edited(adapter) == before, adapter
+    assert edited("config.py") != before
+    after_config = jit.native_module_name()
+    assert edited("core.py") != after_config
+
+
 def test_numba_caches_the_kernels_of_each_version_of_the_sources_apart(tmp_path):
     # numba invalidates a kernel's cache when its own file changes, not when a kernel it calls
-    # in another file does: the cache is named after every source file instead
+    # in another file does: the cache is named after all the kernels' sources instead
     code = (
         "import numba, rfloc_agent.jit as j\n"
         "print(numba.config.CACHE_DIR)\n"
