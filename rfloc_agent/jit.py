@@ -33,7 +33,6 @@ name stands beside the kernel (:func:`rfloc_agent.mds.classical_mds` over ``mds_
 
 from __future__ import annotations
 
-import ast
 import functools
 import hashlib
 import importlib.machinery
@@ -42,6 +41,7 @@ import importlib.util
 import json
 import os
 import platform
+import re
 import sys
 import warnings
 from collections.abc import Callable
@@ -102,24 +102,34 @@ def _cpu_fingerprint() -> str:
     return f"{platform.machine()} {flags}"
 
 
+_IMPORT_RE = re.compile(
+    r"^[ \t]*(?:from[ \t]+rfloc_agent(?:\.(\w+))?[ \t]+import[ \t]+(\([^)]*\)|[^\n]*)"
+    r"|import[ \t]+rfloc_agent\.(\w+))",
+    re.MULTILINE,
+)
+"""An import of the package or one of its modules, anywhere in a file (also inside functions):
+the module, the names imported (from ... import), or the module of ``import rfloc_agent.x``."""
+
+
 def _package_imports(source: Path) -> tuple[set[str], bool]:
-    """The modules of the package that ``source`` imports anywhere (also inside functions), by
-    file stem, and whether it imports :func:`njit` or a kernel (a name ending in ``_kernel``)."""
-    package = PACKAGE_DIR.name
+    """The modules of the package that ``source`` imports, by file stem, and whether it imports
+    :func:`njit` or a kernel (a name ending in ``_kernel``).
+
+    Read as text, not parsed (parsing every file cost a process 70-110 ms at import): an
+    import-like line in a string or comment can only add a file to :func:`kernel_sources`.
+    """
     found: set[str] = set()
     kernels = False
-    for node in ast.walk(ast.parse(source.read_bytes(), filename=str(source))):
-        if isinstance(node, ast.ImportFrom) and node.module is not None and node.level == 0:
-            names = [alias.name for alias in node.names]
-            if node.module == package:  # from rfloc_agent import protocol
-                found.update(names)
-            elif node.module.startswith(package + "."):
-                found.add(node.module.split(".")[1])
-                kernels |= any(n == "njit" or n.endswith("_kernel") for n in names)
-        elif isinstance(node, ast.Import):
-            for alias in node.names:
-                if alias.name.startswith(package + "."):
-                    found.add(alias.name.split(".")[1])
+    for module, names, imported in _IMPORT_RE.findall(source.read_text(encoding="utf-8")):
+        if imported:
+            found.add(imported)
+            continue
+        words = [w for w in re.findall(r"\w+", re.sub(r"#[^\n]*", "", names)) if w != "as"]
+        if not module:  # from rfloc_agent import protocol
+            found.update(words)
+        else:
+            found.add(module)
+            kernels |= any(w == "njit" or w.endswith("_kernel") for w in words)
     return found, kernels
 
 
