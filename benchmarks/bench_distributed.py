@@ -6,7 +6,10 @@
   run), for agents of each profile. Target >= 20x with the paper profile. Beside it, the
   in-process simulator on the same run, alternating with the lockstep runs, and the ratio of
   the medians (target >= 0.35 for each profile: the multi-process run at least a third of the
-  simulator's speed, issue 12).
+  simulator's speed, issue 12). Then each run's CPU time per slot from clock(0) to the final
+  clock (start-up left out; every thread of every process): the emulator's, each agent's, the
+  team's against the simulator's, and how busy the team kept the cores (reported; where the
+  multi-process cost goes is in ``docs/design.md`` §10).
 * **Real time** (agents of the default profile): 5 robots for ``--realtime`` seconds of
   wall-clock time in realtime mode: slot pacing error, latency from clock(k+1) to each agent's
   estimate(k) (median, p99; target p99 <= 10 ms), late estimates (after the next clock) and
@@ -49,6 +52,8 @@ ROBOTS = (1, 2, 3, 4, 5)
 RANGE_TIMEOUT_S = {"lockstep": 2.0, "realtime": 0.04}
 
 
+CORES = len(os.sched_getaffinity(0))
+"""The cores this benchmark may use."""
 CONNECTS = 10
 """Client connections timed per transport."""
 
@@ -91,8 +96,10 @@ def run_team(
     if done.failed or done.emulator_stats is None:
         raise RuntimeError(f"the run failed: {done.exit_codes}; see {workdir / mode}")
     usage = {name: {"cpu_s": u.cpu_s, "max_rss_mb": u.max_rss_mb} for name, u in done.usage.items()}
+    usage["emulator"]["run_cpu_s"] = done.emulator_stats["run_cpu_s"]
     for rid, stats in done.agent_stats.items():
         usage[f"agent {rid}"]["predicted_only"] = stats.get("predicted_only", 0)
+        usage[f"agent {rid}"]["run_cpu_s"] = stats["run_cpu_s"]
     return done.emulator_stats, usage
 
 
@@ -140,16 +147,30 @@ def large_team(seconds: float, robots: int, work: Path) -> bool:
     return hit
 
 
-def simulator_speed(duration_s: float, profile: str) -> float:
+def simulator_speed(duration_s: float, profile: str) -> tuple[float, float]:
     """The in-process simulator's speed on the lockstep benchmark's run (the paper scenario's
-    first run, seed 0): virtual over wall time, the kernels already loaded after the first."""
+    first run, seed 0): virtual over wall time, the kernels already loaded after the first;
+    and its CPU time per slot [ms]."""
     from radio_emulator.scenarios import build_runs
     from radio_emulator.simulation import run
     from rfloc_agent.config import AgentConfig
 
     spec = build_runs("paper", 1, duration_s, 0)[0]
+    cpu = time.process_time()
     result = run(spec, AgentConfig(profile=profile))
-    return result.simulated_s / result.wall_s
+    cpu = time.process_time() - cpu
+    return result.simulated_s / result.wall_s, 1e3 * cpu / spec.slots
+
+
+def lockstep_cpu(stats: dict, usage: dict) -> tuple[float, list[float], float]:
+    """A lockstep run's CPU time per slot [ms] from clock(0) to the final clock, start-up left
+    out: the emulator's, each agent's, and the share of the machine's cores it kept busy."""
+    slots = stats["slots"]
+    emulator = 1e3 * usage["emulator"]["run_cpu_s"] / slots
+    agents = [1e3 * u["run_cpu_s"] / slots for name, u in usage.items() if name != "emulator"]
+    wall_per_slot_ms = 1e3 * stats["run_wall_s"] / slots
+    busy = (emulator + sum(agents)) / (wall_per_slot_ms * CORES)
+    return emulator, agents, busy
 
 
 def time_connects(endpoint: str, tls_dir: Path | None) -> list[float]:
@@ -243,12 +264,17 @@ def main(argv: list[str] | None = None) -> int:
                 f"{'profile':>9} {'runs':>5} {'virtual [s]':>12} {'speed_x min':>12} {'median':>7}"
                 f" {'max':>6} {'target':>7}  verdict"
             )
-            ratios = []
+            ratios, costs = [], []
             for profile in PROFILES:
-                speeds, simulated = [], []
+                speeds, simulated, team_cpu, sim_cpu = [], [], [], []
                 for _ in range(args.repeat):  # alternating: the machine's drift hits both
-                    speeds.append(run_team("lockstep", args.duration, work, profile)[0]["speed_x"])
-                    simulated.append(simulator_speed(args.duration, profile))
+                    stats, usage = run_team("lockstep", args.duration, work, profile)
+                    speeds.append(stats["speed_x"])
+                    team_cpu.append(lockstep_cpu(stats, usage))
+                    sim_speed, sim_ms = simulator_speed(args.duration, profile)
+                    simulated.append(sim_speed)
+                    sim_cpu.append(sim_ms)
+                costs.append((profile, team_cpu, sim_cpu))
                 speed = statistics.median(speeds)
                 target = THROUGHPUT_TARGET_X.get(profile)
                 hit = target is None or speed >= target
@@ -269,6 +295,29 @@ def main(argv: list[str] | None = None) -> int:
                     f"{profile:>9} {speed:>8.1f}x {sim:>9.1f}x {speed / sim:>6.2f} "
                     f"{RATIO_TO_SIMULATOR_TARGET:>7}  {'ok' if hit else 'MISSED'}"
                 )
+            print(
+                "\nCPU per slot [ms], clock(0) to the final clock (start-up left out), medians of"
+                " the runs"
+            )
+            print(
+                f"{'profile':>9} {'emulator':>9} {'each agent':>11} {'team':>6} {'simulator':>10}"
+                f" {'team/simulator':>15} {'cores busy':>11}"
+            )
+            for profile, team_cpu, sim_cpu in costs:
+                emulator = statistics.median(c[0] for c in team_cpu)
+                each = [a for c in team_cpu for a in c[1]]
+                team = statistics.median(c[0] + sum(c[1]) for c in team_cpu)
+                sim = statistics.median(sim_cpu)
+                busy = statistics.median(c[2] for c in team_cpu)
+                spread = f"{min(each):.2f}-{max(each):.2f}"
+                print(
+                    f"{profile:>9} {emulator:>9.2f} {spread:>11} {team:>6.2f} {sim:>10.2f}"
+                    f" {team / sim:>15.1f} {100 * busy:>10.0f}%"
+                )
+            print(
+                f"(cores busy: the team's CPU over the wall time of the {CORES} cores;"
+                " reported, no target)"
+            )
         if args.realtime > 0:
             print()
             s, usage = run_team("realtime", args.realtime, work)

@@ -229,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                     "slots": stats.slots,
                     "wall_s": wall,
                     "run_wall_s": stats.run_wall_s,
+                    "run_cpu_s": stats.run_cpu_s,
                     "first_clock_unix": stats.first_clock_unix,
                     "speed_x": stats.slots * spec.slot_s / stats.run_wall_s
                     if stats.run_wall_s

@@ -87,6 +87,10 @@ class EmulatorStats:
     """When clock(0) was sent, as a Unix time [s] (to place outside events in slots)."""
     run_wall_s: float = 0.0
     """Wall time from clock(0) to the final clock [s]."""
+    first_clock_cpu_s: float = 0.0
+    run_cpu_s: float = 0.0
+    """The process's CPU time (every thread) from clock(0) to the final clock [s]: the run's
+    cost without start-up."""
 
 
 class EmulatorRuntime:
@@ -302,6 +306,7 @@ class EmulatorRuntime:
         if k == 0:
             self.stats.first_clock = time.perf_counter()
             self.stats.first_clock_unix = time.time()
+            self.stats.first_clock_cpu_s = time.process_time()
         clock, released = self.medium.start_slot(k)
         self._live_at_clock = set(self.medium.live)
         self._clock_wall[k] = time.perf_counter()
@@ -319,6 +324,7 @@ class EmulatorRuntime:
 
     def _finish(self) -> None:
         self.stats.run_wall_s = time.perf_counter() - self.stats.first_clock
+        self.stats.run_cpu_s = time.process_time() - self.stats.first_clock_cpu_s
         clock, released = self.medium.finish()
         self._clock_wall[clock.slot] = time.perf_counter()
         self._live_at_clock = set(self.medium.live)

@@ -68,6 +68,9 @@ class AgentStats(SessionStats):
     ended."""
 
     drops: dict[str, int] = field(default_factory=dict)
+    run_cpu_s: float = 0.0
+    """The process's CPU time (every thread) from the first clock it handled to the end of its
+    loop [s]: with ``exit_at_end``, its runs' cost without start-up."""
     status: int = 0
     """Exit status: 0, or 2 when the agent must not run (``message`` says why)."""
     message: str = ""
@@ -128,6 +131,7 @@ class AgentRuntime:
         """Ranging query -> (monotonic deadline, slot)."""
         self._soonest = float("inf")
         """The earliest of the deadlines."""
+        self._first_clock_cpu_s: float | None = None
         self._do = {
             SendRangeQuery: self._send_range_query,
             PublishRow: lambda a: self._tx[self.agent.lockstep].put(protocol.encode(a.row, a.run)),
@@ -222,8 +226,13 @@ class AgentRuntime:
                 publisher.undeclare()
         stats = self.agent.stats
         status, message = self._status
+        first = self._first_clock_cpu_s
         return AgentStats(
-            **vars(stats), drops=dict(self.drops.by_key), status=status, message=message
+            **vars(stats),
+            drops=dict(self.drops.by_key),
+            run_cpu_s=0.0 if first is None else time.process_time() - first,
+            status=status,
+            message=message,
         )
 
     def _wait_for_claim(self) -> str | None:
@@ -265,6 +274,8 @@ class AgentRuntime:
         agent = self.agent
         try:
             if kind == CLOCK:
+                if self._first_clock_cpu_s is None:
+                    self._first_clock_cpu_s = time.process_time()
                 actions = agent.on_clock(protocol.decode_clock(payload), extra, time.monotonic())
             elif kind == RX:
                 actions = agent.on_frame(protocol.decode_rx_frame(payload))

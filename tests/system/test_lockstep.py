@@ -31,5 +31,8 @@ def test_lockstep_reproduces_the_in_process_simulator(tmp_path, profile, duratio
     for k, t in heard.truth.items():
         assert t.ids == ROBOTS and t.t == pytest.approx(spec.slot_s * k, abs=1e-12)
         np.testing.assert_array_equal(t.pos_m, truth[k])
+    # each process's CPU time of the run, start-up left out, is part of its whole CPU time
+    assert 0 < s["run_cpu_s"] < done.usage["emulator"].cpu_s
     for rid, stats in done.agent_stats.items():
         assert stats["slots"] == spec.slots and sum(stats["drops"].values()) == 0, rid
+        assert 0 < stats["run_cpu_s"] < done.usage[f"agent {rid}"].cpu_s, rid
