@@ -136,11 +136,10 @@ def large_team(seconds: float, robots: int, work: Path) -> bool:
     )
     emu = usage["emulator"]["cpu_s"]
     per_slot = [1e3 * u["cpu_s"] / s["slots"] for u in agents]
-    cores = os.cpu_count() or 1
     print(
         f"emulator CPU {1e3 * emu / s['slots']:.2f} ms per slot; each agent's "
         f"{min(per_slot):.2f}-{max(per_slot):.2f} ms, all agents' {sum(per_slot):.1f} ms of the "
-        f"{1e3 * SLOT_S * cores:.0f} ms that {cores} cores have per slot; agents' peak RSS "
+        f"{1e3 * SLOT_S * CORES:.0f} ms that {CORES} cores have per slot; agents' peak RSS "
         f"{min(u['max_rss_mb'] for u in agents):.0f}-{max(u['max_rss_mb'] for u in agents):.0f}"
         " MB (CPU includes start-up)"
     )

@@ -177,15 +177,20 @@ def native_module_name() -> str:
     return f"rfloc_kernels_{digest.hexdigest()[:16]}"
 
 
+def _native_files(name: str) -> tuple[Path, Path]:
+    """The native module named ``name`` and its manifest [files]."""
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    return kernel_dir() / f"{name}{suffix}", kernel_dir() / f"{name}.json"
+
+
 def native_module_path() -> Path:
     """Where the native module that matches this checkout is (or would be) [file]."""
-    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
-    return kernel_dir() / f"{native_module_name()}{suffix}"
+    return _native_files(native_module_name())[0]
 
 
 def native_manifest_path() -> Path:
     """The native module's manifest: each kernel's exports and their argument types [file]."""
-    return kernel_dir() / f"{native_module_name()}.json"
+    return _native_files(native_module_name())[1]
 
 
 def export_name(func: Callable[..., Any], variant: int | None = None) -> str:
@@ -197,7 +202,7 @@ def export_name(func: Callable[..., Any], variant: int | None = None) -> str:
 def _load_native() -> tuple[ModuleType, dict[str, Any]] | None:
     if not NATIVE_WANTED:
         return None
-    path, manifest = native_module_path(), native_manifest_path()
+    path, manifest = _native_files(native_module_name())  # one hash of the sources, not two
     if not (path.is_file() and manifest.is_file()):
         return None
     try:
