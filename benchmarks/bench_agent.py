@@ -32,9 +32,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from radio_emulator import kernels_cli  # noqa: E402
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team, agent_name  # noqa: E402
-from rfloc_agent.tdma import SLOT_S  # noqa: E402
+from radio_emulator.tools import kernels_cli  # noqa: E402
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team, agent_name  # noqa: E402
+from rfloc_agent.wire.tdma import SLOT_S  # noqa: E402
 
 RSS_TARGET_MB = 120.0
 STARTUP_TARGET_S = 2.0
@@ -55,9 +55,9 @@ import numpy; out.append(('numpy', rss()))
 import msgpack; out.append(('msgpack', rss()))
 import zenoh; out.append(('zenoh', rss()))
 import rfloc_agent.runtime, rfloc_agent.cli; out.append(('rfloc agent modules', rss()))
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import warm_up
-from rfloc_agent.jit import kernel_backend
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.estimator.core import warm_up
+from rfloc_agent.estimator.jit import kernel_backend
 warm_up(AgentConfig())
 out.append(('kernels loaded (warm-up)', rss()))
 out.append(('numba imported', 'numba' in sys.modules))

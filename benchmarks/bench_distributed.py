@@ -38,9 +38,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
-from rfloc_agent.profiles import DEFAULT_PROFILE  # noqa: E402
-from rfloc_agent.tdma import SLOT_S  # noqa: E402
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE  # noqa: E402
+from rfloc_agent.wire.tdma import SLOT_S  # noqa: E402
 
 THROUGHPUT_TARGET_X = {"paper": 20.0}
 RATIO_TO_SIMULATOR_TARGET = 0.35
@@ -150,9 +150,9 @@ def simulator_speed(duration_s: float, profile: str) -> tuple[float, float]:
     """The in-process simulator's speed on the lockstep benchmark's run (the paper scenario's
     first run, seed 0): virtual over wall time, the kernels already loaded after the first;
     and its CPU time per slot [ms]."""
-    from radio_emulator.scenarios import build_runs
-    from radio_emulator.simulation import run
-    from rfloc_agent.config import AgentConfig
+    from radio_emulator.evaluation.simulation import run
+    from radio_emulator.world.scenarios import build_runs
+    from rfloc_agent.estimator.profiles import AgentConfig
 
     spec = build_runs("paper", 1, duration_s, 0)[0]
     cpu = time.process_time()
@@ -177,7 +177,7 @@ def time_connects(endpoint: str, tls_dir: Path | None) -> list[float]:
     first, which waits for the router to start, is not counted)."""
     import zenoh
 
-    from rfloc_agent.transport import client_config
+    from rfloc_agent.net.transport import client_config
 
     deadline = time.monotonic() + 60
     while True:  # the router is starting
@@ -200,8 +200,8 @@ def time_connects(endpoint: str, tls_dir: Path | None) -> list[float]:
 def compare_transports(seconds: float, work: Path) -> None:
     """Realtime over plain TCP, then under mutual TLS with access control (the team's
     certificates made here), and a table of both."""
-    from rfloc_agent.protocol import Keys
-    from rfloc_agent.security import create_team_certificates
+    from rfloc_agent.net.security import create_team_certificates
+    from rfloc_agent.wire.protocol import Keys
 
     certs = work / "certs"
     create_team_certificates(certs, ROBOTS, ["127.0.0.1"], Keys())

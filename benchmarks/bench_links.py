@@ -11,7 +11,7 @@ variance is honest) per age bin of the link's last own ToF.
 
 ``--rate-time-constant`` and ``--accel-noise`` replace the profile's link model (constant
 velocity, ``q_a = 0.5 m^2/s^3``) to measure another, e.g. Singer's mean-reverting rate
-(:class:`rfloc_agent.config.RangingConfig`).
+(:class:`rfloc_agent.estimator.ranging.RangingConfig`).
 
 A diagnostic: no target, exit status 0.
 
@@ -30,10 +30,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from radio_emulator.arena import cyberrescue_arena, generate_trajectory  # noqa: E402
-from radio_emulator.runs import RunSpec  # noqa: E402
-from radio_emulator.simulation import Simulation  # noqa: E402
-from rfloc_agent.config import AgentConfig, RangingConfig  # noqa: E402
+from radio_emulator.evaluation.simulation import Simulation  # noqa: E402
+from radio_emulator.world.arena import cyberrescue_arena, generate_trajectory  # noqa: E402
+from radio_emulator.world.spec import RunSpec  # noqa: E402
+from rfloc_agent.estimator.profiles import AgentConfig, profile_ranging  # noqa: E402
+from rfloc_agent.estimator.ranging import RangingConfig  # noqa: E402
 
 WARMUP_S = 10.0
 AGE_EDGES_S = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 20.0, np.inf)
@@ -46,7 +47,7 @@ def link_samples(
     """Rows (age of the last own ToF [s], error [m], claimed variance [m^2]) over the run."""
     trajectory = generate_trajectory(cyberrescue_arena("F"), n, duration_s, seed=seed)
     spec = RunSpec(trajectory, seed, duration_s)
-    ranging = ranging or RangingConfig.for_profile("improved")
+    ranging = ranging or profile_ranging("improved")
     sim = Simulation(
         spec, AgentConfig(profile="improved", ranging=ranging, ranging_schedule="round-robin")
     )
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides["rate_time_constant_s"] = args.rate_time_constant
     if args.accel_noise is not None:
         overrides["accel_noise_m2_s3"] = args.accel_noise
-    ranging = RangingConfig.for_profile("improved", **overrides)
+    ranging = profile_ranging("improved", **overrides)
     print(
         f"link model: q_a {ranging.accel_noise_m2_s3:g} m^2/s^3, "
         + (

@@ -26,12 +26,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from radio_emulator.channel import ChannelConfig
-from radio_emulator.runs import RunSpec
-from radio_emulator.scenarios import build_runs
-from radio_emulator.scoring import Samples, ideal_coverage, summarise
-from radio_emulator.simulation import run
-from rfloc_agent.config import AgentConfig
+from radio_emulator.evaluation.scoring import Samples, ideal_coverage, summarise
+from radio_emulator.evaluation.simulation import run
+from radio_emulator.world.channel import ChannelConfig
+from radio_emulator.world.scenarios import build_runs
+from radio_emulator.world.spec import RunSpec
+from rfloc_agent.estimator.profiles import AgentConfig
 
 PROFILES = ("paper", "improved")
 WARMUP_S = 10.0

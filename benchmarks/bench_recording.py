@@ -26,8 +26,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
-from rfloc_agent.tdma import SLOT_S  # noqa: E402
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
+from rfloc_agent.wire.tdma import SLOT_S  # noqa: E402
 
 ROBOTS = (1, 2, 3, 4, 5)
 TARGET_SHARE = {"recorder": 0.10, "viewer": 0.30}
@@ -94,7 +94,7 @@ def run(mode: str, seconds: float, work: Path, scenes: bool, view: bool, record=
 
 
 def _estimates(path: Path) -> int:
-    from radio_emulator.recording import read_recording
+    from radio_emulator.tools.recording import read_recording
 
     return len(read_recording(path).estimates)
 

@@ -27,12 +27,12 @@ import time
 
 import numpy as np
 
-from radio_emulator.arena import cyberrescue_arena, generate_trajectory
-from radio_emulator.runs import RunSpec
-from radio_emulator.simulation import Simulation, run
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.rows import select_connected, symmetrise
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.evaluation.simulation import Simulation, run
+from radio_emulator.world.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.world.spec import RunSpec
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.estimator.rows import select_connected, symmetrise
+from rfloc_agent.wire.tdma import SLOT_S
 
 SPEED_TARGET_X = {"paper": 100.0, "improved": 50.0}
 PROFILES = tuple(SPEED_TARGET_X)

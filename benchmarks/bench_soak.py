@@ -22,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
 
 
 def rss_mb(pid: int) -> float | None:

@@ -29,13 +29,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from radio_emulator.runs import RunSpec  # noqa: E402
-from radio_emulator.scenarios import build_runs  # noqa: E402
-from radio_emulator.scoring import Samples, ideal_coverage, summarise  # noqa: E402
-from radio_emulator.simulation import run  # noqa: E402
-from rfloc_agent.config import AgentConfig  # noqa: E402
-from rfloc_agent.profiles import profile_class  # noqa: E402
-from rfloc_agent.tdma import RANGING_SCHEDULES  # noqa: E402
+from radio_emulator.evaluation.scoring import Samples, ideal_coverage, summarise  # noqa: E402
+from radio_emulator.evaluation.simulation import run  # noqa: E402
+from radio_emulator.world.scenarios import build_runs  # noqa: E402
+from radio_emulator.world.spec import RunSpec  # noqa: E402
+from rfloc_agent.estimator.profiles import AgentConfig, profile_class  # noqa: E402
+from rfloc_agent.wire.tdma import RANGING_SCHEDULES  # noqa: E402
 
 PROFILES = ("paper", "improved")
 WARMUP_S = 10.0

@@ -1,8 +1,15 @@
-"""rfloc radio emulator: ground truth, the emulated radio medium, scoring and simulation.
+"""rfloc radio emulator: the world, the emulator process, evaluation and the team's tools.
 
-The core modules (:mod:`trajectory`, :mod:`arena`, :mod:`channel`, :mod:`medium`, :mod:`runs`,
-:mod:`scoring`, :mod:`simulation`) are pure: no Zenoh, msgpack or clock. The Zenoh runtime
-(:mod:`runtime`), the command lines (:mod:`emulator_cli`, :mod:`sim_cli`, :mod:`launch`), the
-team harness (:mod:`harness`), the report and the plots live at the edges. See
-docs/design.md §9 for the module map.
+Four wings (the import rule between them is ``docs/design.md`` §9, enforced by
+``tests/test_architecture.py``):
+
+* :mod:`radio_emulator.world` — ground truth and the radio: trajectories, arenas, scenarios, the
+  channel model, the emulated medium, the run's specification and the shipped data. Pure.
+* :mod:`radio_emulator.evaluation` — scoring, reports, plots and the in-process simulation
+  (``rfloc sim``).
+* :mod:`radio_emulator.emulator` — the ``radio-emulator`` process: the medium over Zenoh.
+* :mod:`radio_emulator.tools` — what drives or watches a team: the launcher and team harness,
+  recordings, the live view, ROS 2 bags, animations and the kernel build.
+
+:mod:`radio_emulator.command` is the ``rfloc`` command, whose subcommands name these.
 """

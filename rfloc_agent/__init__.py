@@ -1,27 +1,45 @@
 """rfloc agent: one robot's estimator and its part of the team protocol.
 
-The core modules are pure: no Zenoh, msgpack, wall clock, logging setup or other I/O.
-:class:`~rfloc_agent.core.AgentCore` is the estimator (docs/design.md §4), driven unchanged by
-the in-process simulator and, through :class:`~rfloc_agent.session.AgentSession` (the protocol
-rules of docs/design.md §2, events in and actions out), by the Zenoh runtime
-(:mod:`rfloc_agent.runtime`). The message types are :mod:`rfloc_agent.messages`.
+The package has three wings and the agent's process around them (the import rule between them
+is ``docs/design.md`` §9, enforced by ``tests/test_architecture.py``):
+
+* :mod:`rfloc_agent.wire` — what travels: the message types, their codec and key expressions,
+  the TDMA schedule. Pure, no numba.
+* :mod:`rfloc_agent.net` — how it travels: Zenoh sessions and their configuration, mTLS and
+  access control, the ``rfloc certs`` tool.
+* :mod:`rfloc_agent.estimator` — what a robot computes (the pure core, ``docs/design.md`` §4):
+  ranging EKFs, rows, MDS, SMACOF, alignment, covariance, tracker, profiles, the numerical
+  kernels and :class:`~rfloc_agent.estimator.core.AgentCore`.
+* :mod:`rfloc_agent.session` (the protocol rules, sans I/O), :mod:`rfloc_agent.runtime` (the
+  Zenoh shell) and :mod:`rfloc_agent.cli` (``rfloc-agent``) make the process.
+
+Importing this package loads nothing: the names below are resolved on first use, so that the
+wire and the certificate tools never pay for the estimator's numerical kernels.
 
 Equation numbers ``(Eq. N)`` refer to L. Oliveira and L. Almeida, "RF-based Relative Position
 Estimation in Mobile Ad-Hoc Networks with Confidence Regions".
 """
 
-from rfloc_agent.config import AgentConfig, RangingConfig
-from rfloc_agent.core import AgentCore
-from rfloc_agent.messages import Estimate, Row
-from rfloc_agent.profiles import PROFILES
-from rfloc_agent.session import AgentSession
+from __future__ import annotations
 
-__all__ = [
-    "PROFILES",
-    "AgentConfig",
-    "AgentCore",
-    "AgentSession",
-    "Estimate",
-    "RangingConfig",
-    "Row",
-]
+import importlib
+from typing import Any
+
+_LAZY = {
+    "AgentConfig": "rfloc_agent.estimator.profiles",
+    "RangingConfig": "rfloc_agent.estimator.ranging",
+    "PROFILES": "rfloc_agent.estimator.profiles",
+    "AgentCore": "rfloc_agent.estimator.core",
+    "AgentSession": "rfloc_agent.session",
+    "Estimate": "rfloc_agent.wire.messages",
+    "Row": "rfloc_agent.wire.messages",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'rfloc_agent' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

@@ -18,13 +18,8 @@ import sys
 import threading
 from pathlib import Path
 
-from rfloc_agent import protocol
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.profiles import DEFAULT_PROFILE, PROFILES
-from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
-from rfloc_agent.session import EARLY_QUERY_WAIT_S
-from rfloc_agent.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
-from rfloc_agent.transport import (
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES, AgentConfig, profile_ranging
+from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
     add_zenoh_arguments,
@@ -33,6 +28,10 @@ from rfloc_agent.transport import (
     use_lean_runtime,
     zenoh_config,
 )
+from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
+from rfloc_agent.session import EARLY_QUERY_WAIT_S
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
 
 log = logging.getLogger("rfloc.agent")
 
@@ -48,7 +47,7 @@ def load_agent_config(
     import dataclasses
     import tomllib
 
-    from rfloc_agent.config import RangingConfig
+    from rfloc_agent.estimator.ranging import RangingConfig
 
     agent_fields: dict = {}
     ranging_fields: dict = {}
@@ -75,15 +74,15 @@ def load_agent_config(
     if ranging_schedule is not None:
         agent_fields["ranging_schedule"] = ranging_schedule
     try:
-        ranging = RangingConfig.for_profile(agent_fields["profile"], **ranging_fields)
+        ranging = profile_ranging(agent_fields["profile"], **ranging_fields)
         return AgentConfig(ranging=ranging, **agent_fields)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path or 'options'}: {exc}") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
     """The command line of ``rfloc-agent``."""
-    parser = argparse.ArgumentParser(prog="rfloc-agent", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
     parser.add_argument("--robot-id", type=int, required=True, help="this robot's id")
     parser.add_argument(
         "--profile",
@@ -132,8 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: list[str] | None = None, prog: str = "rfloc-agent") -> int:
+    parser = build_parser(prog)
     args = parser.parse_args(argv)
     configure_logging(args.log_level)
     if args.robot_id < 0 or args.seed < 0:
@@ -144,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             args, default_mode="client", default_listen=[], default_connect=[DEFAULT_ENDPOINT]
         )
         if args.tls_dir is not None:
-            from rfloc_agent.security import apply_client_tls, robot_name
+            from rfloc_agent.net.security import apply_client_tls, robot_name
 
             apply_client_tls(config, args.tls_dir, robot_name(args.robot_id))
         return config
@@ -155,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         # validates the Zenoh options now, so that mistakes exit with status 2
         make_config()
         if args.tls_dir is not None:
-            from rfloc_agent.security import check_identity, robot_name
+            from rfloc_agent.net.security import check_identity, robot_name
 
             problems = check_identity(args.tls_dir, robot_name(args.robot_id))
             if problems:
@@ -183,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     def why_refused(endpoints: list[str]) -> str | None:
         if args.tls_dir is None:
             return None
-        from rfloc_agent.security import robot_name, why_refused
+        from rfloc_agent.net.security import robot_name, why_refused
 
         tls = [e for e in endpoints if e.startswith("tls/")]
         if not tls:

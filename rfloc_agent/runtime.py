@@ -17,10 +17,14 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from rfloc_agent import protocol
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import warm_up
-from rfloc_agent.messages import MessageError, RangeQuery
+from rfloc_agent.estimator.core import warm_up
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.net.transport import (
+    DropCounter,
+    congestion_control,
+    direct,
+    freeze_startup_heap,
+)
 from rfloc_agent.session import (
     Action,
     AgentSession,
@@ -31,12 +35,8 @@ from rfloc_agent.session import (
     SessionStats,
     Stop,
 )
-from rfloc_agent.transport import (
-    DropCounter,
-    congestion_control,
-    direct,
-    freeze_startup_heap,
-)
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.messages import MessageError, RangeQuery
 
 log = logging.getLogger("rfloc.agent")
 

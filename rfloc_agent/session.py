@@ -1,6 +1,7 @@
 """The agent session: one robot's part of the team protocol as a sans-I/O state machine.
 
-:class:`AgentSession` sits above :class:`~rfloc_agent.core.AgentCore`. It takes the decoded
+:class:`AgentSession` sits above :class:`~rfloc_agent.estimator.core.AgentCore`. It takes the
+decoded
 events a robot meets -- a clock, a received frame, a ranging reply and the end of a ranging
 query (answered, silent because the exchange was lost, or timed out), the emulator seen or
 gone -- and returns the actions to carry out, in order: send a ranging query, publish the
@@ -53,9 +54,9 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore
-from rfloc_agent.messages import (
+from rfloc_agent.estimator.core import AgentCore
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.wire.messages import (
     Clock,
     Estimate,
     OutOfPlaceError,
@@ -64,7 +65,7 @@ from rfloc_agent.messages import (
     RxFrame,
     format_run,
 )
-from rfloc_agent.tdma import SLOT_S, Schedule
+from rfloc_agent.wire.tdma import SLOT_S, Schedule
 
 EARLY_QUERY_WAIT_S = 10.0
 """How much longer than the ranging timeout a query sent one slot early may wait for its slot

@@ -3,12 +3,13 @@ recordings, replays and bags (no network)."""
 
 from __future__ import annotations
 
-from radio_emulator.recording import RecordingWriter
-from radio_emulator.runs import RunRecorder, RunResult, RunSpec
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
-from rfloc_agent import protocol
-from rfloc_agent.messages import RunInfo
+from radio_emulator.evaluation.runs import RunRecorder, RunResult
+from radio_emulator.evaluation.simulation import Simulation
+from radio_emulator.tools.recording import RecordingWriter
+from radio_emulator.world.scenarios import build_runs
+from radio_emulator.world.spec import RunSpec
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.messages import RunInfo
 
 
 def record_simulation(

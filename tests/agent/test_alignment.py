@@ -8,7 +8,7 @@ from helpers import random_points
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rfloc_agent.alignment import align_least_squares, align_paper, rotation_matrix
+from rfloc_agent.estimator.alignment import align_least_squares, align_paper, rotation_matrix
 
 EXACT = 1e-9
 

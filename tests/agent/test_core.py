@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from helpers import distance_matrix
 
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore
-from rfloc_agent.messages import Row
-from rfloc_agent.tdma import AUTO_NEEDIEST_FROM, SLOT_S
+from rfloc_agent.estimator.core import AgentCore
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.wire.messages import Row
+from rfloc_agent.wire.tdma import AUTO_NEEDIEST_FROM, SLOT_S
 
 TIGHT = 1e-9
 

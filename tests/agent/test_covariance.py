@@ -9,14 +9,14 @@ from helpers import distance_matrix, random_points
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rfloc_agent.alignment import align_least_squares, rotation_matrix
-from rfloc_agent.covariance import (
+from rfloc_agent.estimator.alignment import align_least_squares, rotation_matrix
+from rfloc_agent.estimator.covariance import (
     fisher_covariance,
     fisher_traces,
     perturbed_distances,
     sample_covariance,
 )
-from rfloc_agent.mds import classical_mds
+from rfloc_agent.estimator.mds import classical_mds
 
 TIGHT = 1e-12
 

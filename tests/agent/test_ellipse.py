@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rfloc_agent.alignment import rotation_matrix
-from rfloc_agent.ellipse import confidence_ellipse, coverage_probability, ellipse_axes
+from rfloc_agent.estimator.alignment import rotation_matrix
+from rfloc_agent.estimator.ellipse import confidence_ellipse, coverage_probability, ellipse_axes
 
 
 # --- ellipses ------------------------------------------------------------------------------

@@ -13,10 +13,10 @@ SAME_AS_COMPILED = 1e-9  # m; rounding differences only
 
 SCRIPT = """
 import json, sys
-from radio_emulator.arena import cyberrescue_arena, generate_trajectory
-from radio_emulator.runs import RunSpec
-from radio_emulator.simulation import Simulation
-from rfloc_agent.config import AgentConfig
+from radio_emulator.world.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.world.spec import RunSpec
+from radio_emulator.evaluation.simulation import Simulation
+from rfloc_agent.estimator.profiles import AgentConfig
 trajectory = generate_trajectory(cyberrescue_arena("F"), 4, 6.0, seed=2)
 sim = Simulation(RunSpec(trajectory, 2, 6.0), AgentConfig(profile=sys.argv[1]))
 out = []

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rfloc_agent import keyed_random as kr
+from rfloc_agent.estimator import keyed_random as kr
 
 KEYS = st.tuples(*[st.integers(0, 2**40)] * 4)
 

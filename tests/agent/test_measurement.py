@@ -4,15 +4,15 @@ against the Cramér-Rao bound."""
 import numpy as np
 from helpers import distance_matrix, inverse_variance_weights, random_points
 
-from rfloc_agent.alignment import align_least_squares, rotation_matrix
-from rfloc_agent.covariance import fisher_covariance
-from rfloc_agent.mds import classical_mds
-from rfloc_agent.measurement import (
+from rfloc_agent.estimator.alignment import align_least_squares, rotation_matrix
+from rfloc_agent.estimator.covariance import fisher_covariance
+from rfloc_agent.estimator.mds import classical_mds
+from rfloc_agent.estimator.measurement import (
     FOLD_MAX_ROBOTS,
     fold_spread_kernel,
     improved_measurement_kernel,
 )
-from rfloc_agent.smacof import v_pinv_kernel, weighted_smacof
+from rfloc_agent.estimator.smacof import v_pinv_kernel, weighted_smacof
 
 CRB_TOLERANCE = 0.1
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from test_jit import SAME_AS_COMPILED, SCRIPT
 
-from radio_emulator import kernels_cli
-from rfloc_agent import jit
+from radio_emulator.tools import kernels_cli
+from rfloc_agent.estimator import jit
 
 ROOT = Path(__file__).resolve().parents[2]
 CHILD_TIMEOUT_S = 300
@@ -48,7 +48,9 @@ def _python(code: str, kernel_dir: Path, *args: str, native: str = "1") -> str:
     return done.stdout
 
 
-BACKEND = "import sys, rfloc_agent.jit as j; print(j.kernel_backend(), 'numba' in sys.modules)"
+BACKEND = (
+    "import sys, rfloc_agent.estimator.jit as j; print(j.kernel_backend(), 'numba' in sys.modules)"
+)
 
 
 @pytest.mark.parametrize("profile", ["paper", "improved"])
@@ -66,7 +68,7 @@ def test_native_kernels_give_numbas_estimates_without_numba(kernel_dir, profile)
 
 WRONG_ARGUMENTS = """
 import numpy as np
-from rfloc_agent import alignment, jit, keyed_random, smacof
+from rfloc_agent.estimator import alignment, jit, keyed_random, smacof
 assert jit.kernel_backend() == "native"
 G = np.ones((4, 4)); w = np.ones((4, 4)); X = np.ones((4, 2)); D = np.empty((4, 4))
 print(smacof.stress_kernel(G, w, X, D))
@@ -90,6 +92,48 @@ print(m1 == m2, np.array_equal(out1, out2), np.allclose(out1, R))
 """
 
 
+GIL_PROBE = """
+import sys, threading, time
+import numpy as np
+from rfloc_agent.estimator import jit, smacof
+m = 5000
+G = np.ones((m, m)); w = np.ones((m, m)); X = np.random.default_rng(1).random((m, 2))
+D = np.empty((m, m))
+smacof.stress_kernel(G[:3, :3].copy(), w[:3, :3].copy(), X[:3].copy(), D[:3, :3].copy())
+done = threading.Event()
+def work():
+    time.sleep(0.05)  # the main thread is in its loop by then
+    t0 = time.perf_counter()
+    smacof.stress_kernel(G, w, X, D)
+    print("call_ms", (time.perf_counter() - t0) * 1e3)
+    done.set()
+worker = threading.Thread(target=work)
+sys.setswitchinterval(1e-4)
+last = time.perf_counter(); gap = 0.0; worker.start()
+while not done.is_set():
+    now = time.perf_counter(); gap = max(gap, now - last); last = now
+print("longest_pause_ms", gap * 1e3)
+print("backend", jit.kernel_backend())
+worker.join()
+"""
+GIL_PAUSE_FRACTION = 0.5
+"""Longest pause of the main thread's loop while a kernel runs in another, as a fraction of the
+kernel's call: a kernel that held the GIL would pause it for the whole call (measured: 80 of
+85 ms), one that releases it for a few scheduler ticks (measured: 5 of 250 ms)."""
+
+
+@pytest.mark.parametrize("native", ["1", "0"])
+def test_a_kernel_lets_other_threads_run_while_it_computes(kernel_dir, native):
+    """Kernels are compiled ``nogil`` (``radio_emulator/tools/aot.py`` for the native module):
+    while one runs, the process's other threads (Zenoh's callbacks) go on."""
+    found = dict(
+        line.split() for line in _python(GIL_PROBE, kernel_dir, native=native).split("\n") if line
+    )
+    assert found["backend"] == ("native" if native == "1" else "numba")
+    assert float(found["call_ms"]) > 20, "the probe's call is too short to tell"
+    assert float(found["longest_pause_ms"]) < GIL_PAUSE_FRACTION * float(found["call_ms"]), found
+
+
 def test_native_kernels_refuse_arguments_of_other_types(kernel_dir):
     lines = _python(WRONG_ARGUMENTS, kernel_dir).strip().split("\n")
     assert lines[0] == "6.0"
@@ -104,29 +148,38 @@ def test_the_native_module_is_ignored_when_asked(kernel_dir):
 
 def test_a_module_built_for_other_sources_is_never_loaded(tmp_path, monkeypatch):
     package = tmp_path / "rfloc_agent"
-    shutil.copytree(jit.PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(jit, "PACKAGE_DIR", package)
+    shutil.copytree(jit.PACKAGE_ROOT, package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(jit, "PACKAGE_ROOT", package)
     before = jit.native_module_name()
     assert before == jit.native_module_name()
-    source = package / "smacof.py"
+    source = package / "estimator" / "smacof.py"
     source.write_text(source.read_text() + "\n# an edit\n")
     after = jit.native_module_name()
     assert after != before and after.startswith("rfloc_kernels_")
 
 
-ADAPTERS = ("runtime.py", "session.py", "protocol.py", "transport.py", "cli.py", "security.py")
+ADAPTERS = (
+    "runtime.py",
+    "session.py",
+    "wire/protocol.py",
+    "net/transport.py",
+    "cli.py",
+    "net/security.py",
+)
 """Modules that neither define nor call kernels: an edit there keeps the native module."""
 
 
 def test_the_module_name_follows_the_kernels_sources_and_not_the_adapters(tmp_path, monkeypatch):
     package = tmp_path / "rfloc_agent"
-    shutil.copytree(jit.PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(jit, "PACKAGE_DIR", package)
-    names = {path.name for path in jit.kernel_sources()}
-    defining = {p.name for p in package.glob("*.py") if "@njit" in p.read_text()}
+    shutil.copytree(jit.PACKAGE_ROOT, package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(jit, "PACKAGE_ROOT", package)
+    names = {path.relative_to(package).as_posix() for path in jit.kernel_sources()}
+    defining = {
+        p.relative_to(package).as_posix() for p in package.rglob("*.py") if "@njit" in p.read_text()
+    }
     assert defining and defining <= names
-    # config.py is imported by kernel modules (constants), core.py calls kernels
-    assert {"jit.py", "config.py", "core.py"} <= names
+    # ranging.py defines kernels, core.py calls them
+    assert {"estimator/jit.py", "estimator/ranging.py", "estimator/core.py"} <= names
     assert names.isdisjoint(ADAPTERS)
 
     def edited(name: str) -> str:
@@ -137,16 +190,16 @@ def test_the_module_name_follows_the_kernels_sources_and_not_the_adapters(tmp_pa
     before = jit.native_module_name()
     for adapter in ADAPTERS:
         assert edited(adapter) == before, adapter
-    assert edited("config.py") != before
+    assert edited("estimator/ranging.py") != before
     after_config = jit.native_module_name()
-    assert edited("core.py") != after_config
+    assert edited("estimator/core.py") != after_config
 
 
 def test_numba_caches_the_kernels_of_each_version_of_the_sources_apart(tmp_path):
     # numba invalidates a kernel's cache when its own file changes, not when a kernel it calls
     # in another file does: the cache is named after all the kernels' sources instead
     code = (
-        "import numba, rfloc_agent.jit as j\n"
+        "import numba, rfloc_agent.estimator.jit as j\n"
         "print(numba.config.CACHE_DIR)\n"
         "print(j.numba_caches() / j.native_module_name())\n"
     )
@@ -213,11 +266,14 @@ def test_a_broken_module_falls_back_to_numba_with_a_warning(tmp_path):
         "import warnings, sys\n"
         "with warnings.catch_warnings(record=True) as caught:\n"
         "    warnings.simplefilter('always')\n"
-        "    import rfloc_agent.jit as j\n"
+        "    import rfloc_agent.estimator.jit as j\n"
         "print(j.kernel_backend(), any('cannot load the native kernels' in str(w.message)"
         " for w in caught))\n"
     )
-    paths = "import rfloc_agent.jit as j; print(j.native_module_path(), j.native_manifest_path())"
+    paths = (
+        "import rfloc_agent.estimator.jit as j; "
+        "print(j.native_module_path(), j.native_manifest_path())"
+    )
     module, manifest = map(Path, _python(paths, tmp_path).split())
     module.write_bytes(b"not an extension module")
     manifest.write_text("{}")

@@ -3,18 +3,20 @@
 import numpy as np
 import pytest
 
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
-from rfloc_agent import profiles
-from rfloc_agent.config import AgentConfig, RangingConfig
-from rfloc_agent.core import AgentCore
-from rfloc_agent.profiles import (
+from radio_emulator.evaluation.simulation import Simulation
+from radio_emulator.world.scenarios import build_runs
+from rfloc_agent.estimator import profiles
+from rfloc_agent.estimator.core import AgentCore
+from rfloc_agent.estimator.profiles import (
     DEFAULT_PROFILE,
     PROFILES,
+    AgentConfig,
     ImprovedProfile,
     PaperProfile,
     profile_class,
+    profile_ranging,
 )
+from rfloc_agent.estimator.ranging import RangingConfig
 
 
 def test_the_two_profiles_are_registered_by_name():
@@ -33,13 +35,13 @@ def test_the_core_runs_the_profile_its_config_names():
 
 
 def test_ranging_defaults_come_from_the_profile():
-    assert RangingConfig.for_profile("paper") == RangingConfig()
-    assert RangingConfig.for_profile("improved").rssi_censor_margin_db == 4.5
+    assert profile_ranging("paper") == RangingConfig()
+    assert profile_ranging("improved").rssi_censor_margin_db == 4.5
     assert AgentConfig(profile="improved").ranging.rssi_censor_margin_db == 4.5
     # the improved filters weigh RSSI as eight times noisier than the channel (paper: as is)
-    assert RangingConfig.for_profile("improved").rssi_var_dbm2 == 8 * RangingConfig().rssi_var_dbm2
+    assert profile_ranging("improved").rssi_var_dbm2 == 8 * RangingConfig().rssi_var_dbm2
     # and let the links' rates revert in 16 s; the paper's links keep constant velocity
-    assert RangingConfig.for_profile("improved").rate_time_constant_s == 16.0
+    assert profile_ranging("improved").rate_time_constant_s == 16.0
     assert RangingConfig().rate_time_constant_s is None
 
 
@@ -79,10 +81,10 @@ def test_a_new_profile_is_one_class():
 def test_profile_defaults_and_overrides():
     assert AgentConfig(profile="improved").ranging.rssi_censor_margin_db == 4.5
     assert AgentConfig(profile="paper").ranging.rssi_censor_margin_db is None
-    custom = RangingConfig.for_profile("improved", accel_noise_m2_s3=1.0)
+    custom = profile_ranging("improved", accel_noise_m2_s3=1.0)
     assert custom.rssi_censor_margin_db == 4.5 and custom.accel_noise_m2_s3 == 1.0
     with pytest.raises(ValueError, match="unknown profile"):
-        RangingConfig.for_profile("best")
+        profile_ranging("best")
     with pytest.raises(ValueError, match="prior_sd_fraction"):
         AgentConfig(profile="improved", prior_sd_fraction=0.0)
 

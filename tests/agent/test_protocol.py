@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rfloc_agent import protocol as p
-from rfloc_agent.messages import (
+from rfloc_agent.wire import protocol as p
+from rfloc_agent.wire.messages import (
     Clock,
     Estimate,
     RangeQuery,
@@ -20,7 +20,7 @@ from rfloc_agent.messages import (
     RxFrame,
     Truth,
 )
-from rfloc_agent.tdma import SLOT_S
+from rfloc_agent.wire.tdma import SLOT_S
 
 ids_st = st.lists(st.integers(0, 2**31 - 1), min_size=2, max_size=12, unique=True)
 finite = st.floats(0.0, 1e4, allow_nan=False)

@@ -6,10 +6,15 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from radio_emulator.channel import Channel, ChannelConfig
-from rfloc_agent.config import RangingConfig
-from rfloc_agent.ranging import LinkFilters, process_noise, scalar_update, transition
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.world.channel import Channel, ChannelConfig
+from rfloc_agent.estimator.ranging import (
+    LinkFilters,
+    RangingConfig,
+    process_noise,
+    scalar_update,
+    transition,
+)
+from rfloc_agent.wire.tdma import SLOT_S
 
 TIGHT = 1e-12
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rfloc_agent.rows import fuse, select_connected, symmetrise
+from rfloc_agent.estimator.rows import fuse, select_connected, symmetrise
 
 INF = math.inf
 TIGHT = 1e-12

@@ -14,8 +14,8 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from rfloc_agent import certs_cli, security
-from rfloc_agent.protocol import Keys
+from rfloc_agent.net import certs_cli, security
+from rfloc_agent.wire.protocol import Keys
 
 KEYS = Keys("rfloc/lab")
 ROBOTS = (1, 2, 3)

@@ -11,12 +11,11 @@ from collections import deque
 import numpy as np
 import pytest
 
-from radio_emulator.medium import Exchange, Medium
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.core import AgentCore
-from rfloc_agent.messages import Clock, Estimate, OutOfPlaceError, RangeReply, Row, RxFrame
+from radio_emulator.evaluation.simulation import Simulation
+from radio_emulator.world.medium import Exchange, Medium
+from radio_emulator.world.scenarios import build_runs
+from rfloc_agent.estimator.core import AgentCore
+from rfloc_agent.estimator.profiles import AgentConfig
 from rfloc_agent.session import (
     CLAIM_WINDOW_S,
     EARLY_QUERY_WAIT_S,
@@ -27,7 +26,8 @@ from rfloc_agent.session import (
     SendRangeQuery,
     Stop,
 )
-from rfloc_agent.tdma import SLOT_S, Schedule
+from rfloc_agent.wire.messages import Clock, Estimate, OutOfPlaceError, RangeReply, Row, RxFrame
+from rfloc_agent.wire.tdma import SLOT_S, Schedule
 
 TEAM = (1, 2, 3)
 SCHEDULE = Schedule(TEAM)

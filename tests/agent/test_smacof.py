@@ -6,8 +6,13 @@ from helpers import distance_matrix, inverse_variance_weights, random_points
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rfloc_agent.mds import classical_mds
-from rfloc_agent.smacof import smacof_kernel, stress_kernel, v_pinv_kernel, weighted_smacof
+from rfloc_agent.estimator.mds import classical_mds
+from rfloc_agent.estimator.smacof import (
+    smacof_kernel,
+    stress_kernel,
+    v_pinv_kernel,
+    weighted_smacof,
+)
 
 
 # ------------------------------------------------------------------------------------ SMACOF

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rfloc_agent.tdma import AUTO_NEEDIEST_FROM, Schedule, resolve_schedule
+from rfloc_agent.wire.tdma import AUTO_NEEDIEST_FROM, Schedule, resolve_schedule
 
 
 def test_owner_cycles_through_sorted_team():

@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from rfloc_agent.tracker import PositionTracker, motion_variance, paper_process_variance
+from rfloc_agent.estimator.tracker import PositionTracker, motion_variance, paper_process_variance
 
 TIGHT = 1e-12
 

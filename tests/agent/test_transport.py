@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from rfloc_agent import transport
+from rfloc_agent.net import transport
 
 RUNTIME_AT_IMPORT = os.environ.get("ZENOH_RUNTIME")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from PIL import Image
 
-from radio_emulator import animate
+from radio_emulator.tools import animate
 
 DURATION_S = 12.0
 EVERY = 40

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from radio_emulator.channel import Channel, ChannelConfig, quantise_rssi
-from rfloc_agent.keyed_random import DrawKind
+from radio_emulator.world.channel import Channel, ChannelConfig, quantise_rssi
+from rfloc_agent.estimator.keyed_random import DrawKind
 
 N = 40_000
 Z = 5.0  # statistical tolerance in standard errors

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from radio_emulator import emulator_cli
-from radio_emulator.harness import (
+from radio_emulator.emulator import cli as emulator_cli
+from radio_emulator.tools.harness import (
     AgentOptions,
     EmulatorOptions,
     ManagedProcess,
@@ -42,7 +42,7 @@ def test_the_emulator_command_line_parses_to_the_options_given(tmp_path):
     )
     stats, samples = tmp_path / "e.json", tmp_path / "r.npz"
     argv = options.argv("tcp/127.0.0.1:7000", "rfloc/t1", stats, samples)
-    assert argv[0] == "radio_emulator.emulator_cli"
+    assert argv[0] == "radio_emulator.emulator.cli"
     args = emulator_cli.build_parser().parse_args(argv[1:])
     assert (args.scenario, args.duration, args.robots, args.delivery, args.warmup) == (
         "paper",

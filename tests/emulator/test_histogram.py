@@ -1,4 +1,5 @@
-"""Quantiles of a stream in fixed memory (``radio_emulator/histogram.py``): within half a bin
+"""Quantiles of a stream in fixed memory (``radio_emulator/evaluation/histogram.py``): within half
+a bin
 of numpy's exact ones, merged histograms equal one of all values, bad arguments refused."""
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from radio_emulator.histogram import LogHistogram
+from radio_emulator.evaluation.histogram import LogHistogram
 
 HALF_BIN = 10 ** (0.5 / 200)
 """A quantile's largest factor off the exact one, at 200 bins per decade."""

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radio_emulator.channel import ChannelConfig
-from radio_emulator.medium import Exchange, Medium
-from radio_emulator.scenarios import build_runs
-from radio_emulator.trajectory import separation_m
-from rfloc_agent.messages import Clock, Estimate, OutOfPlaceError, Row
+from radio_emulator.world.channel import ChannelConfig
+from radio_emulator.world.medium import Exchange, Medium
+from radio_emulator.world.scenarios import build_runs
+from radio_emulator.world.trajectory import separation_m
+from rfloc_agent.wire.messages import Clock, Estimate, OutOfPlaceError, Row
 
 SPEC = build_runs("paper", 1, 2.0, seed=4)[0]  # 40 slots of 50 ms, robots 1-5
 RUN = 0xFEED_0000_0000_0003

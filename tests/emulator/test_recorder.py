@@ -9,9 +9,10 @@ import random
 import numpy as np
 import pytest
 
-from radio_emulator.runs import RunRecorder, RunSpec
-from radio_emulator.trajectory import Trajectory
-from rfloc_agent.messages import Estimate, OutOfPlaceError
+from radio_emulator.evaluation.runs import RunRecorder
+from radio_emulator.world.spec import RunSpec
+from radio_emulator.world.trajectory import Trajectory
+from rfloc_agent.wire.messages import Estimate, OutOfPlaceError
 
 IDS = (1, 2, 3)
 SLOT_S = 0.1  # not the default: the recorder must take the run's own slot length
@@ -125,8 +126,8 @@ def test_truth_of_the_wrong_shape_is_refused():
 def test_rows_after_the_warm_up_give_the_links_actual_errors():
     """Rows enter the links' actual error variances from LINK_WARMUP_S on; rows of robots or
     slots outside the run are ignored."""
-    from radio_emulator.scoring import LINK_WARMUP_S
-    from rfloc_agent.messages import Row
+    from radio_emulator.evaluation.scoring import LINK_WARMUP_S
+    from rfloc_agent.wire.messages import Row
 
     slot_s, slots = 5.0, 4  # slots at 0, 5, 10, 15 s
     t = np.arange(slots + 1) * slot_s

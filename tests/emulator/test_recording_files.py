@@ -1,4 +1,5 @@
-"""Recordings without a network (``radio_emulator/recording.py``): a simulated run written with
+"""Recordings without a network (``radio_emulator/tools/recording.py``): a simulated run written
+with
 the writer and read back with the ``mcap`` package scores exactly as the simulator scored it;
 what is not a recording is refused with the file's name."""
 
@@ -11,14 +12,14 @@ import numpy as np
 import pytest
 import recordings
 
-from radio_emulator.recording import (
+from radio_emulator.tools.recording import (
     RecordingError,
     RecordingWriter,
     read_recording,
     schema_name,
     score_recording,
 )
-from rfloc_agent import protocol
+from rfloc_agent.wire import protocol
 
 KEYS = protocol.Keys("rfloc/test")
 RUN = 0x1234_5678_9ABC_DEF0
@@ -86,11 +87,11 @@ def test_files_that_are_not_recordings_are_named(tmp_path):
 @pytest.mark.parametrize(
     ("module", "argv", "missing"),
     [
-        ("radio_emulator.record_cli", ["x.mcap"], "foxglove"),
-        ("radio_emulator.view_cli", [], "foxglove"),
-        ("radio_emulator.report_cli", ["x.mcap"], "mcap"),
-        ("radio_emulator.replay_cli", ["x.mcap"], "mcap"),
-        ("radio_emulator.ros2_bag", ["x.mcap", "bag"], "mcap"),
+        ("radio_emulator.tools.record_cli", ["x.mcap"], "foxglove"),
+        ("radio_emulator.tools.view_cli", [], "foxglove"),
+        ("radio_emulator.tools.report_cli", ["x.mcap"], "mcap"),
+        ("radio_emulator.tools.replay_cli", ["x.mcap"], "mcap"),
+        ("radio_emulator.tools.ros2_bag", ["x.mcap", "bag"], "mcap"),
     ],
 )
 def test_a_missing_extra_is_said(module, argv, missing, monkeypatch, capsys):
@@ -111,7 +112,7 @@ def test_the_recorder_hears_everything_with_its_certificate_and_falls_back_to_th
     the keys the viewer may hear (a wider subscription would be denied)."""
     import argparse
 
-    from radio_emulator.record_cli import certificate_of, heard_keys
+    from radio_emulator.tools.record_cli import certificate_of, heard_keys
 
     assert certificate_of(argparse.Namespace(tls_dir=None)) is None
     assert heard_keys(KEYS, None) == ["rfloc/test/**"]

@@ -1,5 +1,6 @@
 """``rfloc-bag``: a recording exported as a ROS 2 bag and read back with rosbags gives the live
-view's positions and covariances, the truth and the transforms (``radio_emulator/ros2_bag.py``)."""
+view's positions and covariances, the truth and the transforms
+(``radio_emulator/tools/ros2_bag.py``)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,9 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from test_recording_files import record_simulation
 
-from radio_emulator import ros2_bag
-from radio_emulator.recording import read_recording
-from radio_emulator.view import view_of
+from radio_emulator.tools import ros2_bag
+from radio_emulator.tools.recording import read_recording
+from radio_emulator.tools.view import view_of
 
 SAME = 1e-12
 """Positions and covariances after a CDR round trip [m, m²] (float64 on both sides)."""

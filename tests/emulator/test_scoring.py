@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from radio_emulator.scoring import (
+from radio_emulator.evaluation.scoring import (
     Scorer,
     coverage,
     crb_stats,
@@ -11,10 +11,10 @@ from radio_emulator.scoring import (
     mahalanobis2,
     summarise,
 )
-from rfloc_agent.alignment import rotation_matrix
-from rfloc_agent.covariance import fisher_covariance
-from rfloc_agent.messages import Estimate
-from rfloc_agent.tdma import SLOT_S
+from rfloc_agent.estimator.alignment import rotation_matrix
+from rfloc_agent.estimator.covariance import fisher_covariance
+from rfloc_agent.wire.messages import Estimate
+from rfloc_agent.wire.tdma import SLOT_S
 
 IDS = (1, 2, 3, 4)
 
@@ -152,7 +152,7 @@ def test_scores_are_the_same_in_chunks_spooled_to_a_file_or_in_one_batch():
 def test_the_links_actual_error_variances_known_answer():
     """Each direction's mean squared error against the true distance; both directions of a
     link combined as independent measurements; a link never measured is unknown."""
-    from radio_emulator.scoring import LinkErrors
+    from radio_emulator.evaluation.scoring import LinkErrors
 
     truth = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 10.0]])  # |1-2| = 5, |1-3| = 10
     links = LinkErrors(IDS[:3])
@@ -166,7 +166,7 @@ def test_the_links_actual_error_variances_known_answer():
 
 
 def test_the_actual_bound_is_the_bound_of_the_true_geometry_for_whole_team_estimates():
-    from radio_emulator.scoring import actual_bounds
+    from radio_emulator.evaluation.scoring import actual_bounds
 
     truth = np.array([[[10.0, 10.0], [13.0, 10.0], [10.0, 14.0], [15.0, 16.0]]] * 3)
     W = np.full((4, 4), 0.3)
@@ -208,9 +208,9 @@ def test_the_chunks_of_groups_that_start_together_fall_due_in_different_calls():
 FIRST_CHUNK = """
 import sys, time
 import numpy as np
-from radio_emulator.channel import warm_up_draws
-from radio_emulator.scoring import Scorer, warm_up_scoring
-from rfloc_agent.messages import Estimate
+from radio_emulator.world.channel import warm_up_draws
+from radio_emulator.evaluation.scoring import Scorer, warm_up_scoring
+from rfloc_agent.wire.messages import Estimate
 warm_up_draws()
 warm_up_scoring()
 before = set(sys.modules)

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from radio_emulator.sim_cli import main
+from radio_emulator.evaluation.sim_cli import main
 
 REQUIRED = (
     "scenario",

@@ -2,12 +2,12 @@
 
 import numpy as np
 
-from radio_emulator.arena import cyberrescue_arena, generate_trajectory
-from radio_emulator.runs import RunSpec
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.evaluation.simulation import Simulation
+from radio_emulator.world.arena import cyberrescue_arena, generate_trajectory
+from radio_emulator.world.scenarios import build_runs
+from radio_emulator.world.spec import RunSpec
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.wire.tdma import SLOT_S
 
 
 def _run(seed, slots=300):

@@ -3,9 +3,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from radio_emulator.arena import ARENA_NAMES, MotionConfig, cyberrescue_arena, generate_trajectory
-from radio_emulator.scenarios import mrclam6
-from radio_emulator.trajectory import Trajectory, TrajectoryError, load_csv, write_csv
+from radio_emulator.world.arena import (
+    ARENA_NAMES,
+    MotionConfig,
+    cyberrescue_arena,
+    generate_trajectory,
+)
+from radio_emulator.world.scenarios import mrclam6
+from radio_emulator.world.trajectory import Trajectory, TrajectoryError, load_csv, write_csv
 
 
 def write(tmp_path, text, name="t.csv"):
@@ -112,7 +117,7 @@ def test_generation_is_seeded_and_per_robot():
 
 
 def test_arena_errors(tmp_path):
-    from radio_emulator.arena import ArenaError, load_arena
+    from radio_emulator.world.arena import ArenaError, load_arena
 
     lab = write(tmp_path, '<Lab Width="28" Height="x"></Lab>', "lab.xml")
     grid = write(tmp_path, '<Grid><Position X="1" Y="1"/></Grid>', "grid.xml")

@@ -1,4 +1,4 @@
-"""What the live view shows (``radio_emulator/view.py``): an estimate placed over the truth by
+"""What the live view shows (``radio_emulator/tools/view.py``): an estimate placed over the truth by
 the scoring's alignment lands on the truth, mirrored or not; the running figures count."""
 
 from __future__ import annotations
@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radio_emulator.view import RunningFigures, to_world, view_of
-from rfloc_agent.alignment import MIRROR_Y, rotation_matrix
-from rfloc_agent.messages import Estimate, Truth
+from radio_emulator.tools.view import RunningFigures, to_world, view_of
+from rfloc_agent.estimator.alignment import MIRROR_Y, rotation_matrix
+from rfloc_agent.wire.messages import Estimate, Truth
 
 PLACED = 1e-9
 """Tolerance of a noise-free estimate placed back over the truth [m]."""

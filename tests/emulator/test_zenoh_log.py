@@ -1,12 +1,12 @@
-"""The emulator's reader of Zenoh's log (``radio_emulator.zenoh_log``): decisions are taken
+"""The emulator's reader of Zenoh's log (``radio_emulator.emulator.zenoh_log``): decisions are taken
 out of the stream and the denials counted, every other line goes on unchanged."""
 
 from __future__ import annotations
 
 import os
 
-from radio_emulator.zenoh_log import MAX_KINDS, AccessDenials
-from rfloc_agent.protocol import Keys
+from radio_emulator.emulator.zenoh_log import MAX_KINDS, AccessDenials
+from rfloc_agent.wire.protocol import Keys
 
 KEYS = Keys("rfloc/lab")
 LINE = (

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import Simulation
-from rfloc_agent.config import AgentConfig
-from rfloc_agent.messages import Estimate
-from rfloc_agent.profiles import DEFAULT_PROFILE
+from radio_emulator.evaluation.simulation import Simulation
+from radio_emulator.world.scenarios import build_runs
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, AgentConfig
+from rfloc_agent.wire.messages import Estimate
 
 SAME = 1e-9  # m, m^2: "identical to 1e-9"
 ROBOTS = (1, 2, 3, 4, 5)

@@ -2,7 +2,7 @@
 loopback port and key prefix, and a listener of what it publishes.
 
 Every wait has a timeout and every process started is stopped by its PID, in every path
-(:class:`radio_emulator.harness.Team`).
+(:class:`radio_emulator.tools.harness.Team`).
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team, prepare_kernels
-from rfloc_agent import protocol
-from rfloc_agent.messages import Clock, Estimate, Truth
-from rfloc_agent.profiles import PROFILES
-from rfloc_agent.transport import client_config
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team, prepare_kernels
+from rfloc_agent.estimator.profiles import PROFILES
+from rfloc_agent.net.transport import client_config
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.messages import Clock, Estimate, Truth
 
 ROOT = Path(__file__).resolve().parents[2]
 PROCESS_TIMEOUT_S = 240.0

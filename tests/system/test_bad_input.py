@@ -16,9 +16,9 @@ import zenoh
 from reference import ROBOTS, assert_same_estimates, in_process
 from teams import PROCESS_TIMEOUT_S, client, running_team
 
-from radio_emulator.harness import EmulatorOptions
-from rfloc_agent import protocol
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.tools.harness import EmulatorOptions
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.tdma import SLOT_S
 
 BLOCK = zenoh.CongestionControl.BLOCK
 PUTS = 10_000

@@ -22,12 +22,12 @@ import pytest
 from reference import ROBOTS, SAME
 from teams import PROCESS_TIMEOUT_S, ROOT, prepare
 
-from radio_emulator.harness import EMULATOR, AgentOptions, EmulatorOptions, Team, agent_name
-from radio_emulator.results_io import load_run
-from radio_emulator.scenarios import build_runs
-from radio_emulator.simulation import run
-from rfloc_agent.protocol import Keys
-from rfloc_agent.security import create_team_certificates
+from radio_emulator.evaluation.results_io import load_run
+from radio_emulator.evaluation.simulation import run
+from radio_emulator.tools.harness import EMULATOR, AgentOptions, EmulatorOptions, Team, agent_name
+from radio_emulator.world.scenarios import build_runs
+from rfloc_agent.net.security import create_team_certificates
+from rfloc_agent.wire.protocol import Keys
 
 SCRIPT = ROOT / "deploy" / "netns-lan.sh"
 DURATION_S = 20.0

@@ -13,8 +13,8 @@ import pytest
 from reference import assert_same_report
 from teams import ROOT, prepare
 
-from radio_emulator.report_cli import main as report_main
-from radio_emulator.sim_cli import main as sim_main
+from radio_emulator.evaluation.sim_cli import main as sim_main
+from radio_emulator.tools.report_cli import main as report_main
 
 LAUNCH_TIMEOUT_S = 900.0
 RUNS = 3
@@ -32,7 +32,7 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
         [
             sys.executable,
             "-m",
-            "radio_emulator.launch",
+            "radio_emulator.tools.launch",
             *common,
             "--report-json",
             str(launched),

@@ -19,10 +19,10 @@ from teams import PROCESS_TIMEOUT_S, WAIT_S, running_team, wait_for
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from radio_emulator.harness import EmulatorOptions
-from radio_emulator.recording import read_recording
-from radio_emulator.view_cli import READY
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.tools.harness import EmulatorOptions
+from radio_emulator.tools.recording import read_recording
+from radio_emulator.tools.view_cli import READY
+from rfloc_agent.wire.tdma import SLOT_S
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01
@@ -86,7 +86,7 @@ def test_a_live_view_serves_every_slot_and_changes_nothing(tmp_path):
                 [
                     sys.executable,
                     "-m",
-                    "radio_emulator.view_cli",
+                    "radio_emulator.tools.view_cli",
                     "--connect",
                     team.endpoint,
                     "--prefix",

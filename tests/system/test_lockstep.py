@@ -8,8 +8,8 @@ import pytest
 from reference import ROBOTS, assert_same_estimates, in_process
 from teams import PROCESS_TIMEOUT_S, running_team
 
-from radio_emulator.harness import EmulatorOptions
-from radio_emulator.scenarios import build_runs
+from radio_emulator.tools.harness import EmulatorOptions
+from radio_emulator.world.scenarios import build_runs
 
 
 @pytest.mark.parametrize("profile, duration_s, seed", [("paper", 60.0, 3), ("improved", 20.0, 5)])

@@ -13,11 +13,11 @@ from mcap.reader import make_reader
 from reference import ROBOTS, assert_same_estimates, assert_same_report, in_process
 from teams import PROCESS_TIMEOUT_S, ROOT, prepare, unique_prefix
 
-from radio_emulator import report_cli
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team
-from radio_emulator.recording import RecordingError, read_recording, score_recording
-from rfloc_agent import protocol
-from rfloc_agent.tdma import SLOT_S, Schedule
+from radio_emulator.tools import report_cli
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team
+from radio_emulator.tools.recording import RecordingError, read_recording, score_recording
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.tdma import SLOT_S, Schedule
 
 
 def test_a_recorded_run_holds_every_message_and_scores_as_the_live_run(tmp_path, capsys):
@@ -119,8 +119,8 @@ def test_a_file_that_is_not_a_recording_is_named(tmp_path, capsys):
 
 
 def test_an_unreachable_team_is_said_by_the_recorder_and_the_viewer(tmp_path, caplog):
-    from radio_emulator import record_cli, view_cli
-    from radio_emulator.harness import free_port
+    from radio_emulator.tools import record_cli, view_cli
+    from radio_emulator.tools.harness import free_port
 
     nowhere = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
     common = ["--connect", nowhere, "--connect-timeout-s", "2"]

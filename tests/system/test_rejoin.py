@@ -6,8 +6,8 @@ from __future__ import annotations
 from reference import ROBOTS
 from teams import PROCESS_TIMEOUT_S, running_team, wait_for
 
-from radio_emulator.harness import AgentOptions, EmulatorOptions
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions
+from rfloc_agent.wire.tdma import SLOT_S
 
 SEED = 6
 

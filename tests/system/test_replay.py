@@ -13,9 +13,9 @@ from collections import Counter
 from recordings import record_simulation
 from teams import ROOT, WAIT_S, client, unique_prefix
 
-from radio_emulator.harness import free_port
-from radio_emulator.recording import read_recording
-from rfloc_agent import protocol
+from radio_emulator.tools.harness import free_port
+from radio_emulator.tools.recording import read_recording
+from rfloc_agent.wire import protocol
 
 RECORDED = protocol.Keys("rfloc/recorded")
 DURATION_S = 20.0
@@ -56,7 +56,7 @@ def replay(path, endpoint: str, prefix: str, speed: float):
         [
             sys.executable,
             "-m",
-            "radio_emulator.replay_cli",
+            "radio_emulator.tools.replay_cli",
             str(path),
             "--listen",
             endpoint,

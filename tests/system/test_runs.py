@@ -11,10 +11,10 @@ import zenoh
 from reference import ROBOTS, assert_same_estimates, in_process
 from teams import PROCESS_TIMEOUT_S, WAIT_S, client, last_clock, running_team, wait_for
 
-from radio_emulator.harness import AgentOptions, EmulatorOptions
-from rfloc_agent import protocol
-from rfloc_agent.messages import Clock, Estimate
-from rfloc_agent.tdma import SLOT_S, Schedule
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.messages import Clock, Estimate
+from rfloc_agent.wire.tdma import SLOT_S, Schedule
 
 BLOCK = zenoh.CongestionControl.BLOCK
 FORGED_EACH = 5

@@ -14,11 +14,12 @@ import zenoh
 from reference import ROBOTS, assert_same_estimates, in_process
 from teams import PROCESS_TIMEOUT_S, client, last_clock, running_team, unique_prefix, wait_for
 
-from radio_emulator.harness import EmulatorOptions
-from radio_emulator.recording import read_recording
-from rfloc_agent import protocol, security
-from rfloc_agent.messages import Clock, Estimate, Row, Truth
-from rfloc_agent.tdma import SLOT_S, Schedule
+from radio_emulator.tools.harness import EmulatorOptions
+from radio_emulator.tools.recording import read_recording
+from rfloc_agent.net import security
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.messages import Clock, Estimate, Row, Truth
+from rfloc_agent.wire.tdma import SLOT_S, Schedule
 
 BLOCK = zenoh.CongestionControl.BLOCK
 REFUSED_WITHIN_S = 3.0

@@ -10,7 +10,7 @@ import pytest
 from reference import ROBOTS
 from teams import ROOT, prepare, unique_prefix
 
-from radio_emulator.harness import AgentOptions, EmulatorOptions, Team, agent_name
+from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team, agent_name
 
 STARTUP_TIMEOUT_S = 60.0
 

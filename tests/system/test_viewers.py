@@ -16,9 +16,9 @@ import time
 from reference import ROBOTS, assert_same_estimates, in_process
 from teams import PROCESS_TIMEOUT_S, ROOT, WAIT_S, client, running_team, wait_for
 
-from radio_emulator.harness import EmulatorOptions
-from rfloc_agent import protocol
-from rfloc_agent.tdma import SLOT_S
+from radio_emulator.tools.harness import EmulatorOptions
+from rfloc_agent.wire import protocol
+from rfloc_agent.wire.tdma import SLOT_S
 
 LONGEST_CLOCK_GAP_S = 1.0
 """Longest the listener may wait for the next clock while the viewer is frozen [s]: a lockstep
@@ -29,8 +29,8 @@ FROZEN_S = 8.0
 
 VIEWER = """
 import sys, time, zenoh
-from rfloc_agent import protocol
-from rfloc_agent.transport import client_config
+from rfloc_agent.wire import protocol
+from rfloc_agent.net.transport import client_config
 keys = protocol.Keys(sys.argv[2])
 session = zenoh.open(client_config([sys.argv[1]]))
 subs = [session.declare_subscriber(keys.estimate("*"), lambda s: None),

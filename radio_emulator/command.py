@@ -1,0 +1,98 @@
+"""``rfloc``: one command for every tool, in the way of ``git`` and ``ros2``.
+
+``rfloc <command> [options]`` runs one tool; ``rfloc <command> --help`` lists its options.
+Commands are loaded only when they run, so ``rfloc --help`` imports no tool, no numba and no
+Zenoh. ``rfloc-agent`` and ``radio-emulator`` stay the process names of a deployment (systemd
+units, logs); the other ``rfloc-*`` scripts of earlier releases still work (``CHANGELOG.md``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Command:
+    """One ``rfloc`` command: where its ``main(argv) -> int`` is and what it does."""
+
+    module: str
+    summary: str
+    function: str = "main"
+
+    def run(self, prog: str, argv: list[str]) -> int:
+        """Import the command's module and run it as ``prog`` with ``argv``."""
+        main = getattr(importlib.import_module(self.module), self.function)
+        return int(main(argv, prog=prog) or 0)
+
+
+RECORDING = {
+    "record": Command("radio_emulator.tools.record_cli", "record a running team to an MCAP file"),
+    "replay": Command("radio_emulator.tools.replay_cli", "publish a recording back onto Zenoh"),
+    "report": Command("radio_emulator.tools.report_cli", "score a recording: the run's report"),
+    "to-ros2": Command("radio_emulator.tools.ros2_bag", "export a recording as a ROS 2 bag"),
+}
+"""``rfloc recording <verb>``: what acts on recordings."""
+
+COMMANDS: dict[str, Command | dict[str, Command]] = {
+    "launch": Command(
+        "radio_emulator.tools.launch",
+        "run a whole team as processes (emulator + one agent per robot) and report",
+    ),
+    "sim": Command(
+        "radio_emulator.evaluation.sim_cli", "run the evaluation in one process and report"
+    ),
+    "agent": Command("rfloc_agent.cli", "run one robot's agent (the rfloc-agent process)"),
+    "emulator": Command(
+        "radio_emulator.emulator.cli", "run the radio emulator (the radio-emulator process)"
+    ),
+    "view": Command("radio_emulator.tools.view_cli", "serve a Foxglove live view of a team"),
+    "animate": Command("radio_emulator.tools.animate", "render a run or recording as a video"),
+    "recording": RECORDING,
+    "certs": Command("rfloc_agent.net.certs_cli", "make a team's mTLS certificates and ACL"),
+    "kernels": Command(
+        "radio_emulator.tools.kernels_cli", "build, inspect or clean the native kernels"
+    ),
+}
+"""Every command, in the order ``rfloc --help`` lists them."""
+
+
+def _usage(prog: str, table: dict[str, Command | dict[str, Command]]) -> str:
+    width = max(len(name) for name in table) + 2
+    lines = [f"usage: {prog} <command> [options]", "", "commands:"]
+    for name, entry in table.items():
+        summary = (
+            entry.summary
+            if isinstance(entry, Command)
+            else f"work with recordings: {', '.join(entry)}"
+        )
+        lines.append(f"  {name.ljust(width)}{summary}")
+    lines += ["", f"'{prog} <command> --help' lists a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``rfloc <command> ...``; exit status of the command, 2 for an unknown command."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    prog = "rfloc"
+    table: dict[str, Command | dict[str, Command]] = COMMANDS
+    while True:
+        if not args or args[0] in ("-h", "--help"):
+            print(_usage(prog, table))
+            return 0 if args else 2
+        name, args = args[0], args[1:]
+        entry = table.get(name)
+        if entry is None:
+            print(_usage(prog, table), file=sys.stderr)
+            print(f"\n{prog}: unknown command {name!r}", file=sys.stderr)
+            return 2
+        prog = f"{prog} {name}"
+        if isinstance(entry, Command):
+            return entry.run(prog, args)
+        table = dict(entry)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

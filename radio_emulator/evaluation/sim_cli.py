@@ -1,0 +1,193 @@
+"""``rfloc-sim``: the in-process simulator's command line.
+
+Runs a scenario with every robot estimating in every slot, prints a results table, and optionally
+writes the report JSON (``--report-json``) and the paper's figures (``--plots``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from tqdm import tqdm
+
+from radio_emulator.evaluation.report import build_report, present
+from radio_emulator.evaluation.runs import RunResult
+from radio_emulator.evaluation.simulation import run
+from radio_emulator.world.arena import ArenaError
+from radio_emulator.world.channel import ChannelConfig
+from radio_emulator.world.scenarios import SCENARIOS, build_runs
+from radio_emulator.world.spec import RunSpec
+from radio_emulator.world.trajectory import TrajectoryError
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES, AgentConfig
+from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _probability(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser, runs: bool = True) -> None:
+    """Scenario options shared by ``rfloc-sim``, the emulator and the launcher."""
+    g = parser.add_argument_group("scenario")
+    g.add_argument(
+        "--scenario",
+        choices=SCENARIOS,
+        default=None,
+        help="named scenario (default: paper; 'trajectory' if --trajectory is given)",
+    )
+    g.add_argument(
+        "--trajectory",
+        type=Path,
+        metavar="CSV",
+        help="ground-truth CSV with header t,robot,x,y (seconds, metres)",
+    )
+    if runs:
+        g.add_argument(
+            "--runs",
+            type=int,
+            default=None,
+            help="number of runs (paper: 9 = 3 arenas x 3 seeds; others: 1)",
+        )
+    else:
+        g.add_argument(
+            "--run-index",
+            type=_non_negative_int,
+            default=0,
+            help="which run of the scenario (paper: arena r mod 3, seed seed+r)",
+        )
+    g.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="simulated seconds per run (paper: 300; others: the whole trajectory)",
+    )
+    g.add_argument("--seed", type=_non_negative_int, default=0, help="base seed; run r uses seed+r")
+    g.add_argument("--robots", type=int, default=5, help="team size of generated trajectories")
+    g.add_argument(
+        "--delivery",
+        type=_probability,
+        default=0.94,
+        help="probability that a frame or ranging exchange gets through",
+    )
+    g.add_argument(
+        "--warmup",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds at the start of each run excluded from the scores",
+    )
+    g.add_argument("--report-json", type=Path, metavar="PATH", help="write the report here")
+    g.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures here")
+
+
+def _run_one(args: tuple[RunSpec, AgentConfig, ChannelConfig]) -> RunResult:
+    spec, agent, channel = args
+    return run(spec, agent, channel)
+
+
+def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Simulate a robot team ranging by RF and estimating relative positions, "
+        "in one process, and score the estimates.",
+    )
+    add_scenario_arguments(parser)
+    e = parser.add_argument_group("estimator")
+    e.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=DEFAULT_PROFILE,
+        help=f"estimator profile (default {DEFAULT_PROFILE})",
+    )
+    e.add_argument(
+        "--ranging-schedule",
+        choices=RANGING_SCHEDULES,
+        default=None,
+        help=f"whom each robot ranges in its slot: {RANGING_SCHEDULES_HELP}",
+    )
+    e.add_argument(
+        "--mc-draws",
+        type=int,
+        default=10,
+        metavar="Q",
+        help="Monte-Carlo MDS runs per estimate (Eq. 16-17)",
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=1, help="runs simulated in parallel processes (default 1)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
+    if args.trajectory and scenario != "trajectory":
+        parser.error("--trajectory goes with --scenario trajectory (or no --scenario)")
+    if args.jobs < 1:
+        parser.error("--jobs must be >= 1")
+    try:
+        agent = AgentConfig(
+            profile=args.profile, mc_draws=args.mc_draws, ranging_schedule=args.ranging_schedule
+        )
+        channel = ChannelConfig(delivery=args.delivery)
+        specs = build_runs(
+            scenario, args.runs, args.duration, args.seed, args.trajectory, robots=args.robots
+        )
+    except (TrajectoryError, ArenaError, ValueError) as exc:
+        print(f"rfloc-sim: error: {exc}", file=sys.stderr)
+        return 2
+    total_slots = sum(s.slots for s in specs)
+    show = not args.no_progress and sys.stderr.isatty()
+    start = time.perf_counter()
+    with tqdm(total=total_slots, unit="slot", disable=not show, desc="simulating") as bar:
+        if args.jobs == 1:
+            results = [run(s, agent, channel, progress=bar.update) for s in specs]
+        else:
+            with ProcessPoolExecutor(max_workers=min(args.jobs, os.cpu_count() or 1)) as pool:
+                results = []
+                for r in pool.map(_run_one, [(s, agent, channel) for s in specs]):
+                    results.append(r)
+                    bar.update(r.slots)
+    wall = time.perf_counter() - start
+    report = build_report(
+        results,
+        scenario=scenario,
+        profile=args.profile,
+        warmup_s=args.warmup,
+        wall_s=wall,
+        config={
+            "seed": args.seed,
+            "delivery": args.delivery,
+            "mc_draws": args.mc_draws,
+            "jobs": args.jobs,
+            "agent": dataclasses.asdict(agent),
+            "channel": dataclasses.asdict(channel),
+        },
+    )
+    present(report, results, args.report_json, args.plots)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""``rfloc-launch``: the multi-process demo on one machine.
+
+For each run of the scenario it starts one ``radio-emulator`` process (a Zenoh router on a
+loopback port) and one ``rfloc-agent`` process per robot (Zenoh clients of it), waits for the run
+to finish, stops every process it started, and finally writes the report and the figures of all
+runs together, as ``rfloc-sim`` does for the in-process simulation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from radio_emulator.evaluation.report import build_report, present
+from radio_emulator.evaluation.results_io import load_run
+from radio_emulator.evaluation.sim_cli import add_scenario_arguments
+from radio_emulator.tools.harness import (
+    AgentOptions,
+    EmulatorOptions,
+    ManagedProcess,
+    Team,
+    free_port,
+    prepare_kernels,
+    stop_processes,
+    viewer_argv,
+    viewer_port,
+)
+from radio_emulator.world.arena import ArenaError
+from radio_emulator.world.channel import ChannelConfig
+from radio_emulator.world.scenarios import build_runs
+from radio_emulator.world.trajectory import TrajectoryError
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES, AgentConfig
+from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
+
+VIEW_PORT = 8765
+AGENT_EXIT_S = 15.0
+"""How long the agents may take to exit after the emulator has finished a run [s]."""
+
+
+def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
+    add_scenario_arguments(parser)
+    parser.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=DEFAULT_PROFILE,
+        help=f"estimator profile of every agent (default {DEFAULT_PROFILE})",
+    )
+    parser.add_argument("--mc-draws", type=int, default=10)
+    parser.add_argument(
+        "--ranging-schedule",
+        choices=RANGING_SCHEDULES,
+        default=None,
+        help=f"whom each agent ranges in its slot: {RANGING_SCHEDULES_HELP}",
+    )
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
+    parser.add_argument("--deadline-s", type=float, default=1.0)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/launch"),
+        help="folder with one sub-folder per run (run0, run1, ...) holding each process's log, "
+        "statistics and the run's scores",
+    )
+    parser.add_argument(
+        "--log-level", default="warning", choices=("debug", "info", "warning", "error")
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--view",
+        type=int,
+        nargs="?",
+        const=VIEW_PORT,
+        default=None,
+        metavar="PORT",
+        help=f"serve a Foxglove live view of the runs (rfloc-view) on ws://127.0.0.1:PORT "
+        f"(default {VIEW_PORT}) and print the address to open; needs the 'view' extra",
+    )
+    parser.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="record each run to DIR/run<k>.mcap (rfloc-record; needs the 'view' extra); "
+        "rfloc-report DIR/*.mcap gives the same report from the recordings",
+    )
+    args = parser.parse_args(argv)
+    scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
+    try:
+        specs = build_runs(
+            scenario, args.runs, args.duration, args.seed, args.trajectory, robots=args.robots
+        )
+        channel = ChannelConfig(delivery=args.delivery)
+    except (TrajectoryError, ArenaError, ValueError) as exc:
+        print(f"rfloc-launch: error: {exc}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.record is not None:
+        try:
+            import foxglove  # noqa: F401  (rfloc-record's writer)
+        except ImportError:
+            print(
+                "rfloc-launch: error: --record needs foxglove-sdk: pip install 'rfloc[view]'",
+                file=sys.stderr,
+            )
+            return 2
+
+    def on_term(*_) -> None:
+        raise KeyboardInterrupt  # leaves the team's with block, which stops every process
+
+    signal.signal(signal.SIGTERM, on_term)
+    print("loading the compiled kernels (a fresh checkout compiles them first: ~30 s)", flush=True)
+    took = prepare_kernels([args.profile], args.mc_draws)
+    if took > 5.0:
+        print(f"compiled in {took:.0f} s (cached for the next runs)", flush=True)
+    results = []
+    start = time.perf_counter()
+    port = args.port
+    viewer = None
+    if args.view is not None:
+        port = port or free_port()  # one router port for every run: the viewer stays connected
+        viewer = _start_viewer(args.view, port, args.out)
+        if viewer is None:
+            return 2
+    try:
+        for r, spec in enumerate(specs):
+            emulator = EmulatorOptions(
+                scenario=None if args.trajectory else (args.scenario or "paper"),
+                trajectory=args.trajectory,
+                duration_s=args.duration,
+                robots=args.robots,
+                delivery=args.delivery,
+                warmup_s=args.warmup,
+                run_index=r,
+                seed=args.seed,
+                mode=args.mode,
+                deadline_s=args.deadline_s,
+                log_level=args.log_level,
+                progress=not args.no_progress,
+                progress_label=f"run {r + 1}/{len(specs)}",
+            )
+            agents = [
+                AgentOptions(
+                    rid,
+                    seed=spec.seed,
+                    profile=args.profile,
+                    mc_draws=args.mc_draws,
+                    ranging_schedule=args.ranging_schedule,
+                    log_level=args.log_level,
+                )
+                for rid in spec.trajectory.ids
+            ]
+            workdir = args.out / f"run{r}"
+            endpoint = f"tcp/127.0.0.1:{port}" if port else None
+            try:
+                recording = None if args.record is None else args.record / f"run{r}.mcap"
+                with Team(
+                    workdir, emulator, agents, endpoint=endpoint, recording=recording
+                ) as team:
+                    print(
+                        f"run {r + 1}/{len(specs)}: {spec.label}, {len(agents)} agents + "
+                        f"emulator on {team.endpoint}",
+                        flush=True,
+                    )
+                    done = team.wait(120.0 + 20.0 * spec.duration_s, AGENT_EXIT_S, fail_fast=True)
+            except KeyboardInterrupt:
+                print("\nrfloc-launch: interrupted; stopping the processes", file=sys.stderr)
+                return 130
+            except (TimeoutError, RuntimeError) as exc:  # RuntimeError: the recorder did not start
+                print(f"rfloc-launch: {exc}; stopping; see {workdir}", file=sys.stderr)
+                return 1
+            if done.failed:
+                codes = ", ".join(
+                    f"{name} exited with status {done.exit_codes[name]}" for name in done.failed
+                )
+                print(f"rfloc-launch: {codes}; see {workdir}", file=sys.stderr)
+                return 1
+            late = [name for name, code in done.exit_codes.items() if code is None]
+            if late:
+                print(
+                    f"rfloc-launch: {', '.join(late)} did not exit in time; see {workdir}",
+                    file=sys.stderr,
+                )
+                return 1
+            if done.samples is None:
+                print(f"rfloc-launch: the emulator wrote no scores; see {workdir}", file=sys.stderr)
+                return 1
+            results.append(load_run(done.samples, spec))
+            if recording is not None:
+                print(f"recording: {recording}", flush=True)
+    finally:
+        if viewer is not None:
+            stop_processes([viewer])
+    wall = time.perf_counter() - start
+    report = build_report(
+        results,
+        scenario=scenario,
+        profile=args.profile,
+        warmup_s=args.warmup,
+        wall_s=wall,
+        config={
+            "seed": args.seed,
+            "delivery": args.delivery,
+            "mc_draws": args.mc_draws,
+            "ranging_schedule": AgentConfig(
+                profile=args.profile, ranging_schedule=args.ranging_schedule
+            ).ranging_schedule,
+            "mode": args.mode,
+            "processes": len(specs[0].trajectory.ids) + 1,
+            "channel": dataclasses.asdict(channel),
+        },
+    )
+    present(report, results, args.report_json, args.plots)
+    print(f"logs:   {args.out}{os.sep}")
+    return 0
+
+
+def _start_viewer(ws_port: int, router_port: int, out: Path) -> ManagedProcess | None:
+    """Start ``rfloc-view`` of the runs' router and print the address to open (None, with an
+    error printed, if it does not come up)."""
+    import subprocess
+
+    from radio_emulator.tools.view_cli import READY
+
+    log = out / "view.log"
+    argv = [sys.executable, "-m", *viewer_argv(f"tcp/127.0.0.1:{router_port}", ws_port)]
+    with log.open("w") as handle:
+        proc = ManagedProcess(
+            "viewer", subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT), log
+        )
+    try:
+        viewer_port(proc)
+    except RuntimeError:
+        stop_processes([proc])
+        print(f"rfloc-launch: the live view did not start; see {log}", file=sys.stderr)
+        return None
+    line = next(x for x in log.read_text().splitlines() if READY in x)
+    print(line[line.index(READY) :], flush=True)
+    return proc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
