@@ -163,6 +163,12 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-agent") -> int:
         print(f"rfloc-agent: error: {exc}", file=sys.stderr)
         return 2
 
+    from rfloc_agent.estimator.jit import compile_notice
+
+    notice = compile_notice()
+    if notice:
+        print(f"rfloc-agent: robot {args.robot_id}: {notice}", file=sys.stderr, flush=True)
+
     import zenoh
 
     zenoh.init_log_from_env_or("error")

@@ -58,6 +58,11 @@ def _in_ms(hist: LogHistogram) -> dict:
     return {"median_ms": s["median"], "p99_ms": s["p99"], "count": s["count"]}
 
 
+JOIN_TIMEOUT_S = 120.0
+"""How long the emulator waits for the team's agents by default [s]: agents started on a fresh
+install compile their kernels first (about 30 s on 2 cores, more on a robot computer)."""
+
+
 def build_parser(prog: str = "radio-emulator") -> argparse.ArgumentParser:
     """The command line of ``radio-emulator``."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
@@ -78,8 +83,9 @@ def build_parser(prog: str = "radio-emulator") -> argparse.ArgumentParser:
     parser.add_argument(
         "--join-timeout-s",
         type=float,
-        default=30.0,
-        help="wait this long for every robot's agent before slot 0 [s]",
+        default=JOIN_TIMEOUT_S,
+        help=f"wait this long for every robot's agent before slot 0 [s] (default "
+        f"{JOIN_TIMEOUT_S:.0f}: long enough for agents that compile their kernels first)",
     )
     parser.add_argument("--samples-out", type=Path, help="write the run's scores (.npz)")
     parser.add_argument("--stats-json", type=Path, help="write timing and drop statistics")
@@ -137,6 +143,12 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
     except (TrajectoryError, ArenaError, ValueError) as exc:
         print(f"radio-emulator: error: {exc}", file=sys.stderr)
         return 2
+
+    from rfloc_agent.estimator.jit import compile_notice
+
+    notice = compile_notice()
+    if notice:
+        print(f"radio-emulator: {notice}", file=sys.stderr, flush=True)
 
     import zenoh
 
@@ -266,6 +278,14 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
             config=report_config,
         )
         present(report, [result], args.report_json, args.plots)
+    if not result.estimates:
+        unwritten = "; no report written" if args.report_json or args.plots else ""
+        print(
+            f"radio-emulator: error: the run ended with no estimate scored "
+            f"({stats.slots} of {spec.slots} slots run){unwritten}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

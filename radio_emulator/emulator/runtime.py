@@ -253,10 +253,26 @@ class EmulatorRuntime:
         deadline = time.monotonic() + self.join_timeout_s
         while not self._stop.is_set() and team - self.medium.live:
             if time.monotonic() > deadline:
+                missing = sorted(team - self.medium.live)
+                hint = (
+                    "an agent on a fresh install first compiles its kernels (about 30 s; "
+                    "`rfloc kernels build` once makes them ahead of time), so start the agents "
+                    "again or give a longer --join-timeout-s"
+                )
+                if not self.medium.live:
+                    log.error(
+                        "no agent joined in %.0f s (robots %s); %s",
+                        self.join_timeout_s,
+                        missing,
+                        hint,
+                    )
+                    self._stop.set()
+                    return
                 log.warning(
-                    "no agent for robot(s) %s after %.0f s; starting without them",
-                    sorted(team - self.medium.live),
+                    "no agent for robot(s) %s after %.0f s; starting without them (%s)",
+                    missing,
                     self.join_timeout_s,
+                    hint,
                 )
                 return
             self._process(timeout=0.1)

@@ -28,7 +28,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,23 +55,45 @@ def free_port() -> int:
 _prepared: set[tuple[str, int]] = set()
 
 
-def prepare_kernels(profiles: Iterable[str], mc_draws: int = 10) -> float:
-    """Load, in this process, the compiled kernels that the agents of ``profiles`` and the
-    emulator use, compiling them first in a fresh checkout; returns the time it took [s].
+def prepare_kernels(
+    profiles: Iterable[str], mc_draws: int = 10, say: Callable[[str], None] | None = None
+) -> float:
+    """Make sure the processes about to start only load their kernels; returns the time it
+    took [s].
 
-    numba keeps them in its on-disk cache, so processes started afterwards only load them
-    (about a second). Without this, the first run of a fresh checkout would have every agent
-    compile the same kernels side by side (about 30 s each, alone on 2 cores) while the
-    emulator waits for them only ``--join-timeout-s`` (30 s). Each profile is prepared once
-    per process.
+    The native module (``rfloc kernels build``) is built for this checkout if it is missing,
+    with each stage passed to ``say`` as it starts: every process started afterwards loads it
+    (no numba, 70 MB instead of 180 per agent). If it cannot be built (no C compiler) or is
+    not wanted (``RFLOC_NATIVE=0``), the kernels of ``profiles`` are compiled just in time
+    in this process instead, into numba's on-disk cache, so that processes started
+    afterwards load them from there (about a second) rather than compile the same kernels
+    side by side (about 30 s each on 2 cores). Each is done once per process.
     """
+    from radio_emulator.tools import kernels_cli
+    from rfloc_agent.estimator import jit
+
+    start = time.perf_counter()
+    if jit.NATIVE_WANTED and not jit.native_module_path().is_file():
+        if say is not None:
+            say("building the native kernels for this checkout, once (about a minute on 2 cores)")
+        try:
+            kernels_cli.build(progress=None if say is None else (lambda s: say(f"  {s}")))
+        except (RuntimeError, OSError, subprocess.TimeoutExpired) as error:
+            first = str(error).splitlines()[0]
+            (say or print)(
+                f"the native kernels could not be built ({first}); compiling them "
+                "just in time instead"
+            )
+    if jit.NATIVE_WANTED and jit.native_module_path().is_file():
+        return time.perf_counter() - start
     from radio_emulator.world.channel import warm_up_draws
     from rfloc_agent.estimator.core import warm_up
     from rfloc_agent.estimator.profiles import AgentConfig
 
-    start = time.perf_counter()
     for profile in profiles:
         if (profile, mc_draws) not in _prepared:
+            if say is not None and jit.compile_notice():
+                say(jit.compile_notice() or "")
             warm_up(AgentConfig(profile=profile, mc_draws=mc_draws))
             warm_up_draws()
             _prepared.add((profile, mc_draws))

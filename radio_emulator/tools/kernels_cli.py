@@ -13,8 +13,8 @@ every code path that calls a kernel: each profile's estimator on a small and a l
 the in-process simulator (whose emulated medium also makes the channel's keyed draws and whose
 scoring computes the Cramér-Rao bound), and keyed draws with keys of every length in
 :data:`KEY_FIELDS`. The signatures with which each kernel was compiled are then compiled ahead
-of time by numba's ``pycc`` (:mod:`radio_emulator.tools.aot`) into one extension module, under the name
-:func:`rfloc_agent.estimator.jit.native_module_name` gives, in
+of time by numba's ``pycc`` (:mod:`radio_emulator.tools.aot`) into one extension module, under
+the name :func:`rfloc_agent.estimator.jit.native_module_name` gives, in
 :func:`rfloc_agent.estimator.jit.kernel_dir`.
 
 Normalisation of the traced signatures: a read-only array becomes writable (the native
@@ -36,13 +36,17 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from rfloc_agent.estimator import jit
 
 CHILD_MODULE = "radio_emulator.tools.kernels_cli"
 """This module, as the build's child process runs it (``python -m``)."""
+STAGE = "stage: "
+"""How the child's lines that say what it does now begin."""
 BUILD_TIMEOUT_S = 900.0
 """The longest a build may take before it is abandoned [s]."""
 
@@ -57,6 +61,11 @@ TRACE_DURATION_S = 12.0
 bound with the links' actual errors is computed too."""
 
 
+def _stage(text: str) -> None:
+    """Tell the parent (:func:`build`) what the child does now: one line on standard output."""
+    print(f"{STAGE}{text}", flush=True)
+
+
 def _drive_kernels() -> None:
     """Call every kernel that Python calls, in this (just-in-time) process."""
     from radio_emulator.evaluation.simulation import run
@@ -67,6 +76,7 @@ def _drive_kernels() -> None:
     from rfloc_agent.estimator.core import warm_up
     from rfloc_agent.estimator.profiles import PROFILES, AgentConfig
 
+    _stage("compiling the keyed draws")
     warm_up_draws()
     for length in KEY_FIELDS:
         key = tuple(range(length))
@@ -75,8 +85,10 @@ def _drive_kernels() -> None:
         keyed_random.normals(key, 3)
         keyed_random.uniforms(key, 3)
     for profile in PROFILES:
+        _stage(f"compiling the {profile} profile's kernels")
         warm_up(AgentConfig(profile=profile))
         for n in TRACE_TEAMS:
+            _stage(f"tracing the {profile} profile on {n} robots")
             trajectory = generate_trajectory(cyberrescue_arena("F"), n, TRACE_DURATION_S, seed=n)
             run(RunSpec(trajectory, n, TRACE_DURATION_S), AgentConfig(profile=profile))
 
@@ -154,43 +166,78 @@ def _compile_traced(output_dir: Path, module_name: str) -> list[str]:
                 manifest.setdefault(jit.export_name(obj.py_func), []).append(
                     {"export": export, "args": [_arg_spec(a) for a in signature.args]}
                 )
+    _stage(f"compiling {len(exported)} kernel signatures ahead of time")
     compile_module(compiler)
     (output_dir / f"{module_name}.json").write_text(json.dumps(manifest, indent=1, sort_keys=True))
     return sorted(exported)
 
 
-def build(verbose: bool = False) -> Path:
+def build(verbose: bool = False, progress: Callable[[str], None] | None = None) -> Path:
     """Build the native module for this checkout unless it exists; returns its path.
+
+    Parameters
+    ----------
+    verbose : bool
+        Print every exported signature at the end.
+    progress : callable, optional
+        Called with each stage of the build as it starts (``"tracing the paper profile on 5
+        robots"``) and its elapsed time, so that a user waiting a minute sees it move.
 
     Raises
     ------
     RuntimeError
         If the build fails (the compiler's output is in the message).
+    subprocess.TimeoutExpired
+        If it takes longer than :data:`BUILD_TIMEOUT_S`.
     """
     target = jit.native_module_path()
     if target.is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as scratch:
+    start = time.perf_counter()
+    with (
+        tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as scratch,
+        tempfile.TemporaryFile("w+") as errors,
+    ):
         # A cache of its own makes numba compile every kernel, those only kernels call too.
         env = dict(os.environ, RFLOC_NATIVE="0", NUMBA_CACHE_DIR=str(Path(scratch) / "numba"))
         env.pop("RFLOC_NO_JIT", None)
-        done = subprocess.run(
+        child = subprocess.Popen(
             [sys.executable, "-m", CHILD_MODULE, "--child", scratch, jit.native_module_name()],
             env=env,
-            capture_output=True,
+            stdout=subprocess.PIPE,
+            stderr=errors,
             text=True,
-            timeout=BUILD_TIMEOUT_S,
-            check=False,
         )
-        if verbose and done.stdout:
-            print(done.stdout, end="")
+        timer = threading.Timer(BUILD_TIMEOUT_S, child.kill)
+        timer.start()
+        output = []
+        try:
+            assert child.stdout is not None
+            for line in child.stdout:
+                if line.startswith(STAGE):
+                    if progress is not None:
+                        elapsed = time.perf_counter() - start
+                        progress(f"{line[len(STAGE) :].rstrip()} ({elapsed:.0f} s)")
+                else:
+                    output.append(line)
+            returncode = child.wait()
+        finally:
+            timer.cancel()
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+        if time.perf_counter() - start >= BUILD_TIMEOUT_S:
+            raise subprocess.TimeoutExpired(child.args, BUILD_TIMEOUT_S)
+        if verbose:
+            print("".join(output), end="")
         built = Path(scratch) / target.name
         manifest = Path(scratch) / jit.native_manifest_path().name
-        if done.returncode != 0 or not built.is_file() or not manifest.is_file():
+        if returncode != 0 or not built.is_file() or not manifest.is_file():
+            errors.seek(0)
             raise RuntimeError(
-                f"building the native kernels failed (exit {done.returncode}); it needs a C "
-                f"compiler and setuptools:\n{done.stderr.strip()[-4000:]}"
+                f"building the native kernels failed (exit {returncode}); it needs a C "
+                f"compiler and setuptools:\n{errors.read().strip()[-4000:]}"
             )
         # the manifest first: a module is only loaded beside its manifest
         os.replace(manifest, jit.native_manifest_path())
@@ -227,6 +274,9 @@ def build_parser(prog: str = "rfloc-kernels") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("action", nargs="?", choices=("build", "status", "clean"))
     parser.add_argument("--verbose", action="store_true", help="list the compiled signatures")
+    parser.add_argument(
+        "--quiet", action="store_true", help="build: say nothing when the module is up to date"
+    )
     parser.add_argument("--child", nargs=2, metavar=("DIR", "MODULE"), help=argparse.SUPPRESS)
     return parser
 
@@ -253,15 +303,20 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-kernels") -> int:
     built_before = path.is_file()
     start = time.perf_counter()
     try:
-        build(verbose=args.verbose)
+        build(verbose=args.verbose, progress=_say)
     except (RuntimeError, OSError, subprocess.TimeoutExpired) as error:
         print(f"rfloc-kernels: {error}", file=sys.stderr)
         return 1
     if built_before:
-        print(f"up to date: {path}")
+        if not args.quiet:
+            print(f"up to date: {path}")
     else:
         print(f"built {path} in {time.perf_counter() - start:.0f} s")
     return 0
+
+
+def _say(stage: str) -> None:
+    print(f"rfloc kernels: {stage}", file=sys.stderr, flush=True)
 
 
 def _backend_now() -> str:

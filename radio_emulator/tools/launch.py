@@ -114,10 +114,9 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
         raise KeyboardInterrupt  # leaves the team's with block, which stops every process
 
     signal.signal(signal.SIGTERM, on_term)
-    print("loading the compiled kernels (a fresh checkout compiles them first: ~30 s)", flush=True)
-    took = prepare_kernels([args.profile], args.mc_draws)
+    took = prepare_kernels([args.profile], args.mc_draws, say=lambda s: print(s, flush=True))
     if took > 5.0:
-        print(f"compiled in {took:.0f} s (cached for the next runs)", flush=True)
+        print(f"kernels ready in {took:.0f} s (kept for the next runs)", flush=True)
     results = []
     start = time.perf_counter()
     port = args.port

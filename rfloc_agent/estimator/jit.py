@@ -247,6 +247,21 @@ def kernel_backend() -> str:
     return "native" if _NATIVE is not None else "numba"
 
 
+def compile_notice() -> str | None:
+    """What to tell the user when this process must compile its kernels just in time with no
+    cache for these sources (about 30 s on 2 cores before it can do anything); None when it
+    will only load them (native module, or numba's cache of these sources)."""
+    if kernel_backend() != "numba":
+        return None
+    cache = Path(os.environ.get("NUMBA_CACHE_DIR") or numba_cache_dir())
+    if cache.is_dir() and any(cache.rglob("*.nbi")):
+        return None
+    return (
+        "compiling the numerical kernels just in time (about 30 s, once per version of the "
+        "sources); `rfloc kernels build` builds them ahead of time for every process"
+    )
+
+
 def _argument_test(spec: str, name: str) -> str:
     """A Python expression true when argument ``name`` is what ``spec`` says the native
     function takes (``spec`` as :mod:`radio_emulator.tools.kernels_cli` writes it)."""

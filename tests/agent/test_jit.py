@@ -49,3 +49,18 @@ def test_plain_python_kernels_match_compiled(profile):
     compiled, plain = _run(False, profile), _run(True, profile)
     assert compiled.shape == plain.shape and compiled.size > 0
     np.testing.assert_allclose(plain, compiled, rtol=0, atol=SAME_AS_COMPILED)
+
+
+def test_a_process_that_must_compile_says_so_and_one_that_loads_says_nothing(tmp_path, monkeypatch):
+    from rfloc_agent.estimator import jit
+
+    monkeypatch.setattr(jit, "kernel_backend", lambda: "numba")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    notice = jit.compile_notice()
+    assert notice is not None and "about 30 s" in notice and "rfloc kernels build" in notice
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "smacof.stress_kernel-32.py311.nbi").write_bytes(b"")
+    assert jit.compile_notice() is None  # numba's cache of these sources: it only loads
+    monkeypatch.setattr(jit, "kernel_backend", lambda: "native")
+    (tmp_path / "sub" / "smacof.stress_kernel-32.py311.nbi").unlink()
+    assert jit.compile_notice() is None

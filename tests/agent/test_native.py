@@ -22,15 +22,13 @@ CHILD_TIMEOUT_S = 300
 
 
 @pytest.fixture(scope="module")
-def kernel_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A native module built for this checkout, in a folder of its own."""
-    folder = tmp_path_factory.mktemp("kernels")
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("RFLOC_KERNEL_DIR", str(folder))
-        built = kernels_cli.build()
-        assert built.is_file() and built.parent == folder
-        assert jit.native_manifest_path().is_file()
-    return folder
+def kernel_dir() -> Path:
+    """The native module built for this checkout where users' processes find it (the test
+    session builds it before it starts, as the launcher does: ``tests/conftest.py``)."""
+    built = kernels_cli.build()
+    assert built.is_file() and built == jit.native_module_path()
+    assert jit.native_manifest_path().is_file()
+    return built.parent
 
 
 def _python(code: str, kernel_dir: Path, *args: str, native: str = "1") -> str:
@@ -250,6 +248,34 @@ def test_status_says_which_backend_a_process_would_use(tmp_path, monkeypatch, ca
     assert kernels_cli.main(["status"]) == 0
     out = capsys.readouterr().out
     assert "backend of a process started now: numba" in out and "(not built)" in out
+
+
+FAKE_CHILD = """
+import importlib.machinery, sys
+from pathlib import Path
+scratch, name = Path(sys.argv[2]), sys.argv[3]
+print("stage: tracing the paper profile on 3 robots", flush=True)
+print("paper__a_kernel (float64,)")
+print("stage: compiling 1 kernel signatures ahead of time", flush=True)
+(scratch / (name + importlib.machinery.EXTENSION_SUFFIXES[0])).write_bytes(b"")
+(scratch / (name + ".json")).write_text("{}")
+"""
+
+
+def test_a_build_shows_each_stage_as_it_starts(tmp_path, monkeypatch):
+    (tmp_path / "fake_kernel_child.py").write_text(FAKE_CHILD)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.setenv("RFLOC_KERNEL_DIR", str(tmp_path / "kernels"))
+    monkeypatch.setattr(kernels_cli, "CHILD_MODULE", "fake_kernel_child")
+    stages: list[str] = []
+    built = kernels_cli.build(progress=stages.append)
+    assert built == jit.native_module_path() and built.is_file()
+    assert [s.rsplit(" (", 1)[0] for s in stages] == [
+        "tracing the paper profile on 3 robots",
+        "compiling 1 kernel signatures ahead of time",
+    ]
+    assert all(s.endswith(" s)") for s in stages)
+    assert kernels_cli.build(progress=stages.append) == built and len(stages) == 2  # up to date
 
 
 def test_a_failed_build_says_what_it_needs(tmp_path, monkeypatch, capsys):

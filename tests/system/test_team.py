@@ -51,3 +51,17 @@ def test_an_agent_that_fails_is_reported_at_once(tmp_path):
         assert team.emulator.poll() is None  # still waiting for its agents
     assert done.failed == [agent_name(2)] and done.exit_codes[agent_name(2)] == 2
     assert "none.toml" in team.agent(2).log.read_text()
+
+
+def test_an_emulator_no_agent_joined_exits_with_an_error_and_what_to_do(tmp_path):
+    report = tmp_path / "report.json"
+    emulator = EmulatorOptions(
+        scenario="paper", duration_s=5.0, join_timeout_s=1.0, extra=("--report-json", str(report))
+    )
+    with Team(tmp_path, emulator, [], prefix=unique_prefix(), cwd=ROOT) as team:
+        done = team.wait(STARTUP_TIMEOUT_S)
+    log = team.emulator.log.read_text()
+    assert done.exit_codes["emulator"] == 1, log
+    assert "no agent joined in 1 s" in log and "rfloc kernels build" in log
+    assert "no estimate scored (0 of 100 slots run); no report written" in log
+    assert not report.exists()
