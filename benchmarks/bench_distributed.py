@@ -38,6 +38,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+import to_markdown  # noqa: E402
+
 from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
 from rfloc_agent.estimator.profiles import DEFAULT_PROFILE  # noqa: E402
 from rfloc_agent.wire.tdma import SLOT_S  # noqa: E402
@@ -359,4 +361,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(to_markdown.main(main))

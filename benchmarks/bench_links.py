@@ -30,6 +30,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+import to_markdown  # noqa: E402
+
 from radio_emulator.evaluation.simulation import Simulation  # noqa: E402
 from radio_emulator.world.arena import cyberrescue_arena, generate_trajectory  # noqa: E402
 from radio_emulator.world.spec import RunSpec  # noqa: E402
@@ -121,4 +123,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(to_markdown.main(main))

@@ -25,6 +25,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+import to_markdown
 
 from radio_emulator.evaluation.scoring import Samples, ideal_coverage, summarise
 from radio_emulator.evaluation.simulation import run
@@ -145,4 +146,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(to_markdown.main(main))

@@ -26,6 +26,7 @@ import sys
 import time
 
 import numpy as np
+import to_markdown
 
 from radio_emulator.evaluation.simulation import Simulation, run
 from radio_emulator.world.arena import cyberrescue_arena, generate_trajectory
@@ -148,4 +149,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(to_markdown.main(main))

@@ -1,20 +1,24 @@
-"""Memory of a long realtime run: every process's resident memory over time (``docs/design.md``
-§5, bounded memory).
+"""Memory of a long run: every process's resident memory over time (``docs/design.md`` §5,
+bounded memory), in realtime or lockstep, with either kernel backend.
 
-A realtime team of ``--robots`` agents and the emulator runs for ``--minutes`` (default 30);
-every ``--every-s`` the resident set size (``VmRSS`` of ``/proc/<pid>/status``) of each
-process is sampled and printed as a row. Target: no process's memory grows by more than
-``--growth-mb`` (default 8 MB) from the sample at ``--settle-min`` (default 5 minutes: the
-start-up, the kernels' loading and Zenoh's buffers are done) to the end; the table also gives
-each process's growth projected to one hour. Exits 1 when the target is missed or the run
-fails.
+A team of ``--robots`` agents and the emulator runs ``--minutes`` of virtual time (default 30;
+in ``--mode lockstep`` as fast as it goes: ``--minutes 50`` is 60000 slots); every
+``--every-s`` of wall time the resident set size (``VmRSS`` of ``/proc/<pid>/status``) of each
+process is sampled and printed as a row. ``--backend numba`` runs every process on numba's
+just-in-time kernels instead of the native module. Target: no process's memory grows by more
+than ``--growth-mb`` (default 8 MB) from the sample at ``--settle-min`` of wall time (default
+5 minutes in realtime, 1 in lockstep: the start-up, the kernels' loading and Zenoh's buffers
+are done) to the end; the table also gives each process's growth projected to one hour of wall
+time. Exits 1 when the target is missed or the run fails.
 
-Usage: ``python benchmarks/bench_soak.py [--minutes M] [--robots N]``
+Usage: ``python benchmarks/bench_soak.py [--minutes M] [--robots N] [--mode lockstep]
+[--backend numba]``
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -22,6 +26,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+import to_markdown  # noqa: E402
+
 from radio_emulator.tools.harness import AgentOptions, EmulatorOptions, Team  # noqa: E402
 
 
@@ -42,12 +48,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=30.0, help="length of the run [min]")
     parser.add_argument("--robots", type=int, default=5)
     parser.add_argument("--every-s", type=float, default=60.0, help="sampling period [s]")
-    parser.add_argument("--settle-min", type=float, default=5.0, help="growth counted from [min]")
+    parser.add_argument(
+        "--settle-min", type=float, help="growth counted from [wall min] (realtime 5, lockstep 1)"
+    )
+    parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    parser.add_argument(
+        "--backend", choices=("native", "numba"), default="native", help="the processes' kernels"
+    )
     parser.add_argument("--growth-mb", type=float, default=8.0, help="largest growth allowed [MB]")
     args = parser.parse_args(argv)
+    if args.settle_min is None:
+        args.settle_min = 5.0 if args.mode == "realtime" else 1.0
+    if args.backend == "numba":
+        os.environ["RFLOC_NATIVE"] = "0"  # this process's preparation and every child's
     seconds = args.minutes * 60.0
     emulator = EmulatorOptions(
-        scenario="paper", duration_s=seconds, robots=args.robots, mode="realtime", log_level="error"
+        scenario="paper", duration_s=seconds, robots=args.robots, mode=args.mode, log_level="error"
     )
     robots = range(1, args.robots + 1)
     agents = [AgentOptions(r, range_timeout_s=0.03, log_level="error") for r in robots]
@@ -55,7 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp, Team(Path(tmp), emulator, agents, cwd=ROOT) as team:
         procs = dict(team.processes)
         names = list(procs)
-        print(f"Realtime, {args.robots} robots, {args.minutes:g} min; resident memory [MB]")
+        print(
+            f"{args.mode.capitalize()}, {args.robots} robots, {args.minutes:g} min of virtual "
+            f"time ({round(seconds / 0.05)} slots), {args.backend} kernels; resident memory [MB]"
+        )
         print(f"{'t [min]':>8} " + " ".join(f"{n:>9}" for n in names), flush=True)
         start = time.monotonic()
         while team.emulator.poll() is None:
@@ -102,11 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     lat = stats["latency"].get("all", {})
     median, p99 = lat.get("median_ms", float("nan")), lat.get("p99_ms", float("nan"))
     print(
-        f"\n{stats['slots']} slots; estimate latency median {median:.2f} ms, p99 {p99:.2f} ms; "
-        f"late estimates {stats['late_estimates_realtime']}"
+        f"\n{stats['slots']} slots in {stats['wall_s']:.0f} s; estimate latency median "
+        f"{median:.2f} ms, p99 {p99:.2f} ms; late estimates {stats['late_estimates_realtime']}"
     )
     return 0 if ok else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(to_markdown.main(main))

@@ -29,6 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import to_markdown  # noqa: E402
+
 from radio_emulator.evaluation.scoring import Samples, ideal_coverage, summarise  # noqa: E402
 from radio_emulator.evaluation.simulation import run  # noqa: E402
 from radio_emulator.world.scenarios import build_runs  # noqa: E402
@@ -149,4 +151,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(to_markdown.main(main))

@@ -338,6 +338,8 @@ class EmulatorRuntime:
         # after the clock, which is on the slot's critical path; and only if anyone listens
         if self._truth_pub.matching_status.matching:
             self._truth_pub.put(protocol.encode(self.medium.truth(k)))
+        if self.mode != "lockstep":  # lockstep scores as it forgets (_wait_estimates)
+            self.recorder.score(through=k - 2)  # after what the slot's agents wait for
         return clock
 
     def _finish(self) -> None:

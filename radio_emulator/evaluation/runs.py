@@ -107,6 +107,8 @@ class RunRecorder:
         """Robot sets already found to be of the run (checked once each)."""
         self._full: dict[int, set[int]] = {}
         self._kept: list[Estimate] = []
+        self._pending: dict[int, list[Estimate]] = {}
+        """Estimates recorded and not yet scored, by slot (:meth:`score`)."""
         self.links = LinkErrors(self.ids)
         """The links' actual errors, from every row broadcast after :data:`LINK_WARMUP_S`."""
 
@@ -147,12 +149,21 @@ class RunRecorder:
         self.profiles[estimate.profile] += 1
         if len(ids) < 2:
             return  # the robot could not estimate yet
-        truth = self.truth_m[slot]
-        self.scorer.add(estimate, truth, self.ids)
-        if self.snapshot is None or self.all_links_measured_s is None:
-            self._note(estimate, truth)
-        if self.keep_estimates:
-            self._kept.append(estimate)
+        self._pending.setdefault(slot, []).append(estimate)
+
+    def score(self, through: int | None = None) -> None:
+        """Score the estimates recorded for slots up to ``through`` (every slot: None), slot
+        by slot and each slot's by robot id: the order of arrival then changes no bit of the
+        scores (their sums are taken in this order), so two lockstep runs of one seed, and a
+        lockstep run and the simulator, give reports equal to the last bit."""
+        for slot in sorted(s for s in self._pending if through is None or s <= through):
+            truth = self.truth_m[slot]
+            for estimate in sorted(self._pending.pop(slot), key=lambda e: e.src):
+                self.scorer.add(estimate, truth, self.ids)
+                if self.snapshot is None or self.all_links_measured_s is None:
+                    self._note(estimate, truth)
+                if self.keep_estimates:
+                    self._kept.append(estimate)
 
     def estimated(self, slot: int) -> set[int] | frozenset[int]:
         """The robots whose estimate of ``slot`` has been recorded (until :meth:`forget`)."""
@@ -160,11 +171,14 @@ class RunRecorder:
 
     def forget(self, slot: int) -> None:
         """Stop remembering which robots estimated ``slot`` (a later estimate of that slot
-        is then no longer known as a second one); bounds the memory of a long run."""
+        is then no longer known as a second one), and score the estimates of it and of the
+        slots before; bounds the memory of a long run."""
         self._estimated.pop(slot, None)
+        self.score(through=slot)
 
     def result(self, slots: int, wall_s: float) -> RunResult:
         """The run's result after ``slots`` slots and ``wall_s`` seconds of wall time."""
+        self.score()
         samples = self.scorer.samples()
         samples.crb_actual_m2 = actual_bounds(
             samples, self.truth_m, self.ids, self.links.variances()

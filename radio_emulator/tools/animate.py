@@ -27,7 +27,7 @@ def build_parser(prog: str = "rfloc-animate") -> argparse.ArgumentParser:
         description="Animate a run: estimates with their ellipses over the truth, error beneath.",
     )
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--recording", type=Path, help="an MCAP recording (rfloc-record)")
+    source.add_argument("--recording", type=Path, help="an MCAP recording (rfloc recording record)")
     source.add_argument("--simulate", metavar="SCENARIO", help="simulate a scenario's first run")
     parser.add_argument("out", type=Path, help="the animation (.gif, or .mp4 with ffmpeg)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")

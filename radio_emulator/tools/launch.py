@@ -79,15 +79,15 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
         const=VIEW_PORT,
         default=None,
         metavar="PORT",
-        help=f"serve a Foxglove live view of the runs (rfloc-view) on ws://127.0.0.1:PORT "
+        help=f"serve a Foxglove live view of the runs (rfloc view) on ws://127.0.0.1:PORT "
         f"(default {VIEW_PORT}) and print the address to open; needs the 'view' extra",
     )
     parser.add_argument(
         "--record",
         type=Path,
         metavar="DIR",
-        help="record each run to DIR/run<k>.mcap (rfloc-record; needs the 'view' extra); "
-        "rfloc-report DIR/*.mcap gives the same report from the recordings",
+        help="record each run to DIR/run<k>.mcap (rfloc recording record; needs the 'view' extra); "
+        "rfloc recording report DIR/*.mcap gives the same report from the recordings",
     )
     args = parser.parse_args(argv)
     scenario = args.scenario or ("trajectory" if args.trajectory else "paper")

@@ -315,7 +315,7 @@ def certificate_of(args) -> str | None:
         return RECORDER
     log.warning(
         "no %s certificate in %s: recording as the %s (estimates, truth and the run only); "
-        "rfloc-certs makes one",
+        "rfloc certs makes one",
         RECORDER,
         args.tls_dir,
         VIEWER,

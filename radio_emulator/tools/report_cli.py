@@ -19,7 +19,8 @@ from pathlib import Path
 def build_parser(prog: str = "rfloc-report") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
-        description="Score recorded runs (MCAP files of rfloc-record) into the report and figures.",
+        description="Score recorded runs (MCAP files of rfloc recording record) into the report "
+        "and figures.",
     )
     parser.add_argument("recordings", type=Path, nargs="+", help="MCAP files, one per run")
     parser.add_argument("--report-json", type=Path, help="write the report (JSON) here")

@@ -6,7 +6,7 @@ them to machine code once and caches the result on disk (:func:`numba_cache_dir`
 version of the sources).
 
 Loading numba costs a process about 130 MB (its LLVM library and, at the first kernel call,
-its typing and target machinery), most of an agent's memory. ``rfloc-kernels build``
+its typing and target machinery), most of an agent's memory. ``rfloc kernels build``
 (:mod:`radio_emulator.tools.kernels_cli`) therefore compiles the same kernels ahead of time into one
 native extension module (``docs/design.md`` §9). When that module exists for the sources in
 this checkout, :func:`njit` hands out its functions and the process never imports numba. Its
@@ -177,7 +177,7 @@ def native_module_name() -> str:
 
     Any edit of a file the kernels are compiled from (:func:`kernel_sources`), or another
     numba, numpy or Python, changes it, so a stale module is never loaded (a rebuild is
-    ``rfloc-kernels build``).
+    ``rfloc kernels build``).
     """
     digest = hashlib.sha256()
     for source in kernel_sources():
@@ -230,7 +230,7 @@ def _load_native() -> tuple[ModuleType, dict[str, Any]] | None:
     except (ImportError, OSError, ValueError, AssertionError) as error:
         warnings.warn(
             f"cannot load the native kernels {path} ({error}); compiling just in time "
-            "instead (`rfloc-kernels clean` and `rfloc-kernels build` make them again)",
+            "instead (`rfloc kernels clean` and `rfloc kernels build` make them again)",
             RuntimeWarning,
             stacklevel=2,
         )
@@ -319,7 +319,7 @@ def _native_kernel(func: Callable[..., Any]) -> Callable[..., Any]:
         def missing(*args: Any, **kwargs: Any) -> Any:
             raise RuntimeError(
                 f"kernel {qualified} is not in the native module {native_module_path()}: "
-                "rebuild it with `rfloc-kernels build`, or set RFLOC_NATIVE=0 to compile "
+                "rebuild it with `rfloc kernels build`, or set RFLOC_NATIVE=0 to compile "
                 "just in time"
             )
 

@@ -329,7 +329,7 @@ def _apply_tls(config, folder: Path, name: str, side: str) -> None:
 def _need(*paths: Path) -> None:
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
-        raise ValueError(f"missing certificate file(s): {', '.join(missing)} (see rfloc-certs)")
+        raise ValueError(f"missing certificate file(s): {', '.join(missing)} (see rfloc certs)")
 
 
 # --------------------------------------------------------------------------------- diagnosis

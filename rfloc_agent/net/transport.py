@@ -166,7 +166,7 @@ def add_zenoh_arguments(
         type=Path,
         default=None,
         metavar="DIR",
-        help="mutual TLS with the team's certificates in DIR (made by rfloc-certs); default "
+        help="mutual TLS with the team's certificates in DIR (made by rfloc certs); default "
         "endpoints become tls/",
     )
 

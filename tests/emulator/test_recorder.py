@@ -67,12 +67,12 @@ def test_snapshot_and_all_links_are_known_answers_in_any_order():
         rec = RunRecorder(spec(), truth(), snapshot_slot=5)
         for est in interleaved(stream(), random.Random(seed)):
             rec.add(est)
+        result = rec.result(SLOTS, wall_s=1.0)
         assert rec.all_links_measured_s == pytest.approx(6 * SLOT_S)
         est, snap_truth = rec.snapshot
         assert (est.src, est.slot, est.ids) == (1, 5, (1, 3))
         # the truth of the estimate's robots, in its ids order: rows 0 and 2 of slot 5
         np.testing.assert_array_equal(snap_truth, truth()[5][[0, 2]])
-        result = rec.result(SLOTS, wall_s=1.0)
         assert result.estimates == len(stream()) and len(result.samples) == sum(
             len(e.ids) - 1 for e in stream()
         )
@@ -83,6 +83,7 @@ def test_no_slot_with_every_link_gives_none_and_the_snapshot_defaults_to_mid_run
     rec = RunRecorder(spec(), truth())
     for est in stream()[:18]:  # slots 0-5
         rec.add(est)
+    rec.result(6, 1.0)
     assert rec.all_links_measured_s is None
     assert rec.snapshot[0].slot == SLOTS // 2
 
@@ -98,7 +99,8 @@ def test_estimates_out_of_place_are_refused_and_change_nothing():
     ):
         with pytest.raises(OutOfPlaceError, match=message):
             rec.add(bad)
-    assert rec.scorer.count == 1 and rec.estimated(3) == {2} and rec.profiles == {"paper": 1}
+    assert rec.estimated(3) == {2} and rec.profiles == {"paper": 1}
+    assert rec.result(SLOTS, 1.0).estimates == 1
 
 
 def test_an_estimate_alone_counts_as_done_but_is_not_scored():
@@ -142,3 +144,37 @@ def test_rows_after_the_warm_up_give_the_links_actual_errors():
     assert LINK_WARMUP_S == 10.0
     W = rec.links.variances()
     assert W[0, 1] == pytest.approx(0.25) and rec.links.count.sum() == 2
+
+
+def test_the_scores_are_the_same_to_the_last_bit_in_any_order_of_arrival():
+    """As two lockstep runs of one seed must give equal reports: the estimates of a slot
+    arrive in whatever order the agents finish, and sums taken in arrival order would differ
+    in their last bits."""
+    rng = np.random.default_rng(20261221)
+    events = []
+    for est in stream():
+        pos = rng.normal(size=est.pos_m.shape) * 3.0
+        pos[est.ids.index(est.src)] = 0.0
+        cov = np.tile(np.eye(2) * rng.uniform(0.1, 2.0), (len(est.ids), 1, 1))
+        events.append(Estimate(est.src, est.slot, est.t, est.ids, pos, cov, est.profile))
+    results = []
+    for seed in range(6):
+        rec = RunRecorder(spec(), truth(), keep_estimates=True)
+        latest = dict.fromkeys(IDS, -1)
+        for est in interleaved(events, random.Random(seed)):
+            rec.add(est)
+            latest[est.src] = est.slot
+            # as the emulator does once every robot's estimate of a slot is in: two behind
+            rec.forget(min(latest.values()) - 2)
+        results.append(rec.result(SLOTS, 1.0))
+    first = results[0]
+    assert len(first.samples) > 0
+    for other in results[1:]:
+        for name in first.samples.__dataclass_fields__:
+            a, b = getattr(first.samples, name), getattr(other.samples, name)
+            assert a.tobytes() == b.tobytes(), name
+        assert [(e.slot, e.src) for e in other.kept] == [(e.slot, e.src) for e in first.kept]
+    assert (
+        float(np.sum(first.samples.error_m)).hex()
+        == float(np.sum(results[-1].samples.error_m)).hex()
+    )

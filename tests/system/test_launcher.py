@@ -9,8 +9,7 @@ import signal
 import subprocess
 import sys
 
-import pytest
-from reference import assert_same_report
+from reference import WALL_FIELDS, assert_same_report
 from teams import ROOT, prepare
 
 from radio_emulator.evaluation.sim_cli import main as sim_main
@@ -59,22 +58,9 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
     assert sim_main([*common, "--report-json", str(reference), "--no-progress"]) == 0
     a, b = json.loads(launched.read_text()), json.loads(reference.read_text())
     assert a["samples"] == b["samples"] > 0
-    for key in (
-        "mean_error_m",
-        "median_error_m",
-        "p90_error_m",
-        "max_error_m",
-        "rms_error_m",
-        "nees_mean",
-    ):
-        assert a[key] == pytest.approx(b[key], rel=1e-9), key
-        assert a["paper_frame"][key] == pytest.approx(b["paper_frame"][key], rel=1e-9), key
-    assert a["nees_median"] == pytest.approx(b["nees_median"], rel=1e-9)
-    assert a["coverage"] == b["coverage"]
-    assert a["paper_frame"]["coverage"] == b["paper_frame"]["coverage"]
-    for ra, rb in zip(a["per_run"], b["per_run"], strict=True):
-        assert ra["all_links_measured_s"] == rb["all_links_measured_s"]
-        assert ra["samples"] == rb["samples"]
+    # every figure equal to the last bit: the emulator scores a slot's estimates in the
+    # simulator's order whatever order they arrived in
+    assert _figures(a) == _figures(b)
     assert sorted(p.name for p in (tmp_path / "launch").iterdir()) == [
         f"run{r}" for r in range(RUNS)
     ]
@@ -87,3 +73,15 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
     # launcher's process count are not on the wire), and the run index is per run
     assert from_recordings.pop("config")["seed"] == a.pop("config")["seed"] == 5
     assert_same_report(a, from_recordings)
+    assert _figures(a) == _figures(from_recordings)
+
+
+def _figures(report: dict) -> dict:
+    """A report without its wall-clock fields and configuration (which say how it was run)."""
+    if isinstance(report, dict):
+        return {
+            k: _figures(v) for k, v in report.items() if k not in (*WALL_FIELDS, "config")
+        }
+    if isinstance(report, list):
+        return [_figures(v) for v in report]  # type: ignore[return-value]
+    return report
