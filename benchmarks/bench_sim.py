@@ -57,16 +57,16 @@ def estimate_cost(n: int, slots: int, profile: str) -> tuple[float, list[np.ndar
     duration_s = 60.0 + slots * SLOT_S
     trajectory = generate_trajectory(cyberrescue_arena("2"), n, duration_s, seed=1)
     sim = Simulation(RunSpec(trajectory, 1, duration_s), AgentConfig(profile=profile))
-    agent = sim.agents[1]
     warmup = 40 * n  # every link ranged at least once
     for k in range(warmup):
         sim.step(k)
+    agent = sim.agents[1]
     times, matrices = [], []
     original = agent.finish_slot
 
-    def timed():
+    def timed(*args):
         t0 = time.perf_counter()
-        out = original()
+        out = original(*args)
         times.append(time.perf_counter() - t0)
         return out
 

@@ -36,7 +36,12 @@ def record_simulation(
     for k in range(spec.slots if slots is None else slots):
         writer.advance(k * spec.slot_s)
         writer.write(keys.truth, protocol.encode(sim.medium.truth(k), run))
-        for est in sim.step(k):
+        for est in sim.step(k):  # of slot k - 1, published after clock(k)
+            live.add(est)
+            writer.write(keys.estimate(est.src), protocol.encode(est, run))
+    if slots is None:
+        writer.advance(spec.slots * spec.slot_s)
+        for est in sim.finish():
             live.add(est)
             writer.write(keys.estimate(est.src), protocol.encode(est, run))
     writer.close()

@@ -1,19 +1,22 @@
-"""In-process simulator: the agent cores and the emulator's medium wired together in one
-process, without Zenoh or msgpack (docs/design.md §1).
+"""In-process simulator: the team's agent sessions and the emulator's medium wired together in
+one process by the in-memory link, without Zenoh or msgpack (docs/design.md §1, §7).
 
-This is the reference that the distributed system must reproduce exactly (docs/design.md §7).
-Per slot ``k`` (paper Fig. 2), in this order:
+This is the reference that the distributed system must reproduce exactly (docs/design.md §7),
+and it runs the same code as the agents' processes: each robot is an
+:class:`~rfloc_agent.session.AgentSession` around its :class:`AgentCore`, and
+:class:`~radio_emulator.evaluation.link.LockstepLink` carries their actions as the lockstep
+emulator does. Per slot ``k`` (paper Fig. 2), in this order:
 
-1. the medium starts the slot; every agent starts it too (predicts its ranging EKFs to
-   ``t = k * slot_s``);
+1. ``clock(k)`` reaches every agent: it publishes its estimate of slot ``k - 1`` and starts
+   slot ``k`` (predicts its ranging EKFs to ``t = k * slot_s``);
 2. the slot's owner ranges its target: with probability ``delivery`` it gets ToF and RSSI,
-   otherwise nothing (:meth:`Medium.exchange`). The owner chose the target at the end of slot
-   ``k - 2``, where a distributed agent sends its query one slot early (``docs/design.md``
-   §2); in slots 0 and 1 it is the round-robin target;
+   otherwise nothing (:meth:`Medium.range_query`). The owner chose the target at the end of
+   slot ``k - 2`` and sent its query then, one slot early (``docs/design.md`` §2); in slots 0
+   and 1 it is the round-robin target;
 3. the owner builds its row and broadcasts it; each other robot receives it with probability
    ``delivery``, with the RSSI it measures (:meth:`Medium.deliveries`);
-4. every agent finishes the slot and produces its estimate, scored against the truth of slot
-   ``k`` (:class:`RunRecorder`).
+4. at ``clock(k + 1)`` (or the final clock) every agent finishes slot ``k`` and publishes its
+   estimate, scored against the truth of slot ``k`` (:class:`RunRecorder`).
 """
 
 from __future__ import annotations
@@ -21,17 +24,20 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from radio_emulator.evaluation.link import LockstepLink
 from radio_emulator.evaluation.runs import RunRecorder, RunResult
 from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.medium import Medium
 from radio_emulator.world.spec import RunSpec
 from rfloc_agent.estimator.core import AgentCore
 from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.session import AgentSession
 from rfloc_agent.wire.messages import Estimate, Row
 
 
 class Simulation:
-    """A team of :class:`AgentCore` objects driven by the emulated medium, slot by slot.
+    """A team of agent sessions driven by the emulated medium over the in-memory link, slot
+    by slot.
 
     Parameters
     ----------
@@ -45,10 +51,9 @@ class Simulation:
     ----------
     medium : Medium
         The emulated world; every robot has a live agent.
-    agents : dict of int to AgentCore
-        One estimator per robot, in team order.
-    row : Row or None
-        The row broadcast in the latest slot.
+    sessions : dict of int to AgentSession
+        One session per robot, in team order.
+    link : LockstepLink
     """
 
     def __init__(
@@ -61,36 +66,39 @@ class Simulation:
         ids = spec.trajectory.ids
         self.medium = Medium(spec, channel_config, live=ids)
         self.schedule = self.medium.schedule
-        self.agents = {
-            rid: AgentCore(rid, ids, agent_config, seed=spec.seed, slot_s=spec.slot_s)
+        config = AgentConfig() if agent_config is None else agent_config
+        self.sessions = {
+            rid: AgentSession(rid, config, spec.seed, slot_s=spec.slot_s, exit_at_end=True)
             for rid in self.schedule.team
         }
-        self.row: Row | None = None
-        self._targets: dict[int, int] = {}
-        """Targets chosen for the next two slots, by slot."""
+        self.link = LockstepLink(self.medium, self.sessions)
+
+    @property
+    def agents(self) -> dict[int, AgentCore]:
+        """Each robot's estimator of the run (from its first slot to the final clock)."""
+        return {rid: s.core for rid, s in self.sessions.items() if s.core is not None}
+
+    @property
+    def row(self) -> Row | None:
+        """The row broadcast in the latest slot."""
+        return self.link.row
 
     def step(self, slot: int) -> list[Estimate]:
-        """Run slot ``slot`` (the next one); returns every agent's estimate of it."""
-        medium = self.medium
-        clock, _ = medium.start_slot(slot)
-        for agent in self.agents.values():
-            agent.start_slot(slot, clock.t)
-        owner = self.agents[clock.owner]
-        target = self._targets.pop(slot, None)
-        if target is None:
-            target = self.schedule.ranging_target(slot)
-        reply = medium.exchange(slot, clock.owner, target)
-        if reply is not None:
-            owner.on_range(target, reply.tof_m, reply.rssi_dbm)
-        row = self.row = owner.own_row()
-        for rid, rssi in medium.deliveries(row):
-            self.agents[rid].on_row(row, rssi)
-        estimates = [e for e in (a.finish_slot() for a in self.agents.values()) if e is not None]
-        ahead = slot + 2
-        target = self.agents[self.schedule.owner(ahead)].ranging_target(ahead)
-        assert target is not None
-        self._targets[ahead] = target
-        return estimates
+        """Run slot ``slot`` (the next one); returns every agent's estimate of the slot before
+        (those with team mates: a robot that cannot estimate yet publishes itself alone)."""
+        return [e for e in self.link.slot(slot) if len(e.ids) > 1]
+
+    def finish(self) -> list[Estimate]:
+        """End the run; returns every agent's estimate of its last slot."""
+        return [e for e in self.link.finish() if len(e.ids) > 1]
+
+    def estimates(self) -> list[Estimate]:
+        """Run the whole run from its first slot; returns every estimate with team mates,
+        slot by slot."""
+        out = []
+        for slot in range(self.spec.slots):
+            out.extend(self.step(slot))
+        return out + self.finish()
 
 
 def run(
@@ -127,10 +135,12 @@ def run(
     sim = Simulation(spec, agent_config, channel_config)
     recorder = RunRecorder(spec, sim.medium.truth_m, snapshot_slot, keep_estimates)
     for slot in range(slots):
-        for est in sim.step(slot):
+        for est in sim.step(slot):  # of slot - 1
             recorder.add(est)
         recorder.add_row(sim.row)
-        recorder.forget(slot)
+        recorder.forget(slot - 1)
         if progress is not None and (slot % 200 == 199 or slot == slots - 1):
             progress(200 if slot % 200 == 199 else slot % 200 + 1)
+    for est in sim.finish():
+        recorder.add(est)
     return recorder.result(slots, time.perf_counter() - start)

@@ -50,6 +50,7 @@ def simulated(scenario: str, duration: float, seed: int):
     for k in range(spec.slots):
         truth[k] = sim.medium.truth(k)
         estimates.extend(sim.step(k))
+    estimates.extend(sim.finish())
     return estimates, truth, spec.label
 
 

@@ -158,7 +158,8 @@ def test_a_module_built_for_other_sources_is_never_loaded(tmp_path, monkeypatch)
 
 ADAPTERS = (
     "runtime.py",
-    "session.py",
+    "session/agent.py",
+    "session/slots.py",
     "wire/protocol.py",
     "net/transport.py",
     "cli.py",

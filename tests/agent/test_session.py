@@ -4,15 +4,14 @@ in-memory lockstep link, which must reproduce the in-process simulator exactly."
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-from collections import deque
 
 import numpy as np
 import pytest
 
+from radio_emulator.evaluation.link import LockstepLink
 from radio_emulator.evaluation.simulation import Simulation
-from radio_emulator.world.medium import Exchange, Medium
+from radio_emulator.world.medium import Medium
 from radio_emulator.world.scenarios import build_runs
 from rfloc_agent.estimator.core import AgentCore
 from rfloc_agent.estimator.profiles import AgentConfig
@@ -24,7 +23,6 @@ from rfloc_agent.session import (
     PublishEstimate,
     PublishRow,
     SendRangeQuery,
-    Stop,
 )
 from rfloc_agent.wire.messages import Clock, Estimate, OutOfPlaceError, RangeReply, Row, RxFrame
 from rfloc_agent.wire.tdma import SLOT_S, Schedule
@@ -443,67 +441,33 @@ def test_an_early_query_of_a_slot_that_never_comes_is_abandoned():
 
 
 # ------------------------------------------------------------- a team over an in-memory link
-class LockstepLink:
-    """Sessions and a medium wired as the emulator wires them in lockstep: clock(k) to every
-    agent, the held queries answered after it, the owner's row relayed, then clock(k + 1).
-    Actions are delivered in the order they are produced (one FIFO link)."""
-
-    def __init__(self, medium: Medium, sessions: dict[int, AgentSession]) -> None:
-        self.medium = medium
-        self.sessions = sessions
-        self.estimates: dict[tuple[int, int], Estimate] = {}
-        self.stopped: set[int] = set()
-        self.targets: dict[int, int] = {}
-        """Whom each slot's owner queried, by slot."""
-        self._pending: deque = deque()
-
-    def run(self, slots: int) -> None:
-        for k in range(slots):
-            clock, released = self.medium.start_slot(k)
-            self._deliver_clock(clock, released)
-        clock, released = self.medium.finish()
-        self._deliver_clock(clock, released)
-
-    def _deliver_clock(self, clock: Clock, released) -> None:
-        for rid, s in self.sessions.items():
-            self._pending.extend((rid, a) for a in step(s, clock))
-        self._flush()
-        for outcome in released:
-            self._answer(outcome)
-        self._flush()
-
-    def _answer(self, outcome) -> None:
-        rid, query = outcome.handle
-        s = self.sessions[rid]
-        if outcome.exchange is Exchange.ANSWERED:
-            s.on_range_reply(query, outcome.reply)
-        if outcome.exchange is not Exchange.HELD:
-            self._pending.extend((rid, a) for a in s.on_range_end(query))
-
-    def _flush(self) -> None:
-        while self._pending:
-            rid, action = self._pending.popleft()
-            if isinstance(action, SendRangeQuery):
-                self.targets[action.slot] = action.target
-                outcome = self.medium.range_query(
-                    rid, action.target, action.slot, (rid, action.query)
-                )
-                self._answer(outcome)
-            elif isinstance(action, PublishRow):
-                row = dataclasses.replace(action.row, run=action.run)  # as encoded
-                assert self.medium.check_row(rid, row)
-                for dst, rssi in self.medium.deliveries(row):
-                    s = self.sessions[dst]
-                    heard = RxFrame(row, rssi, run=self.medium.run)
-                    self._pending.extend((dst, a) for a in s.on_frame(heard))
-            elif isinstance(action, PublishEstimate):
-                e = action.estimate
-                assert (e.src, e.slot) not in self.estimates
-                self.estimates[(e.src, e.slot)] = e
-            elif isinstance(action, Stop):
-                self.stopped.add(rid)
-            elif not isinstance(action, Log):
-                raise AssertionError(f"unexpected {action}")
+def pipeline(spec, config: AgentConfig) -> dict[tuple[int, int], Estimate]:
+    """The paper's per-slot pipeline (Fig. 2) on bare cores, with no session: every core
+    starts the slot, the owner ranges the target it chose two slots before, broadcasts its row,
+    every core finishes the slot. The reference for the session protocol's early queries,
+    held exchanges and backlogs, which must change no estimate."""
+    medium = Medium(spec, live=spec.trajectory.ids)
+    schedule = medium.schedule
+    cores = {r: AgentCore(r, schedule.team, config, seed=spec.seed) for r in schedule.team}
+    targets: dict[int, int] = {}
+    out = {}
+    for k in range(spec.slots):
+        clock, _ = medium.start_slot(k)
+        for core in cores.values():
+            core.start_slot(k, clock.t)
+        target = targets.pop(k, schedule.ranging_target(k))
+        reply = medium.exchange(k, clock.owner, target)
+        if reply is not None:
+            cores[clock.owner].on_range(target, reply.tof_m, reply.rssi_dbm)
+        row = cores[clock.owner].own_row()
+        for rid, rssi in medium.deliveries(row):
+            cores[rid].on_row(row, rssi)
+        for core in cores.values():
+            estimate = core.finish_slot()
+            if estimate is not None:
+                out[(estimate.src, k)] = estimate
+        targets[k + 2] = cores[schedule.owner(k + 2)].ranging_target(k + 2)
+    return out
 
 
 @pytest.mark.parametrize(
@@ -516,29 +480,44 @@ def test_sessions_over_the_medium_reproduce_the_simulator(profile, schedule):
     team = spec.trajectory.ids
     sessions = {rid: AgentSession(rid, config, spec.seed, exit_at_end=True) for rid in team}
     medium = Medium(spec, live=team, run=RUN)
-    for s in sessions.values():
-        s.on_emulator_seen(RUN)
     link = LockstepLink(medium, sessions)
-    link.run(spec.slots)
-    sim = Simulation(spec, config)
-    reference = {(e.src, e.slot): e for k in range(spec.slots) for e in sim.step(k)}
-    assert link.stopped == set(team)
-    assert len(link.estimates) == spec.slots * len(team)
-    for key, got in link.estimates.items():
+    targets = {}
+    published = []
+    for k in range(spec.slots):
+        published += link.slot(k)
+        targets.update(link.targets)
+    published += link.finish()
+    targets.update(link.targets)
+    estimates = {(e.src, e.slot): e for e in published}
+    assert len(estimates) == len(published) == spec.slots * len(team)  # one per robot and slot
+    reference = pipeline(spec, config)
+    assert set(link.stopped) == set(team) and all(s.status == 0 for s in link.stopped.values())
+    for key, got in estimates.items():
         want = reference.get(key)
         if want is None:
             assert got.ids == (key[0],), key  # alone, before the robot can estimate
             continue
         assert got.ids == want.ids, key
-        np.testing.assert_allclose(got.pos_m, want.pos_m, rtol=0, atol=SAME)
-        np.testing.assert_allclose(got.cov_m2, want.cov_m2, rtol=0, atol=SAME)
-    assert len(reference) > 0.9 * len(link.estimates)
+        np.testing.assert_array_equal(got.pos_m, want.pos_m)
+        np.testing.assert_array_equal(got.cov_m2, want.cov_m2)
+    assert sim_estimates(spec, config) == {
+        k: (e.ids, e.pos_m.tobytes())
+        for k, e in ((k, e) for k, e in estimates.items() if len(e.ids) > 1)
+    }
+    assert len(reference) > 0.9 * len(estimates)
     lost = sum(s.stats.ranging_lost for s in sessions.values())
     ok = sum(s.stats.ranging_ok for s in sessions.values())
     assert ok + lost == spec.slots and 0 < lost < 0.15 * spec.slots
-    assert sorted(link.targets) == list(range(spec.slots + 1))  # and one for after the end
-    out_of_turn = sum(t != medium.schedule.ranging_target(k) for k, t in link.targets.items())
+    assert sorted(targets) == list(range(spec.slots + 1))  # and one for after the end
+    out_of_turn = sum(t != medium.schedule.ranging_target(k) for k, t in targets.items())
     if schedule == "round-robin":
         assert out_of_turn == 0
     else:  # the owners chose: the simulator's estimates above hold only if it chose the same
         assert out_of_turn > 0.2 * spec.slots
+
+
+def sim_estimates(spec, config: AgentConfig) -> dict:
+    """The in-process simulator's estimates with team mates: ids and positions' bytes."""
+    return {
+        (e.src, e.slot): (e.ids, e.pos_m.tobytes()) for e in Simulation(spec, config).estimates()
+    }

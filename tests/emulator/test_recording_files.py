@@ -39,7 +39,7 @@ def test_a_recorded_simulation_scores_as_the_simulator(tmp_path):
     rec = read_recording(path)
     assert rec.info.run == RUN and rec.info.config == {"delivery": 0.94}
     assert len(rec.truth) == spec.slots and rec.undecodable == 0
-    assert rec.end_ns - rec.start_ns == round((spec.slots - 1) * spec.slot_s * 1e9)
+    assert rec.end_ns - rec.start_ns == round(spec.slots * spec.slot_s * 1e9)  # the final clock
     result, params = score_recording(rec)
     assert params == {
         "scenario": "paper",

@@ -20,7 +20,7 @@ def in_process(
     """Every estimate of the in-process simulator of the paper scenario's first run."""
     spec = build_runs("paper", 1, duration_s, seed)[0]
     sim = Simulation(spec, AgentConfig(profile=profile))
-    return {(e.src, e.slot): e for k in range(spec.slots) for e in sim.step(k)}
+    return {(e.src, e.slot): e for e in sim.estimates()}
 
 
 def assert_same_estimates(

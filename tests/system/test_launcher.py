@@ -79,9 +79,7 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
 def _figures(report: dict) -> dict:
     """A report without its wall-clock fields and configuration (which say how it was run)."""
     if isinstance(report, dict):
-        return {
-            k: _figures(v) for k, v in report.items() if k not in (*WALL_FIELDS, "config")
-        }
+        return {k: _figures(v) for k, v in report.items() if k not in (*WALL_FIELDS, "config")}
     if isinstance(report, list):
         return [_figures(v) for v in report]  # type: ignore[return-value]
     return report
