@@ -18,7 +18,7 @@ import sys
 import threading
 from pathlib import Path
 
-from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES, AgentConfig, profile_ranging
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, AgentConfig, profile_ranging
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -28,10 +28,10 @@ from rfloc_agent.net.transport import (
     use_lean_runtime,
     zenoh_config,
 )
+from rfloc_agent.options import add_estimator_arguments
 from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
 from rfloc_agent.session import EARLY_QUERY_WAIT_S
 from rfloc_agent.wire import protocol
-from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
 
 log = logging.getLogger("rfloc.agent")
 
@@ -84,19 +84,7 @@ def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
     """The command line of ``rfloc-agent``."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
     parser.add_argument("--robot-id", type=int, required=True, help="this robot's id")
-    parser.add_argument(
-        "--profile",
-        choices=PROFILES,
-        default=None,
-        help=f"estimator profile (default {DEFAULT_PROFILE})",
-    )
-    parser.add_argument("--mc-draws", type=int, default=None, help="Monte-Carlo runs per slot")
-    parser.add_argument(
-        "--ranging-schedule",
-        choices=RANGING_SCHEDULES,
-        default=None,
-        help=f"whom the robot ranges in its slot: {RANGING_SCHEDULES_HELP}",
-    )
+    add_estimator_arguments(parser, config_file=True, who="this robot")
     parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
     parser.add_argument("--config", type=Path, help="TOML file with [agent] and [ranging] tables")
     parser.add_argument(

@@ -24,8 +24,8 @@ from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.scenarios import SCENARIOS, build_runs
 from radio_emulator.world.spec import RunSpec
 from radio_emulator.world.trajectory import TrajectoryError
-from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES, AgentConfig
-from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.options import add_estimator_arguments
 
 
 def _positive_float(text: str) -> float:
@@ -116,26 +116,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
         "in one process, and score the estimates.",
     )
     add_scenario_arguments(parser)
-    e = parser.add_argument_group("estimator")
-    e.add_argument(
-        "--profile",
-        choices=PROFILES,
-        default=DEFAULT_PROFILE,
-        help=f"estimator profile (default {DEFAULT_PROFILE})",
-    )
-    e.add_argument(
-        "--ranging-schedule",
-        choices=RANGING_SCHEDULES,
-        default=None,
-        help=f"whom each robot ranges in its slot: {RANGING_SCHEDULES_HELP}",
-    )
-    e.add_argument(
-        "--mc-draws",
-        type=int,
-        default=10,
-        metavar="Q",
-        help="Monte-Carlo MDS runs per estimate (Eq. 16-17)",
-    )
+    add_estimator_arguments(parser)
     parser.add_argument(
         "--jobs", type=int, default=1, help="runs simulated in parallel processes (default 1)"
     )

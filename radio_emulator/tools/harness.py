@@ -19,7 +19,10 @@ statistics, are written there too and read back into the :class:`TeamResult`. Le
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import functools
+import importlib
 import json
 import os
 import re
@@ -31,6 +34,8 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from rfloc_agent.options import to_argv
 
 EMULATOR = "emulator"
 """The emulator's name in a team's process table; agents are named ``agent <id>``."""
@@ -101,8 +106,23 @@ def prepare_kernels(
 
 
 # ----------------------------------------------------------------------------------- options
-def _flag(name: str, value: object) -> list[str]:
-    return [] if value is None else [name, str(value)]
+@functools.cache
+def _parser(module: str) -> argparse.ArgumentParser:
+    """The command-line parser of the tool in ``module`` (its ``build_parser``)."""
+    return importlib.import_module(module).build_parser()  # type: ignore[no-any-return]
+
+
+def _command(
+    module: str, extra: Sequence[str] = (), positional: Sequence[str] = (), **values: object
+) -> list[str]:
+    """``module``'s command line after ``python -m``: ``positional``, then the options of
+    ``values`` (by destination) as its own parser writes them
+    (:func:`rfloc_agent.options.to_argv`: the harness spells no flag), then ``extra``."""
+    return [module, *positional, *to_argv(_parser(module), **values), *extra]
+
+
+EMULATOR_MODULE = "radio_emulator.emulator.cli"
+AGENT_MODULE = "rfloc_agent.cli"
 
 
 @dataclass(frozen=True)
@@ -134,35 +154,29 @@ class EmulatorOptions:
 
     def argv(self, listen: str, prefix: str | None, stats: Path, samples: Path) -> list[str]:
         """The command line after ``python -m``."""
-        return [
-            "radio_emulator.emulator.cli",
-            *_flag("--scenario", self.scenario),
-            *_flag("--trajectory", self.trajectory),
-            *_flag("--duration", self.duration_s),
-            *_flag("--robots", self.robots),
-            *_flag("--delivery", self.delivery),
-            *_flag("--warmup", self.warmup_s),
-            *_flag("--run-index", self.run_index),
-            "--seed",
-            str(self.seed),
-            "--mode",
-            self.mode,
-            *_flag("--deadline-s", self.deadline_s),
-            *_flag("--join-timeout-s", self.join_timeout_s),
-            "--listen",
-            listen,
-            *_flag("--prefix", prefix),
-            "--stats-json",
-            str(stats),
-            "--samples-out",
-            str(samples),
-            "--log-level",
-            self.log_level,
-            *_flag("--tls-dir", self.tls_dir),
-            *([] if self.progress else ["--no-progress"]),
-            *_flag("--progress-label", self.progress_label),
-            *self.extra,
-        ]
+        return _command(
+            EMULATOR_MODULE,
+            self.extra,
+            scenario=self.scenario,
+            trajectory=self.trajectory,
+            duration=self.duration_s,
+            robots=self.robots,
+            delivery=self.delivery,
+            warmup=self.warmup_s,
+            run_index=self.run_index,
+            seed=self.seed,
+            clock_mode=self.mode,
+            deadline_s=self.deadline_s,
+            join_timeout_s=self.join_timeout_s,
+            listen=[listen],
+            prefix=prefix,
+            stats_json=stats,
+            samples_out=samples,
+            log_level=self.log_level,
+            tls_dir=self.tls_dir,
+            no_progress=not self.progress,
+            progress_label=self.progress_label,
+        )
 
 
 @dataclass(frozen=True)
@@ -188,28 +202,23 @@ class AgentOptions:
 
     def argv(self, connect: str, prefix: str | None, stats: Path) -> list[str]:
         """The command line after ``python -m``."""
-        return [
-            "rfloc_agent.cli",
-            "--robot-id",
-            str(self.robot_id),
-            "--seed",
-            str(self.seed),
-            *_flag("--profile", self.profile),
-            *_flag("--mc-draws", self.mc_draws),
-            *_flag("--ranging-schedule", self.ranging_schedule),
-            *_flag("--range-timeout-s", self.range_timeout_s),
-            *(["--exit-at-end"] if self.exit_at_end else []),
-            *_flag("--claim-wait-s", self.claim_wait_s),
-            "--connect",
-            connect,
-            *_flag("--prefix", prefix),
-            "--stats-json",
-            str(stats),
-            "--log-level",
-            self.log_level,
-            *_flag("--tls-dir", self.tls_dir),
-            *self.extra,
-        ]
+        return _command(
+            AGENT_MODULE,
+            self.extra,
+            robot_id=self.robot_id,
+            seed=self.seed,
+            profile=self.profile,
+            mc_draws=self.mc_draws,
+            ranging_schedule=self.ranging_schedule,
+            range_timeout_s=self.range_timeout_s,
+            exit_at_end=self.exit_at_end,
+            claim_wait_s=self.claim_wait_s,
+            connect=[connect],
+            prefix=prefix,
+            stats_json=stats,
+            log_level=self.log_level,
+            tls_dir=self.tls_dir,
+        )
 
 
 # --------------------------------------------------------------------------------- processes
@@ -459,16 +468,15 @@ class Team:
         the team."""
         from radio_emulator.tools.record_cli import READY
 
-        argv = [
+        argv = _command(
             "radio_emulator.tools.record_cli",
-            str(Path(path).resolve()),
-            "--connect",
-            self.endpoint,
-            "--no-progress",
-            *([] if scenes else ["--no-scenes"]),
-            *_flag("--prefix", self.prefix),
-            *_flag("--tls-dir", self.emulator_options.tls_dir),
-        ]
+            positional=[str(Path(path).resolve())],
+            connect=[self.endpoint],
+            no_progress=True,
+            scenes=scenes,
+            prefix=self.prefix,
+            tls_dir=self.emulator_options.tls_dir,
+        )
         proc = self._spawn(name, argv)
         proc.wait_for_log(re.escape(READY))
         return proc
@@ -638,16 +646,14 @@ def viewer_argv(
 ) -> list[str]:
     """The command line (after ``python -m``) of ``rfloc-view`` of the team at ``endpoint``,
     serving on WebSocket port ``ws_port`` (0: any)."""
-    return [
+    return _command(
         "radio_emulator.tools.view_cli",
-        "--port",
-        str(ws_port),
-        "--connect",
-        endpoint,
-        *(["--exit-at-end"] if exit_at_end else []),
-        *_flag("--prefix", prefix),
-        *_flag("--tls-dir", tls_dir),
-    ]
+        port=ws_port,
+        connect=[endpoint],
+        exit_at_end=exit_at_end,
+        prefix=prefix,
+        tls_dir=tls_dir,
+    )
 
 
 def viewer_port(proc: ManagedProcess, timeout_s: float = READY_TIMEOUT_S) -> int:

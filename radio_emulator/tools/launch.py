@@ -34,8 +34,8 @@ from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.scenarios import build_runs
 from radio_emulator.world.trajectory import TrajectoryError
-from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES, AgentConfig
-from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
+from rfloc_agent.estimator.profiles import AgentConfig
+from rfloc_agent.options import add_estimator_arguments
 
 VIEW_PORT = 8765
 AGENT_EXIT_S = 15.0
@@ -45,19 +45,7 @@ AGENT_EXIT_S = 15.0
 def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
     add_scenario_arguments(parser)
-    parser.add_argument(
-        "--profile",
-        choices=PROFILES,
-        default=DEFAULT_PROFILE,
-        help=f"estimator profile of every agent (default {DEFAULT_PROFILE})",
-    )
-    parser.add_argument("--mc-draws", type=int, default=10)
-    parser.add_argument(
-        "--ranging-schedule",
-        choices=RANGING_SCHEDULES,
-        default=None,
-        help=f"whom each agent ranges in its slot: {RANGING_SCHEDULES_HELP}",
-    )
+    add_estimator_arguments(parser, who="every agent")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
     parser.add_argument("--deadline-s", type=float, default=1.0)

@@ -285,36 +285,30 @@ def _argument_test(spec: str, name: str) -> str:
     raise ValueError(f"unknown native argument type {spec!r}")
 
 
-def _arguments_check(specs: list[str]) -> Callable[..., bool]:
-    """A function of the arguments: are they, in number and type, what ``specs`` say?
-
-    A native function reinterprets whatever it is given (an int array as floats, a 4-tuple as
-    a 5-tuple), so every call is checked; the check is one generated expression (about 0.1 us
-    per argument).
-    """
-    names = [f"a{k}" for k in range(len(specs))]
-    tests = " and ".join(_argument_test(s, name) for s, name in zip(specs, names, strict=True))
-    namespace: dict[str, Any] = {
-        "ndarray": np.ndarray,
-        "bool_": np.bool_,
-        "integer": np.integer,
-        "floating": np.floating,
-        **{f"dt_{dtype}": np.dtype(dtype) for dtype in ("float64", "int64", "uint64", "bool")},
-    }
-    exec(f"def check({', '.join(names)}):\n    return {tests or 'True'}", namespace)
-    return namespace["check"]  # type: ignore[no-any-return]
+_CHECK_NAMESPACE: dict[str, Any] = {
+    "ndarray": np.ndarray,
+    "bool_": np.bool_,
+    "integer": np.integer,
+    "floating": np.floating,
+    **{f"dt_{dtype}": np.dtype(dtype) for dtype in ("float64", "int64", "uint64", "bool")},
+}
+"""What the generated argument checks refer to."""
 
 
 def _native_kernel(func: Callable[..., Any]) -> Callable[..., Any]:
-    """``func``'s compiled twin from the native module, argument types checked on each call."""
+    """``func``'s compiled twin from the native module, argument types checked on each call.
+
+    A native function reinterprets whatever it is given (an int array as floats, a 4-tuple as
+    a 5-tuple), so every call is checked against the manifest. The wrapper is one generated
+    function with ``func``'s parameters and defaults: for each exported signature, one test of
+    every argument (about 0.1 us each) and the call, so that a call costs about what numba's
+    own dispatch does.
+    """
     assert _NATIVE is not None
     module, manifest = _NATIVE
     qualified = f"{func.__module__}.{func.__name__}"
-    variants = [
-        (getattr(module, entry["export"]), len(entry["args"]), _arguments_check(entry["args"]))
-        for entry in manifest.get(export_name(func), ())
-    ]
-    if not variants:
+    entries = manifest.get(export_name(func), ())
+    if not entries:
 
         def missing(*args: Any, **kwargs: Any) -> Any:
             raise RuntimeError(
@@ -324,22 +318,37 @@ def _native_kernel(func: Callable[..., Any]) -> Callable[..., Any]:
             )
 
         return functools.wraps(func)(missing)
-    defaults = func.__defaults__ or ()
     params = func.__code__.co_argcount
+    defaults = func.__defaults__ or ()
+    names = [f"a{k}" for k in range(params)]
+    first_default = params - len(defaults)
+    signature = ", ".join(
+        name if k < first_default else f"{name}=d{k - first_default}"
+        for k, name in enumerate(names)
+    )
+    namespace: dict[str, Any] = {
+        **_CHECK_NAMESPACE,
+        **{f"d{k}": value for k, value in enumerate(defaults)},
+        "_refuse": lambda *args: _refuse(qualified, args),
+    }
+    lines = [f"def {func.__name__}({signature}):"]  # named so in Python's own errors
+    for k, entry in enumerate(entries):
+        specs = entry["args"]
+        if len(specs) != params:
+            continue  # not callable with this function's parameters
+        namespace[f"n{k}"] = getattr(module, entry["export"])
+        tests = " and ".join(_argument_test(s, n) for s, n in zip(specs, names, strict=True))
+        lines.append(f"    if {tests or 'True'}:\n        return n{k}({', '.join(names)})")
+    lines.append(f"    return _refuse({', '.join(names)})")
+    exec("\n".join(lines), namespace)
+    return functools.wraps(func)(namespace[func.__name__])
 
-    @functools.wraps(func)
-    def call(*args: Any) -> Any:
-        if len(args) < params and defaults:
-            args = args + defaults[len(args) - params :]
-        for native, count, check in variants:
-            if len(args) == count and check(*args):
-                return native(*args)
-        raise TypeError(
-            f"kernel {qualified} has no native version for arguments "
-            f"{tuple(_describe(a) for a in args)}"
-        )
 
-    return call
+def _refuse(qualified: str, args: tuple[Any, ...]) -> Any:
+    raise TypeError(
+        f"kernel {qualified} has no native version for arguments "
+        f"{tuple(_describe(a) for a in args)}"
+    )
 
 
 def _describe(arg: Any) -> str:

@@ -1,0 +1,108 @@
+"""Command-line options shared by rfloc's tools, defined once, and command lines written from the
+parsers themselves.
+
+* :func:`add_estimator_arguments`: ``--profile``, ``--mc-draws`` and ``--ranging-schedule``, as
+  ``rfloc agent``, ``rfloc sim`` and ``rfloc launch`` take them.
+* :func:`to_argv`: the command line that a parser parses back to given values, each option
+  spelled as the parser spells it. The team harness writes the emulator's and the agents'
+  command lines with it, so a renamed flag needs no change there and a value for an option
+  the tool does not have fails when the line is written, naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import Any
+
+from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES
+from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
+
+MC_DRAWS = 10
+"""Monte-Carlo MDS runs per estimate by default (Eq. 16-17)."""
+
+
+def add_estimator_arguments(
+    parser: argparse.ArgumentParser, *, config_file: bool = False, who: str = "each robot"
+) -> None:
+    """Add the estimator's options to ``parser``, in a group of their own.
+
+    Parameters
+    ----------
+    parser : ArgumentParser
+    config_file : bool
+        The tool also reads them from a configuration file (``rfloc agent --config``): their
+        defaults are then None, so that the file's values stand unless the flags are given.
+    who : str
+        Whose estimator the options set, for their help.
+    """
+    group = parser.add_argument_group("estimator")
+    group.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default=None if config_file else DEFAULT_PROFILE,
+        help=f"estimator profile of {who} (default {DEFAULT_PROFILE})",
+    )
+    group.add_argument(
+        "--mc-draws",
+        type=int,
+        default=None if config_file else MC_DRAWS,
+        metavar="Q",
+        help=f"Monte-Carlo MDS runs per estimate, Eq. 16-17 (default {MC_DRAWS})",
+    )
+    group.add_argument(
+        "--ranging-schedule",
+        choices=RANGING_SCHEDULES,
+        default=None,
+        help=f"whom {who} ranges in its slot: {RANGING_SCHEDULES_HELP}",
+    )
+
+
+def to_argv(parser: argparse.ArgumentParser, **values: Any) -> list[str]:
+    """The options that make ``parser`` parse to ``values`` (option destinations to values).
+
+    A value of None leaves its option out (the tool's default); for a flag (``store_true`` or
+    ``store_false``) the flag is written when the value differs from the flag's default; a list
+    is written as the option's values (``nargs``: none of them may begin with ``-``) or as the
+    option once per value (``append``). Options are written in the parser's order, each with
+    its value as one word (``--seed=3``).
+
+    Raises
+    ------
+    KeyError
+        If a destination is not one of the parser's options (a positional argument, or none).
+    """
+    actions = {a.dest: a for a in parser._actions if a.option_strings}
+    unknown = sorted(set(values) - set(actions))
+    if unknown:
+        raise KeyError(f"{parser.prog} has no option for {', '.join(unknown)}")
+    argv: list[str] = []
+    for dest, action in actions.items():
+        if dest not in values or values[dest] is None:
+            continue
+        value = values[dest]
+        flag = (
+            action.option_strings[-1]
+            if action.option_strings[-1].startswith("--")
+            else (action.option_strings[0])
+        )
+        if isinstance(action, argparse._StoreConstAction | argparse._StoreTrueAction):
+            if bool(value) != bool(action.default):
+                argv.append(flag)
+        elif isinstance(action, argparse._AppendAction):
+            argv += [_joined(flag, item) for item in _items(value)]
+        elif action.nargs in ("+", "*") or isinstance(action.nargs, int):
+            argv += [flag, *(str(item) for item in _items(value))]
+        else:
+            argv.append(_joined(flag, value))
+    return argv
+
+
+def _joined(flag: str, value: Any) -> str:
+    """``--flag=value``: one word, so that a value that begins with ``-`` is not read as an
+    option."""
+    return f"{flag}={value}"
+
+
+def _items(value: Any) -> Sequence[Any]:
+    return list(value) if isinstance(value, list | tuple) else [value]
