@@ -53,15 +53,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--backends", default="native,numba", help="comma-separated: the processes' kernels"
     )
-    parser.add_argument(
-        "--realtime-minutes", type=float, default=30.0, help="length of a realtime run [min]"
-    )
-    parser.add_argument(
-        "--lockstep-minutes",
-        type=float,
-        default=50.0,
-        help="virtual length of a lockstep run [min] (50: 60000 slots)",
-    )
+    lengths = {
+        "--realtime-minutes": (30.0, "length of a realtime run [min]"),
+        "--lockstep-minutes": (50.0, "virtual length of a lockstep run [min] (50: 60000 slots)"),
+    }
+    for flag, (minutes, text) in lengths.items():
+        parser.add_argument(flag, type=float, default=minutes, help=text)
     parser.add_argument("--robots", type=int, default=5)
     parser.add_argument(
         "--every-s", type=float, help="sampling period [s] (realtime 60, lockstep 10)"

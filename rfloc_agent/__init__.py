@@ -30,7 +30,7 @@ _LAZY = {
     "RangingConfig": "rfloc_agent.estimator.ranging",
     "PROFILES": "rfloc_agent.estimator.profiles",
     "AgentCore": "rfloc_agent.estimator.core",
-    "AgentSession": "rfloc_agent.session",
+    "AgentSession": "rfloc_agent.session.agent",
     "Estimate": "rfloc_agent.wire.messages",
     "Row": "rfloc_agent.wire.messages",
 }

@@ -30,7 +30,7 @@ from rfloc_agent.net.transport import (
 )
 from rfloc_agent.options import add_estimator_arguments
 from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
-from rfloc_agent.session import EARLY_QUERY_WAIT_S
+from rfloc_agent.session.slots import EARLY_QUERY_WAIT_S
 from rfloc_agent.wire import protocol
 
 log = logging.getLogger("rfloc.agent")

@@ -10,6 +10,7 @@ end.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import queue
@@ -24,10 +25,10 @@ from rfloc_agent.net.transport import (
     congestion_control,
     direct,
     freeze_startup_heap,
+    undeclared_at_exit,
 )
-from rfloc_agent.session import (
+from rfloc_agent.session.actions import (
     Action,
-    AgentSession,
     Log,
     PublishEstimate,
     PublishRow,
@@ -35,19 +36,14 @@ from rfloc_agent.session import (
     SessionStats,
     Stop,
 )
+from rfloc_agent.session.agent import AgentSession
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import MessageError, RangeQuery
 
 log = logging.getLogger("rfloc.agent")
 
-CLOCK, RX, RANGE_END, EMULATOR, AGENT, STOP = (
-    "clock",
-    "rx",
-    "range_end",
-    "emulator",
-    "agent",
-    "stop",
-)
+CLOCK, RX, RANGE_END, EMULATOR, AGENT, STOP = range(6)
+"""Kinds of the events that the Zenoh callbacks queue for the main loop."""
 
 QUERY_END_MARGIN_S = 1.0
 """How long after a ranging query's own timeout the loop ends it itself [s], should Zenoh not
@@ -143,7 +139,7 @@ class AgentRuntime:
         }
 
     # ------------------------------------------------------------------------- zenoh callbacks
-    def _enqueue(self, kind: str):
+    def _enqueue(self, kind: int):
         def callback(sample) -> None:
             self.events.put((kind, str(sample.key_expr), sample.payload.to_bytes(), None))
 
@@ -153,7 +149,7 @@ class AgentRuntime:
         # stamped on arrival: the clock sanity rules compare slots with the time between them
         self.events.put((CLOCK, str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
 
-    def _on_token(self, kind: str):
+    def _on_token(self, kind: int):
         def callback(sample) -> None:
             self.events.put((kind, str(sample.key_expr), b"", (sample.kind, time.monotonic())))
 
@@ -179,36 +175,43 @@ class AgentRuntime:
                 f", still live after {self.claim_wait_s:g} s); refusing to start a second one"
             )
             return AgentStats(**vars(self.agent.stats), status=2, message=message)
-        declared = [
+        with contextlib.ExitStack() as declared:  # every declaration undone, last first
+            keep = undeclared_at_exit(declared)
             # the emulators' tokens first: the router then sends a run's token before its
             # clocks, and the session follows only runs whose emulator it knows live
-            s.liveliness().declare_subscriber(
-                keys.emulator_token(), self._on_token(EMULATOR), history=True
-            ),
-            s.declare_subscriber(keys.clock, direct(self._on_clock)),
-            s.declare_subscriber(keys.rx(me), self._enqueue(RX)),
-            s.liveliness().declare_subscriber(
-                keys.agent_token(me), self._on_token(AGENT), history=True
-            ),
-        ]
-        # a publisher of each kind per key: the run's pacing chooses (congestion_control)
-        self._tx = {
-            lockstep: s.declare_publisher(
-                keys.tx(me), congestion_control=congestion_control(lockstep)
+            keep(
+                s.liveliness().declare_subscriber(
+                    keys.emulator_token(), self._on_token(EMULATOR), history=True
+                )
             )
-            for lockstep in (True, False)
-        }
-        self._est = {
-            lockstep: s.declare_publisher(
-                keys.estimate(me), congestion_control=congestion_control(lockstep)
+            keep(s.declare_subscriber(keys.clock, direct(self._on_clock)))
+            keep(s.declare_subscriber(keys.rx(me), self._enqueue(RX)))
+            keep(
+                s.liveliness().declare_subscriber(
+                    keys.agent_token(me), self._on_token(AGENT), history=True
+                )
             )
-            for lockstep in (True, False)
-        }
-        # Declared last: once the emulator sees the token, the subscribers above exist.
-        token = s.liveliness().declare_token(keys.agent_token(me, self.session_id))
-        self.agent.on_token_declared(time.monotonic())
-        log.info("robot %d up on %s (session %s)", me, keys.prefix, self.session_id)
-        try:
+            # a publisher of each kind per key: the run's pacing chooses (congestion_control)
+            self._tx = {
+                lockstep: keep(
+                    s.declare_publisher(
+                        keys.tx(me), congestion_control=congestion_control(lockstep)
+                    )
+                )
+                for lockstep in (True, False)
+            }
+            self._est = {
+                lockstep: keep(
+                    s.declare_publisher(
+                        keys.estimate(me), congestion_control=congestion_control(lockstep)
+                    )
+                )
+                for lockstep in (True, False)
+            }
+            # Declared last: once the emulator sees the token, the subscribers above exist.
+            keep(s.liveliness().declare_token(keys.agent_token(me, self.session_id)))
+            self.agent.on_token_declared(time.monotonic())
+            log.info("robot %d up on %s (session %s)", me, keys.prefix, self.session_id)
             while self._running and not self._stop.is_set():
                 try:
                     event = self.events.get(timeout=self._wait_s())
@@ -218,12 +221,6 @@ class AgentRuntime:
                     self._handle(*event)
                 if self._soonest <= time.monotonic():
                     self._expire_queries()
-        finally:
-            token.undeclare()
-            for d in declared:
-                d.undeclare()
-            for publisher in (*self._tx.values(), *self._est.values()):
-                publisher.undeclare()
         stats = self.agent.stats
         status, message = self._status
         first = self._first_clock_cpu_s
@@ -270,7 +267,7 @@ class AgentRuntime:
                 rival = session
         return rival
 
-    def _handle(self, kind: str, key: str, payload: bytes, extra) -> None:
+    def _handle(self, kind: int, key: str, payload: bytes, extra) -> None:
         agent = self.agent
         try:
             if kind == CLOCK:

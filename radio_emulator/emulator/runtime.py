@@ -20,6 +20,7 @@ Zenoh callbacks only queue events; one loop handles them in order.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import secrets
@@ -29,25 +30,19 @@ from collections import defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+from radio_emulator.emulator import pacing
+from radio_emulator.emulator.membership import Membership
 from radio_emulator.evaluation.histogram import LogHistogram
 from radio_emulator.evaluation.runs import RunRecorder, RunResult
 from radio_emulator.evaluation.scoring import warm_up_scoring
 from radio_emulator.world.channel import ChannelConfig, warm_up_draws
 from radio_emulator.world.medium import Exchange, Medium, Ranging
 from radio_emulator.world.spec import RunSpec
-from rfloc_agent.net.transport import (
-    DropCounter,
-    congestion_control,
-    direct,
-    freeze_startup_heap,
-)
+from rfloc_agent.net import transport
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import Clock, MessageError, Row, RunInfo, format_run
 
 log = logging.getLogger("rfloc.emulator")
-
-OTHER_EMULATORS_KEPT = 64
-"""How many other emulators' runs are remembered (each is reported once)."""
 
 ROW, ESTIMATE, QUERY, ALIVE, EMULATOR, STOP = (
     "row",
@@ -154,12 +149,9 @@ class EmulatorRuntime:
         self.medium = Medium(spec, channel_config, run=self.run_id, lockstep=mode == "lockstep")
         self.recorder = RunRecorder(spec, self.medium.truth_m, spool=True)  # flat memory
         self.events: queue.SimpleQueue = queue.SimpleQueue()
-        self.drops = DropCounter(log)
+        self.drops = transport.DropCounter(log)
         self.stats = EmulatorStats(run=format_run(self.run_id))
-        self._claims: dict[int, set[str]] = defaultdict(set)
-        """Robot -> the Zenoh sessions of its live agents (more than one: an error)."""
-        self._emulators: set[int] = set()
-        """Other emulators' runs seen on the team."""
+        self.membership = Membership(self.medium, self.run_id)
         self._rows: dict[int, Row] = {}
         self._clock_wall: dict[int, float] = {}
         """When each recent slot's clock was sent (the last :data:`CLOCKS_KEPT`)."""
@@ -202,48 +194,54 @@ class EmulatorRuntime:
     # ------------------------------------------------------------------------------ the run
     def run(self) -> RunResult:
         s = self.session
-        cc = self._cc = congestion_control(self.mode == "lockstep")
-        self._clock_pub = s.declare_publisher(self.keys.clock, congestion_control=cc)
-        self._truth_pub = s.declare_publisher(self.keys.truth, congestion_control=cc)
-        self._rx_pub = {
-            rid: s.declare_publisher(self.keys.rx(rid), congestion_control=cc)
-            for rid in self.medium.team
-        }
-        declared = [
-            s.declare_subscriber(self.keys.tx("*"), direct(self._enqueue(ROW))),
-            s.declare_subscriber(self.keys.estimate("*"), direct(self._on_estimate_sample)),
-            s.declare_queryable(self.keys.range("*", "*"), direct(self._on_query)),
-            s.liveliness().declare_subscriber(
-                self.keys.agent_token("*"), direct(self._on_token(ALIVE)), history=True
-            ),
-            s.liveliness().declare_subscriber(
-                self.keys.emulator_token(), direct(self._on_token(EMULATOR)), history=True
-            ),
-        ]
-        if self._run_info is not None:
-            declared.append(s.declare_queryable(self.keys.run_info, direct(self._on_run_query)))
-        token = s.liveliness().declare_token(self.keys.emulator_token(self.run_id))
-        log.info("run %s", format_run(self.run_id))
-        warm_up_draws()
-        warm_up_scoring()
-        freeze_startup_heap()
-        start = time.perf_counter()
-        try:
+        cc = self._cc = transport.congestion_control(self.mode == "lockstep")
+        with contextlib.ExitStack() as declared:  # every declaration undone, last first
+            keep = transport.undeclared_at_exit(declared)
+            direct = transport.direct
+            self._clock_pub = keep(s.declare_publisher(self.keys.clock, congestion_control=cc))
+            self._truth_pub = keep(s.declare_publisher(self.keys.truth, congestion_control=cc))
+            self._rx_pub = {
+                rid: keep(s.declare_publisher(self.keys.rx(rid), congestion_control=cc))
+                for rid in self.medium.team
+            }
+            keep(s.declare_subscriber(self.keys.tx("*"), direct(self._enqueue(ROW))))
+            keep(s.declare_subscriber(self.keys.estimate("*"), direct(self._on_estimate_sample)))
+            keep(s.declare_queryable(self.keys.range("*", "*"), direct(self._on_query)))
+            keep(
+                s.liveliness().declare_subscriber(
+                    self.keys.agent_token("*"),
+                    direct(self._on_token(ALIVE)),
+                    history=True,
+                )
+            )
+            keep(
+                s.liveliness().declare_subscriber(
+                    self.keys.emulator_token(),
+                    direct(self._on_token(EMULATOR)),
+                    history=True,
+                )
+            )
+            if self._run_info is not None:
+                keep(s.declare_queryable(self.keys.run_info, direct(self._on_run_query)))
+            keep(s.liveliness().declare_token(self.keys.emulator_token(self.run_id)))
+            # first of all at exit: end any query still held, while the queryable lives
+            declared.callback(lambda: self._send_ranging(self.medium.release_all()))
+            log.info("run %s", format_run(self.run_id))
+            warm_up_draws()
+            warm_up_scoring()
+            transport.freeze_startup_heap()
+            start = time.perf_counter()
             self._wait_for_agents()
             if self._run_info is not None:
                 s.put(self.keys.run_info, self._run_info, congestion_control=cc)
             if self.mode == "lockstep":
-                self._run_lockstep()
+                plan = pacing.lockstep(self.medium.slots, self.deadline_s)
             else:
-                self._run_realtime()
+                plan = pacing.realtime(
+                    self.medium.slots, self.spec.slot_s, self.deadline_s, time.monotonic()
+                )
+            self._carry_out(plan)
             self._drain_estimates()
-        finally:
-            self._send_ranging(self.medium.release_all())  # ends any still held
-            token.undeclare()
-            for d in declared:
-                d.undeclare()
-            for p in (self._clock_pub, self._truth_pub, *self._rx_pub.values()):
-                p.undeclare()
         wall = time.perf_counter() - start
         self.stats.drops = dict(self.drops.by_key)
         return self.recorder.result(min(self.medium.slot + 1, self.medium.slots), wall)
@@ -284,41 +282,40 @@ class EmulatorRuntime:
             self.mode,
         )
 
-    def _run_lockstep(self) -> None:
+    def _carry_out(self, plan: pacing.Plan) -> None:
+        """Carry out the run's pacing plan (:mod:`radio_emulator.emulator.pacing`) step by
+        step, until its end or :meth:`stop`."""
         medium = self.medium
-        for k in range(medium.slots):
-            if self._stop.is_set():
+        owner = None
+        step = next(plan)
+        while not self._stop.is_set():
+            if isinstance(step, pacing.StartSlot):
+                owner = self._start_slot(step.slot).owner
+                self._tick()
+            elif isinstance(step, pacing.AwaitRow):
+                k = step.slot
+                self._wait(
+                    lambda k=k, owner=owner: k in self._rows or owner not in medium.live,
+                    step.deadline,
+                    what=lambda k=k, owner=owner: f"the row of robot {owner} in slot {k}",
+                )
+                if k in self._rows:
+                    self._relay(self._rows.pop(k))
+                elif owner in medium.live:
+                    self.stats.missing_rows += 1
+            elif isinstance(step, pacing.AwaitEstimates):
+                self._wait_estimates(step.slot, step.deadline, final=step.final)
+            elif isinstance(step, pacing.Until):
+                while (now := time.monotonic()) < step.due:
+                    self._process(timeout=step.due - now)
+                if step.slot is not None:
+                    self.stats.pacing_error_s.add(time.monotonic() - step.due)
+            else:
+                self._finish()
+            try:
+                step = plan.send(time.monotonic())
+            except StopIteration:
                 return
-            owner = self._start_slot(k).owner
-            self._wait(
-                lambda k=k, owner=owner: k in self._rows or owner not in medium.live,
-                what=lambda k=k, owner=owner: f"the row of robot {owner} in slot {k}",
-            )
-            if k in self._rows:
-                self._relay(self._rows.pop(k))
-            elif owner in medium.live:
-                self.stats.missing_rows += 1
-            if k > 0:
-                self._wait_estimates(k - 1)
-            self._tick()
-        self._finish()
-
-    def _run_realtime(self) -> None:
-        slot_s = self.spec.slot_s
-        t0 = time.monotonic() + 0.2
-        for k in range(self.medium.slots):
-            if self._stop.is_set():
-                return
-            due = t0 + k * slot_s
-            while (now := time.monotonic()) < due:
-                self._process(timeout=due - now)
-            self.stats.pacing_error_s.add(time.monotonic() - due)
-            self._start_slot(k)
-            self._tick()
-        due = t0 + self.medium.slots * slot_s
-        while (now := time.monotonic()) < due:
-            self._process(timeout=due - now)
-        self._finish()
 
     def _start_slot(self, k: int) -> Clock:
         if k == 0:
@@ -350,14 +347,13 @@ class EmulatorRuntime:
         self._live_at_clock = set(self.medium.live)
         self._clock_pub.put(protocol.encode(clock))
         self._send_ranging(released)
-        self._wait_estimates(clock.slot - 1, final=True)
 
     def _tick(self) -> None:
         if self.progress is not None:
             self.progress(1)
 
-    def _wait(self, done: Callable[[], bool], what: Callable[[], str]) -> None:
-        deadline = time.monotonic() + self.deadline_s
+    def _wait(self, done: Callable[[], bool], deadline: float, what: Callable[[], str]) -> None:
+        """Handle events until ``done()`` or the ``deadline`` (monotonic [s]), which is logged."""
         while not done() and not self._stop.is_set():
             left = deadline - time.monotonic()
             if left <= 0:
@@ -365,18 +361,20 @@ class EmulatorRuntime:
                 return
             self._process(timeout=left)
 
-    def _wait_estimates(self, slot: int, final: bool = False) -> None:
-        """Wait (bounded by the deadline) for ``estimate(slot)`` of every agent live at the last
-        clock. At the final clock an agent's last estimate can arrive after its liveliness
-        token is gone (agents exit right after it, and declarations may overtake data), so
-        there every agent live at the clock is waited for."""
+    def _wait_estimates(self, slot: int, deadline: float, final: bool = False) -> None:
+        """Wait (until ``deadline``, monotonic [s]) for ``estimate(slot)`` of every agent live
+        at the last clock. At the final clock an agent's last estimate can arrive after its
+        liveliness token is gone (agents exit right after it, and declarations may overtake
+        data), so there every agent live at the clock is waited for."""
 
         def missing() -> set[int]:
             alive = self._live_at_clock if final else self._live_at_clock & self.medium.live
             return alive - self.recorder.estimated(slot)
 
         self._wait(
-            lambda: not missing(), what=lambda: f"estimate {slot} of robot(s) {sorted(missing())}"
+            lambda: not missing(),
+            deadline,
+            what=lambda: f"estimate {slot} of robot(s) {sorted(missing())}",
         )
         for rid in missing():
             self.stats.late_estimates[rid] += 1
@@ -430,39 +428,18 @@ class EmulatorRuntime:
 
         rid, session = self.keys.agent_of_token(key)
         if kind == zenoh.SampleKind.PUT:
-            joined = self.medium.agent_up(rid)  # refuses a robot outside the team
-            claims = self._claims[rid]
-            claims.add(session)
-            if joined:
-                log.info("robot %d joined", rid)
-            elif len(claims) > 1:
-                log.error(
-                    "two agents claim robot %d: sessions %s (the later one should yield)",
-                    rid,
-                    ", ".join(sorted(claims)),
-                )
-            return
-        claims = self._claims.get(rid)
-        if claims is None or session not in claims:
-            return  # a token this emulator never saw appear
-        claims.discard(session)
-        if self.medium.agent_down(rid):
-            # after the final clock, agents leaving is the normal end of the run
-            (log.info if self.medium.ended else log.warning)("robot %d left", rid)
+            notes = self.membership.agent_appeared(rid, session)
+        else:
+            notes = self.membership.agent_left(rid, session)
+        for level, message in notes:
+            log.log(level, message)
 
     def _on_emulator(self, key: str, kind) -> None:
         import zenoh
 
-        run = self.keys.run_of_token(key)
-        if run == self.run_id or kind != zenoh.SampleKind.PUT or run in self._emulators:
-            return
-        if len(self._emulators) < OTHER_EMULATORS_KEPT:
-            self._emulators.add(run)
-        log.error(
-            "another emulator (run %s) publishes on the team of this one (run %s)",
-            format_run(run),
-            format_run(self.run_id),
-        )
+        if kind == zenoh.SampleKind.PUT:
+            for level, message in self.membership.emulator_appeared(self.keys.run_of_token(key)):
+                log.log(level, message)
 
     def _on_row(self, key: str, payload: bytes) -> None:
         (src,) = self.keys.robot_in(key, self.keys.tx("*"))

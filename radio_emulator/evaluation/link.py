@@ -17,14 +17,8 @@ from collections import deque
 from collections.abc import Mapping
 
 from radio_emulator.world.medium import Exchange, Medium, Ranging
-from rfloc_agent.session import (
-    AgentSession,
-    Log,
-    PublishEstimate,
-    PublishRow,
-    SendRangeQuery,
-    Stop,
-)
+from rfloc_agent.session.actions import Log, PublishEstimate, PublishRow, SendRangeQuery, Stop
+from rfloc_agent.session.agent import AgentSession
 from rfloc_agent.wire.messages import Clock, Estimate, Row, RxFrame
 
 

@@ -31,7 +31,7 @@ from radio_emulator.world.medium import Medium
 from radio_emulator.world.spec import RunSpec
 from rfloc_agent.estimator.core import AgentCore
 from rfloc_agent.estimator.profiles import AgentConfig
-from rfloc_agent.session import AgentSession
+from rfloc_agent.session.agent import AgentSession
 from rfloc_agent.wire.messages import Estimate, Row
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import importlib
 import json
@@ -121,6 +122,16 @@ def _command(
     return [module, *positional, *to_argv(_parser(module), **values), *extra]
 
 
+def _values(options: object, **renamed: str) -> dict[str, object]:
+    """The fields of an options object (but ``extra``) by the tool's option destinations: a
+    field's own name, or ``renamed[name]``."""
+    return {
+        renamed.get(f.name, f.name): getattr(options, f.name)
+        for f in dataclasses.fields(options)  # type: ignore[arg-type]
+        if f.name != "extra"
+    }
+
+
 EMULATOR_MODULE = "radio_emulator.emulator.cli"
 AGENT_MODULE = "rfloc_agent.cli"
 
@@ -154,28 +165,16 @@ class EmulatorOptions:
 
     def argv(self, listen: str, prefix: str | None, stats: Path, samples: Path) -> list[str]:
         """The command line after ``python -m``."""
+        values = _values(self, duration_s="duration", warmup_s="warmup", mode="clock_mode")
+        values["no_progress"] = not values.pop("progress")
         return _command(
             EMULATOR_MODULE,
             self.extra,
-            scenario=self.scenario,
-            trajectory=self.trajectory,
-            duration=self.duration_s,
-            robots=self.robots,
-            delivery=self.delivery,
-            warmup=self.warmup_s,
-            run_index=self.run_index,
-            seed=self.seed,
-            clock_mode=self.mode,
-            deadline_s=self.deadline_s,
-            join_timeout_s=self.join_timeout_s,
             listen=[listen],
             prefix=prefix,
             stats_json=stats,
             samples_out=samples,
-            log_level=self.log_level,
-            tls_dir=self.tls_dir,
-            no_progress=not self.progress,
-            progress_label=self.progress_label,
+            **values,
         )
 
 
@@ -205,19 +204,10 @@ class AgentOptions:
         return _command(
             AGENT_MODULE,
             self.extra,
-            robot_id=self.robot_id,
-            seed=self.seed,
-            profile=self.profile,
-            mc_draws=self.mc_draws,
-            ranging_schedule=self.ranging_schedule,
-            range_timeout_s=self.range_timeout_s,
-            exit_at_end=self.exit_at_end,
-            claim_wait_s=self.claim_wait_s,
             connect=[connect],
             prefix=prefix,
             stats_json=stats,
-            log_level=self.log_level,
-            tls_dir=self.tls_dir,
+            **_values(self),
         )
 
 

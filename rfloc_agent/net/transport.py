@@ -11,13 +11,18 @@ multicast scouting on).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import logging
 import os
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
+
+T = TypeVar("T")
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
@@ -372,3 +377,15 @@ def configure_logging(level: str) -> None:
         level=getattr(logging, level.upper()),
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+
+
+def undeclared_at_exit(stack: contextlib.ExitStack) -> Callable[[T], T]:
+    """A function that registers a Zenoh entity's ``undeclare`` on ``stack`` (so that leaving
+    the stack's ``with`` undoes every declaration, the last first, in every path) and returns
+    the entity."""
+
+    def keep(entity: T) -> T:
+        stack.callback(entity.undeclare)  # type: ignore[attr-defined]
+        return entity
+
+    return keep

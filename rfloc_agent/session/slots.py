@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from rfloc_agent.estimator.core import AgentCore
 from rfloc_agent.estimator.profiles import AgentConfig
@@ -52,6 +52,7 @@ class _Query:
     ended: bool = False
 
 
+@dataclass
 class SlotProtocol:
     """One robot's part of the slots of one run.
 
@@ -82,29 +83,19 @@ class SlotProtocol:
         predicted.
     """
 
-    def __init__(
-        self,
-        robot_id: int,
-        run: int,
-        schedule: Schedule,
-        config: AgentConfig,
-        seed: int,
-        range_timeout_s: float,
-        query_ids: Iterator[int],
-        stats: SessionStats,
-        on_end: Callable[[Clock], list[Action]],
-    ) -> None:
-        self.robot_id = robot_id
-        self.run = run
-        self.schedule = schedule
-        self.config = config
-        self.seed = seed
-        self.range_timeout_s = range_timeout_s
-        self.stats = stats
-        self.core: AgentCore | None = None
-        self.behind = False
-        self._query_ids = query_ids
-        self._on_end = on_end
+    robot_id: int
+    run: int
+    schedule: Schedule
+    config: AgentConfig
+    seed: int
+    range_timeout_s: float
+    query_ids: Iterator[int]
+    stats: SessionStats
+    on_end: Callable[[Clock], list[Action]]
+    core: AgentCore | None = field(default=None, init=False)
+    behind: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
         self._queries: dict[int, _Query] = {}
         self._early: int | None = None
         """The query sent one slot early, until that slot's clock."""
@@ -193,7 +184,7 @@ class SlotProtocol:
             actions.append(action)
         if clock.end:
             self.core = None
-            return actions + self._on_end(clock)
+            return actions + self.on_end(clock)
         if core is None:
             core = self.core = AgentCore(me, schedule.team, self.config, self.seed, schedule.slot_s)
         core.start_slot(clock.slot, clock.t)
@@ -214,7 +205,7 @@ class SlotProtocol:
         return target
 
     def _query(self, slot: int, target: int, timeout_s: float) -> SendRangeQuery:
-        query = next(self._query_ids)
+        query = next(self.query_ids)
         self._queries[query] = _Query(slot, target)
         return SendRangeQuery(query, slot, target, timeout_s)
 

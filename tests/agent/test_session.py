@@ -15,15 +15,10 @@ from radio_emulator.world.medium import Medium
 from radio_emulator.world.scenarios import build_runs
 from rfloc_agent.estimator.core import AgentCore
 from rfloc_agent.estimator.profiles import AgentConfig
-from rfloc_agent.session import (
-    CLAIM_WINDOW_S,
-    EARLY_QUERY_WAIT_S,
-    AgentSession,
-    Log,
-    PublishEstimate,
-    PublishRow,
-    SendRangeQuery,
-)
+from rfloc_agent.session.actions import Log, PublishEstimate, PublishRow, SendRangeQuery
+from rfloc_agent.session.agent import AgentSession
+from rfloc_agent.session.claim import CLAIM_WINDOW_S
+from rfloc_agent.session.slots import EARLY_QUERY_WAIT_S
 from rfloc_agent.wire.messages import Clock, Estimate, OutOfPlaceError, RangeReply, Row, RxFrame
 from rfloc_agent.wire.tdma import SLOT_S, Schedule
 
