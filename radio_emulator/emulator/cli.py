@@ -15,6 +15,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -36,6 +37,11 @@ from rfloc_agent.net.transport import (
 )
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import RunInfo
+
+if TYPE_CHECKING:
+    from radio_emulator.emulator.runtime import EmulatorStats
+    from radio_emulator.emulator.zenoh_log import AccessDenials
+    from radio_emulator.world.spec import RunSpec
 
 log = logging.getLogger("rfloc.emulator")
 
@@ -229,43 +235,7 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
 
         save_run(result, args.samples_out)
     if args.stats_json:
-        import json
-
-        pacing = stats.pacing_error_s.summary(1e3) if stats.pacing_error_s.count else None
-        args.stats_json.parent.mkdir(parents=True, exist_ok=True)
-        args.stats_json.write_text(
-            json.dumps(
-                {
-                    "run": stats.run,
-                    "mode": args.clock_mode,
-                    "slots": stats.slots,
-                    "wall_s": wall,
-                    "run_wall_s": stats.run_wall_s,
-                    "run_cpu_s": stats.run_cpu_s,
-                    "first_clock_unix": stats.first_clock_unix,
-                    "speed_x": stats.slots * spec.slot_s / stats.run_wall_s
-                    if stats.run_wall_s
-                    else None,
-                    "relayed": stats.relayed,
-                    "ranging_replies": stats.ranging_replies,
-                    "ranging_lost": stats.ranging_lost,
-                    "late_rows": stats.late_rows,
-                    "missing_rows": stats.missing_rows,
-                    "late_estimates_realtime": stats.late_after_next_clock,
-                    "estimates_over_a_minute_late": stats.forgotten_estimates,
-                    "late_estimates": {str(k): v for k, v in stats.late_estimates.items()},
-                    "drops": stats.drops,
-                    "drops_total": sum(stats.drops.values()),
-                    "acl_denials": None if denied is None else denied.snapshot(),
-                    "latency": latency_summary(stats),
-                    "pacing_error_ms": None
-                    if pacing is None
-                    else {k: pacing[k] for k in ("median", "p99", "max")},
-                },
-                indent=2,
-            )
-            + "\n"
-        )
+        write_stats(args.stats_json, runtime.stats, args.clock_mode, spec, wall, denied)
     if result.estimates and (args.report_json or args.plots):
         report = build_report(
             [result],
@@ -287,6 +257,55 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
         )
         return 1
     return 0
+
+
+def write_stats(
+    path: Path,
+    stats: EmulatorStats,
+    mode: str,
+    spec: RunSpec,
+    wall: float,
+    denied: AccessDenials | None,
+) -> None:
+    """Write the run's timing, ranging, lateness, drop and latency statistics as JSON to
+    ``path`` (``--stats-json``; the team harness reads them back)."""
+    import json
+
+    pacing = stats.pacing_error_s.summary(1e3) if stats.pacing_error_s.count else None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(
+        json.dumps(
+            {
+                "run": stats.run,
+                "mode": mode,
+                "slots": stats.slots,
+                "wall_s": wall,
+                "run_wall_s": stats.run_wall_s,
+                "run_cpu_s": stats.run_cpu_s,
+                "first_clock_unix": stats.first_clock_unix,
+                "speed_x": stats.slots * spec.slot_s / stats.run_wall_s
+                if stats.run_wall_s
+                else None,
+                "relayed": stats.relayed,
+                "ranging_replies": stats.ranging_replies,
+                "ranging_lost": stats.ranging_lost,
+                "late_rows": stats.late_rows,
+                "missing_rows": stats.missing_rows,
+                "late_estimates_realtime": stats.late_after_next_clock,
+                "estimates_over_a_minute_late": stats.forgotten_estimates,
+                "late_estimates": {str(k): v for k, v in stats.late_estimates.items()},
+                "drops": stats.drops,
+                "drops_total": sum(stats.drops.values()),
+                "acl_denials": None if denied is None else denied.snapshot(),
+                "latency": latency_summary(stats),
+                "pacing_error_ms": None
+                if pacing is None
+                else {k: pacing[k] for k in ("median", "p99", "max")},
+            },
+            indent=2,
+        )
+        + "\n"
+    )
 
 
 if __name__ == "__main__":
