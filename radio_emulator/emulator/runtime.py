@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 from radio_emulator.emulator import pacing
 from radio_emulator.emulator.membership import Membership
+from radio_emulator.emulator.timing import EstimateTiming
 from radio_emulator.evaluation.histogram import LogHistogram
 from radio_emulator.evaluation.runs import RunRecorder, RunResult
 from radio_emulator.evaluation.scoring import warm_up_scoring
@@ -52,11 +53,6 @@ ROW, ESTIMATE, QUERY, ALIVE, EMULATOR, STOP = (
     "emulator",
     "stop",
 )
-
-
-CLOCKS_KEPT = 1200
-"""Slots whose clock's wall time is kept to time the estimates, and whose estimates are known
-to catch a second one (60 s of 50-ms slots): a long realtime run's memory stays flat."""
 
 
 @dataclass
@@ -153,10 +149,7 @@ class EmulatorRuntime:
         self.stats = EmulatorStats(run=format_run(self.run_id))
         self.membership = Membership(self.medium, self.run_id)
         self._rows: dict[int, Row] = {}
-        self._clock_wall: dict[int, float] = {}
-        """When each recent slot's clock was sent (the last :data:`CLOCKS_KEPT`)."""
-        self._clock_forgotten = 0
-        """Slots before this have their clock's time forgotten."""
+        self.timing = EstimateTiming(self.stats.latency_s)
         self._live_at_clock: set[int] = set()
         self._stop = threading.Event()
         self._deferred: deque = deque()
@@ -244,6 +237,8 @@ class EmulatorRuntime:
             self._drain_estimates()
         wall = time.perf_counter() - start
         self.stats.drops = dict(self.drops.by_key)
+        self.stats.late_after_next_clock = self.timing.late_after_next_clock
+        self.stats.forgotten_estimates = self.timing.forgotten
         return self.recorder.result(min(self.medium.slot + 1, self.medium.slots), wall)
 
     def _wait_for_agents(self) -> None:
@@ -324,11 +319,9 @@ class EmulatorRuntime:
             self.stats.first_clock_cpu_s = time.process_time()
         clock, released = self.medium.start_slot(k)
         self._live_at_clock = set(self.medium.live)
-        self._clock_wall[k] = time.perf_counter()
-        if k >= CLOCKS_KEPT:  # bounded: an estimate this late is late whatever its time
-            self._clock_wall.pop(k - CLOCKS_KEPT, None)
-            self._clock_forgotten = k - CLOCKS_KEPT + 1
-            self.recorder.forget(k - CLOCKS_KEPT)  # realtime does not wait for them
+        forgotten = self.timing.clock_sent(k, time.perf_counter())
+        if forgotten is not None:  # bounded: an estimate this late is late whatever its time
+            self.recorder.forget(forgotten)  # realtime does not wait for them
         self._clock_pub.put(protocol.encode(clock))
         self.stats.slots += 1
         self._send_ranging(released)  # after the clock: the replies are of this slot
@@ -343,7 +336,7 @@ class EmulatorRuntime:
         self.stats.run_wall_s = time.perf_counter() - self.stats.first_clock
         self.stats.run_cpu_s = time.process_time() - self.stats.first_clock_cpu_s
         clock, released = self.medium.finish()
-        self._clock_wall[clock.slot] = time.perf_counter()
+        self.timing.clock_sent(clock.slot, time.perf_counter())
         self._live_at_clock = set(self.medium.live)
         self._clock_pub.put(protocol.encode(clock))
         self._send_ranging(released)
@@ -495,14 +488,5 @@ class EmulatorRuntime:
         (src,) = self.keys.robot_in(key, self.keys.estimate("*"))
         est = protocol.decode_estimate(payload, src)
         self.medium.check_estimate(est)
-        if est.slot < self._clock_forgotten:  # over a minute late: counted, not scored
-            self.stats.late_after_next_clock += 1
-            self.stats.forgotten_estimates += 1
-            return
-        self.recorder.add(est)
-        sent = self._clock_wall.get(est.slot + 1)
-        if sent is not None:
-            self.stats.latency_s[src].add(arrived - sent)
-        next_clock = self._clock_wall.get(est.slot + 2)
-        if next_clock is not None and arrived > next_clock:
-            self.stats.late_after_next_clock += 1  # realtime: it missed its slot
+        if self.timing.estimate_arrived(src, est.slot, arrived):  # else a minute late: counted
+            self.recorder.add(est)
