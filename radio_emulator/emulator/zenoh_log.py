@@ -105,8 +105,8 @@ class AccessDenials:
 
     def _read(self, read: int, out: int) -> None:
         rest = b""
-        try:
-            while chunk := os.read(read, READ_BYTES):
+        with open(read, "rb", buffering=0) as pipe:  # closes the descriptor in every path
+            while chunk := pipe.read(READ_BYTES):
                 if len(chunk) < READ_BYTES:
                     time.sleep(BATCH_S)  # let lines gather: one wake-up (and GIL) for many
                 lines = (rest + chunk).split(b"\n")
@@ -116,8 +116,6 @@ class AccessDenials:
                     _write_all(out, b"\n".join(passed) + b"\n")
             if rest and not self._decided(rest):
                 _write_all(out, rest)
-        finally:
-            os.close(read)
 
     def _decided(self, line: bytes) -> bool:
         """True for Zenoh's lines of access-control decisions (the denials counted), False

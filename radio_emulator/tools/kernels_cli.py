@@ -30,6 +30,7 @@ build fails, 2 on bad options.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -202,17 +203,23 @@ def build(verbose: bool = False, progress: Callable[[str], None] | None = None) 
         # A cache of its own makes numba compile every kernel, those only kernels call too.
         env = dict(os.environ, RFLOC_NATIVE="0", NUMBA_CACHE_DIR=str(Path(scratch) / "numba"))
         env.pop("RFLOC_NO_JIT", None)
-        child = subprocess.Popen(
-            [sys.executable, "-m", CHILD_MODULE, "--child", scratch, jit.native_module_name()],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=errors,
-            text=True,
-        )
-        timer = threading.Timer(BUILD_TIMEOUT_S, child.kill)
-        timer.start()
         output = []
-        try:
+        # Popen's exit closes its pipe and waits for it: the child is killed first if still
+        # running (an error, or the timeout's timer)
+        with (
+            subprocess.Popen(
+                [sys.executable, "-m", CHILD_MODULE, "--child", scratch, jit.native_module_name()],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=errors,
+                text=True,
+            ) as child,
+            contextlib.ExitStack() as cleanup,
+        ):
+            cleanup.callback(_kill_if_running, child)
+            timer = threading.Timer(BUILD_TIMEOUT_S, child.kill)
+            timer.start()
+            cleanup.callback(timer.cancel)
             assert child.stdout is not None
             for line in child.stdout:
                 if line.startswith(STAGE):
@@ -222,11 +229,6 @@ def build(verbose: bool = False, progress: Callable[[str], None] | None = None) 
                 else:
                     output.append(line)
             returncode = child.wait()
-        finally:
-            timer.cancel()
-            if child.poll() is None:
-                child.kill()
-                child.wait()
         if time.perf_counter() - start >= BUILD_TIMEOUT_S:
             raise subprocess.TimeoutExpired(child.args, BUILD_TIMEOUT_S)
         if verbose:
@@ -243,6 +245,12 @@ def build(verbose: bool = False, progress: Callable[[str], None] | None = None) 
         os.replace(manifest, jit.native_manifest_path())
         os.replace(built, target)
     return target
+
+
+def _kill_if_running(child: subprocess.Popen) -> None:
+    if child.poll() is None:
+        child.kill()
+        child.wait()
 
 
 def _child(output_dir: Path, module_name: str) -> None:

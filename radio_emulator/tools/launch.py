@@ -9,6 +9,7 @@ runs together, as ``rfloc-sim`` does for the in-process simulation.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import signal
@@ -108,13 +109,13 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
     results = []
     start = time.perf_counter()
     port = args.port
-    viewer = None
-    if args.view is not None:
-        port = port or free_port()  # one router port for every run: the viewer stays connected
-        viewer = _start_viewer(args.view, port, args.out)
-        if viewer is None:
-            return 2
-    try:
+    with contextlib.ExitStack() as viewing:  # the viewer stops in every path
+        if args.view is not None:
+            port = port or free_port()  # one router port for every run: the viewer stays on
+            viewer = _start_viewer(args.view, port, args.out)
+            if viewer is None:
+                return 2
+            viewing.callback(stop_processes, [viewer])
         for r, spec in enumerate(specs):
             emulator = EmulatorOptions(
                 scenario=None if args.trajectory else (args.scenario or "paper"),
@@ -180,9 +181,6 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
             results.append(load_run(done.samples, spec))
             if recording is not None:
                 print(f"recording: {recording}", flush=True)
-    finally:
-        if viewer is not None:
-            stop_processes([viewer])
     wall = time.perf_counter() - start
     report = build_report(
         results,

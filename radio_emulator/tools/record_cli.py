@@ -18,6 +18,7 @@ before its end; 2 for bad options.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import queue
 import signal
@@ -34,6 +35,7 @@ from rfloc_agent.net.transport import (
     configure_logging,
     open_read_only_session,
     read_only_config_factory,
+    undeclared_at_exit,
 )
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import Clock, Estimate, MessageError, RunInfo, Truth
@@ -264,34 +266,31 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-record") -> int:
     writer = RecordingWriter(args.out, keys.prefix)
     show = not args.no_progress and sys.stderr.isatty()
     status = 0
-    try:
+    with contextlib.ExitStack() as done:  # the file is closed in every path, last
+        done.callback(writer.close)
         session = open_read_only_session(make_config, stop, log, "recorder", args)
         if session is None:
             return 0 if stop.is_set() else 1
-        with session, tqdm(unit="slot", disable=not show, desc="recording") as bar:
-            recorder = Recorder(writer, keys, progress=bar.update, scenes=args.scenes)
-            subs = [
-                session.declare_subscriber(k, recorder.on_sample)
-                for k in heard_keys(keys, identity)
-            ]
-            if identity != VIEWER:
-                subs.append(
-                    session.liveliness().declare_subscriber(
-                        f"{keys.prefix}/alive/**", recorder.on_token, history=True
-                    )
+        done.enter_context(session)
+        bar = done.enter_context(tqdm(unit="slot", disable=not show, desc="recording"))
+        recorder = Recorder(writer, keys, progress=bar.update, scenes=args.scenes)
+        done.callback(recorder.close)  # after the subscriptions below are undeclared
+        keep = undeclared_at_exit(done)
+        for k in heard_keys(keys, identity):
+            keep(session.declare_subscriber(k, recorder.on_sample))
+        if identity != VIEWER:
+            keep(
+                session.liveliness().declare_subscriber(
+                    f"{keys.prefix}/alive/**", recorder.on_token, history=True
                 )
-            for reply in session.get(keys.run_info, timeout=2.0):  # a run already going
-                if reply.ok is not None:
-                    recorder.on_run_info(reply.ok.payload.to_bytes())
-            log.info("%s %s to %s", READY, keys.prefix, args.out)
-            status = _follow(recorder, bar, stop, args)
-            if recorder.ended.is_set() and not stop.is_set():
-                stop.wait(args.linger_s)
-            for s in subs:
-                s.undeclare()
-            recorder.close()
-    finally:
-        writer.close()
+            )
+        for reply in session.get(keys.run_info, timeout=2.0):  # a run already going
+            if reply.ok is not None:
+                recorder.on_run_info(reply.ok.payload.to_bytes())
+        log.info("%s %s to %s", READY, keys.prefix, args.out)
+        status = _follow(recorder, bar, stop, args)
+        if recorder.ended.is_set() and not stop.is_set():
+            stop.wait(args.linger_s)
     counts = writer.counts
     log.info(
         "recorded %d messages on %d keys (%d slots) to %s",

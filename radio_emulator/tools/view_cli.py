@@ -23,6 +23,7 @@ Exit codes: 0 on SIGINT/SIGTERM (or at the run's end with ``--exit-at-end``); 2 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import queue
@@ -38,6 +39,7 @@ from rfloc_agent.net.transport import (
     configure_logging,
     open_read_only_session,
     read_only_config_factory,
+    undeclared_at_exit,
 )
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import MessageError
@@ -309,31 +311,25 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-view") -> int:
     view = LiveView(context)
     # served from now on; the team's router may come later (it is retried)
     log.info("%s ws://%s:%d  open %s", READY, args.host, server.port, app_url(server.port))
-    try:
+    with contextlib.ExitStack() as done:  # the server stops in every path
+        done.callback(server.stop)
         session = open_read_only_session(make_config, stop, log, "viewer", args)
         if session is None:
             return 0 if stop.is_set() else 1
-        with session:
-            subs = [
-                session.declare_subscriber(keys.truth, lambda s: events.put(("truth", s))),
-                session.declare_subscriber(
-                    keys.estimate("*"), lambda s: events.put(("estimate", s))
-                ),
-                session.declare_subscriber(keys.run_info, lambda s: events.put(("run", s))),
-            ]
+        done.enter_context(session)
+        keep = undeclared_at_exit(done)
+        keep(session.declare_subscriber(keys.truth, lambda s: events.put(("truth", s))))
+        keep(session.declare_subscriber(keys.estimate("*"), lambda s: events.put(("estimate", s))))
+        keep(session.declare_subscriber(keys.run_info, lambda s: events.put(("run", s))))
 
-            def ask_run_info() -> None:  # the answer comes as an event
-                def on_reply(reply) -> None:
-                    if reply.ok is not None:
-                        events.put(("run", reply.ok))
+        def ask_run_info() -> None:  # the answer comes as an event
+            def on_reply(reply) -> None:
+                if reply.ok is not None:
+                    events.put(("run", reply.ok))
 
-                session.get(keys.run_info, on_reply, timeout=RUN_INFO_TIMEOUT_S)
+            session.get(keys.run_info, on_reply, timeout=RUN_INFO_TIMEOUT_S)
 
-            _loop(view, server, events, stop, args.exit_at_end, ask_run_info)
-            for s in subs:
-                s.undeclare()
-    finally:
-        server.stop()
+        _loop(view, server, events, stop, args.exit_at_end, ask_run_info)
     return 0
 
 
