@@ -1,4 +1,5 @@
-"""The ``rfloc-agent`` process's Zenoh shell around :class:`~rfloc_agent.session.AgentSession`.
+"""The ``rfloc-agent`` process's Zenoh shell around
+:class:`~rfloc_agent.session.agent.AgentSession`.
 
 Zenoh callbacks only put events on one queue, on Zenoh's receiving thread, so the link's order
 holds across keys (docs/design.md §2). One loop takes the events in arrival order, decodes them

@@ -3,7 +3,7 @@ python-can's ``VirtualBus``): the lockstep emulator and its agents in one proces
 (``docs/design.md`` §5, §7).
 
 :class:`LockstepLink` wires a :class:`~radio_emulator.world.medium.Medium` to one
-:class:`~rfloc_agent.session.AgentSession` per robot exactly as the emulator wires them over
+:class:`~rfloc_agent.session.agent.AgentSession` per robot exactly as the emulator wires them over
 Zenoh in lockstep: ``clock(k)`` to every agent, the ranging queries it held for slot ``k``
 answered after it, the owner's row relayed to whom the channel lets hear it, then ``clock(k +
 1)``. The actions of the sessions are carried out in the order they are produced (one FIFO

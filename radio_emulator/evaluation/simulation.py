@@ -3,7 +3,7 @@ one process by the in-memory link, without Zenoh or msgpack (docs/design.md §1,
 
 This is the reference that the distributed system must reproduce exactly (docs/design.md §7),
 and it runs the same code as the agents' processes: each robot is an
-:class:`~rfloc_agent.session.AgentSession` around its :class:`AgentCore`, and
+:class:`~rfloc_agent.session.agent.AgentSession` around its :class:`AgentCore`, and
 :class:`~radio_emulator.evaluation.link.LockstepLink` carries their actions as the lockstep
 emulator does. Per slot ``k`` (paper Fig. 2), in this order:
 
