@@ -7,6 +7,7 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -14,6 +15,14 @@ from numpy.typing import NDArray
 
 class TrajectoryError(ValueError):
     """A trajectory file or array is invalid; the message names the file, line and field."""
+
+
+def open_data_file(path: Path, error: type[ValueError]) -> TextIO:
+    """``path`` opened to be read as CSV, or ``error`` naming the file when it cannot be."""
+    try:
+        return path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot open: {exc.strerror}") from exc
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,11 +122,7 @@ def load_csv(path: str | Path) -> Trajectory:
     """
     path = Path(path)
     per_robot: dict[int, list[tuple[float, float, float]]] = {}
-    try:
-        handle = path.open(newline="", encoding="utf-8")
-    except OSError as exc:
-        raise TrajectoryError(f"{path}: cannot open: {exc.strerror}") from exc
-    with handle:
+    with open_data_file(path, TrajectoryError) as handle:
         reader = csv.reader(handle)
         try:
             header = next(reader)

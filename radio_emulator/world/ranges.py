@@ -1,0 +1,182 @@
+"""Measured ranges as the radio (issue 26, first part): a file of recorded two-way ranging
+exchanges, checked row by row, from which the medium takes, for a robot's ranging query, the
+recorded exchange of that pair nearest in time.
+
+The file is CSV with the header ``t,i,j,range_m`` and an optional ``rssi_dbm`` column: one row
+per exchange between robots ``i`` and ``j`` (either order), ``t`` in seconds on the truth's time
+base, the range in metres as the radio reported it. A bad row names the file, the line and the
+field (:class:`RangeFileError`); rows that are well formed but cannot be used -- robots the
+truth does not have, times outside the truth's span, a pair's exchange repeated at one time --
+are dropped and counted by reason (:attr:`MeasuredRanges.dropped`), never used silently.
+
+:meth:`MeasuredRanges.take` answers a query: the pair's unused exchange nearest to the query's
+time within a tolerance, each exchange used at most once; none within it, and the exchange is
+lost. Not yet wired into the medium, the command lines or a scenario.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radio_emulator.world.trajectory import open_data_file
+
+REQUIRED = ("t", "i", "j", "range_m")
+OPTIONAL = ("rssi_dbm",)
+MAX_RANGE_M = 1000.0
+"""Longest range a row may report [m]; beyond, the row is an error (a unit or parse mistake,
+not a measurement of robots in one arena)."""
+DEFAULT_TOLERANCE_S = 0.1
+"""How far in time a recorded exchange may be from the query it answers [s] by default."""
+
+
+class RangeFileError(ValueError):
+    """A range file is invalid; the message names the file, line and field."""
+
+
+@dataclass
+class PairRanges:
+    """The recorded exchanges of one pair of robots, by time."""
+
+    t_s: NDArray[np.float64]
+    range_m: NDArray[np.float64]
+    rssi_dbm: NDArray[np.float64] | None
+    used: NDArray[np.bool_] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.used = np.zeros(self.t_s.size, dtype=bool)
+
+
+@dataclass
+class MeasuredRanges:
+    """Recorded exchanges by unordered pair ``(min(i, j), max(i, j))``.
+
+    Attributes
+    ----------
+    pairs : dict of (int, int) to PairRanges
+    has_rssi : bool
+        Whether the file had an ``rssi_dbm`` column.
+    dropped : Counter
+        Rows left out, by reason.
+    source : str
+    """
+
+    pairs: dict[tuple[int, int], PairRanges]
+    has_rssi: bool
+    dropped: Counter[str]
+    source: str = ""
+
+    @property
+    def exchanges(self) -> int:
+        """Exchanges kept."""
+        return sum(p.t_s.size for p in self.pairs.values())
+
+    def take(
+        self, i: int, j: int, t_s: float, tolerance_s: float = DEFAULT_TOLERANCE_S
+    ) -> tuple[float, float | None] | None:
+        """The recorded exchange of robots ``i`` and ``j`` nearest to ``t_s`` [s] within
+        ``tolerance_s`` that no query has taken yet: ``(range_m, rssi_dbm or None)``, now
+        used; None when there is none (the exchange is lost)."""
+        pair = self.pairs.get((min(i, j), max(i, j)))
+        if pair is None:
+            return None
+        t = pair.t_s
+        lo = int(np.searchsorted(t, t_s - tolerance_s, side="left"))
+        hi = int(np.searchsorted(t, t_s + tolerance_s, side="right"))
+        best, best_dt = -1, math.inf
+        for k in range(lo, hi):
+            dt = abs(t[k] - t_s)
+            if not pair.used[k] and dt < best_dt:
+                best, best_dt = k, dt
+        if best < 0:
+            return None
+        pair.used[best] = True
+        rssi = None if pair.rssi_dbm is None else float(pair.rssi_dbm[best])
+        return float(pair.range_m[best]), rssi
+
+
+def read_ranges(
+    path: str | Path, robots: tuple[int, ...], span_s: tuple[float, float]
+) -> MeasuredRanges:
+    """Read a range file against the truth's robots and time span ``(first, last)`` [s].
+
+    Raises
+    ------
+    RangeFileError
+        For a missing column, a field that is not a number, a robot pair with ``i == j``, a
+        negative, non-finite or absurd range (over :data:`MAX_RANGE_M`), or a file without one
+        usable exchange; the message names the file, the line and the field.
+    """
+    path = Path(path)
+    with open_data_file(path, RangeFileError) as handle:
+        reader = csv.DictReader(handle)
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        missing = [c for c in REQUIRED if c not in header]
+        if missing:
+            raise RangeFileError(
+                f"{path}:1: header must have {', '.join(REQUIRED)} (and optionally "
+                f"{', '.join(OPTIONAL)}); missing {', '.join(missing)}"
+            )
+        reader.fieldnames = header
+        has_rssi = "rssi_dbm" in header
+        known = set(robots)
+        first, last = span_s
+        rows: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+        dropped: Counter[str] = Counter()
+        for line, row in enumerate(reader, start=2):
+            t = _number(path, line, row, "t")
+            i, j = (
+                int(_number(path, line, row, "i", integer=True)),
+                int(_number(path, line, row, "j", integer=True)),
+            )
+            d = _number(path, line, row, "range_m")
+            rssi = _number(path, line, row, "rssi_dbm") if has_rssi else math.nan
+            if i == j:
+                raise RangeFileError(f"{path}:{line}: field 'j': a robot ranges another, got {j}")
+            if not 0.0 <= d <= MAX_RANGE_M:
+                raise RangeFileError(
+                    f"{path}:{line}: field 'range_m': must be in [0, {MAX_RANGE_M:g}] m, got {d}"
+                )
+            if i not in known or j not in known:
+                dropped["robot not in the truth"] += 1
+            elif not first <= t <= last:
+                dropped["outside the truth's time span"] += 1
+            else:
+                rows.setdefault((min(i, j), max(i, j)), []).append((t, d, rssi))
+    pairs = {}
+    for key, exchanges in rows.items():
+        exchanges.sort()
+        kept = [exchanges[0]]
+        for e in exchanges[1:]:
+            if e[0] == kept[-1][0]:
+                dropped["a pair's exchange repeated at one time"] += 1
+            else:
+                kept.append(e)
+        a = np.array(kept, dtype=float)
+        pairs[key] = PairRanges(a[:, 0], a[:, 1], a[:, 2] if has_rssi else None)
+    result = MeasuredRanges(pairs, has_rssi, dropped, str(path))
+    if result.exchanges == 0:
+        raise RangeFileError(
+            f"{path}: no usable exchange (dropped: {dict(dropped) or 'none; the file is empty'})"
+        )
+    return result
+
+
+def _number(
+    path: Path, line: int, row: dict[str, str | None], name: str, integer: bool = False
+) -> float:
+    text = (row.get(name) or "").strip()
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise RangeFileError(f"{path}:{line}: field '{name}': not {kind}: {text!r}") from None
+    if not math.isfinite(value):
+        raise RangeFileError(f"{path}:{line}: field '{name}': not finite: {text!r}")
+    return float(value)
