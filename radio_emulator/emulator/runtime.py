@@ -148,6 +148,8 @@ class EmulatorRuntime:
         self.drops = transport.DropCounter(log)
         self.stats = EmulatorStats(run=format_run(self.run_id))
         self.membership = Membership(self.medium, self.run_id)
+        self._score_through = self._scored_through = -1
+        """Realtime: the slots whose estimates may be scored, and those that are."""
         self._rows: dict[int, Row] = {}
         self.timing = EstimateTiming(self.stats.latency_s)
         self._live_at_clock: set[int] = set()
@@ -329,7 +331,7 @@ class EmulatorRuntime:
         if self._truth_pub.matching_status.matching:
             self._truth_pub.put(protocol.encode(self.medium.truth(k)))
         if self.mode != "lockstep":  # lockstep scores as it forgets (_wait_estimates)
-            self.recorder.score(through=k - 2)  # after what the slot's agents wait for
+            self._score_through = k - 2  # scored when the loop is idle (_process)
         return clock
 
     def _finish(self) -> None:
@@ -387,6 +389,10 @@ class EmulatorRuntime:
         except queue.Empty:
             if self._deferred:
                 self._handle(*self._deferred.popleft())
+                return
+            if self._score_through > self._scored_through:  # realtime, idle: score
+                self.recorder.score(through=self._score_through)
+                self._scored_through = self._score_through
                 return
             try:
                 event = self.events.get(timeout=max(timeout, 0.0))
