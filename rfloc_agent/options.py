@@ -81,11 +81,8 @@ def to_argv(parser: argparse.ArgumentParser, **values: Any) -> list[str]:
         if dest not in values or values[dest] is None:
             continue
         value = values[dest]
-        flag = (
-            action.option_strings[-1]
-            if action.option_strings[-1].startswith("--")
-            else (action.option_strings[0])
-        )
+        strings = action.option_strings
+        flag = next((s for s in strings if s.startswith("--")), strings[0])
         if isinstance(action, argparse._StoreConstAction | argparse._StoreTrueAction):
             if bool(value) != bool(action.default):
                 argv.append(flag)

@@ -98,8 +98,9 @@ def prepare_kernels(
 
     for profile in profiles:
         if (profile, mc_draws) not in _prepared:
-            if say is not None and jit.compile_notice():
-                say(jit.compile_notice() or "")
+            notice = jit.compile_notice() if say is not None else None
+            if notice:
+                say(notice)
             warm_up(AgentConfig(profile=profile, mc_draws=mc_draws))
             warm_up_draws()
             _prepared.add((profile, mc_draws))

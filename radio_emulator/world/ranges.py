@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from radio_emulator.world.trajectory import open_data_file
+from radio_emulator.world.trajectory import field_number, open_data_file
 
 REQUIRED = ("t", "i", "j", "range_m")
 OPTIONAL = ("rssi_dbm",)
@@ -130,13 +130,17 @@ def read_ranges(
         rows: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
         dropped: Counter[str] = Counter()
         for line, row in enumerate(reader, start=2):
-            t = _number(path, line, row, "t")
+            t = field_number(path, line, "t", row["t"], RangeFileError)  # in the columns' order
             i, j = (
-                int(_number(path, line, row, "i", integer=True)),
-                int(_number(path, line, row, "j", integer=True)),
+                int(field_number(path, line, n, row[n], RangeFileError, integer=True))
+                for n in ("i", "j")
             )
-            d = _number(path, line, row, "range_m")
-            rssi = _number(path, line, row, "rssi_dbm") if has_rssi else math.nan
+            d = field_number(path, line, "range_m", row["range_m"], RangeFileError)
+            rssi = (
+                field_number(path, line, "rssi_dbm", row["rssi_dbm"], RangeFileError)
+                if has_rssi
+                else math.nan
+            )
             if i == j:
                 raise RangeFileError(f"{path}:{line}: field 'j': a robot ranges another, got {j}")
             if not 0.0 <= d <= MAX_RANGE_M:
@@ -166,17 +170,3 @@ def read_ranges(
             f"{path}: no usable exchange (dropped: {dict(dropped) or 'none; the file is empty'})"
         )
     return result
-
-
-def _number(
-    path: Path, line: int, row: dict[str, str | None], name: str, integer: bool = False
-) -> float:
-    text = (row.get(name) or "").strip()
-    try:
-        value = int(text) if integer else float(text)
-    except ValueError:
-        kind = "an integer" if integer else "a number"
-        raise RangeFileError(f"{path}:{line}: field '{name}': not {kind}: {text!r}") from None
-    if not math.isfinite(value):
-        raise RangeFileError(f"{path}:{line}: field '{name}': not finite: {text!r}")
-    return float(value)

@@ -17,6 +17,27 @@ class TrajectoryError(ValueError):
     """A trajectory file or array is invalid; the message names the file, line and field."""
 
 
+def field_number(
+    path: Path,
+    line: int,
+    name: str,
+    text: str | None,
+    error: type[ValueError],
+    integer: bool = False,
+) -> float:
+    """Field ``name`` of line ``line`` of a CSV file as a finite number (an integer if asked),
+    or ``error`` with ``file:line: field 'name': reason``."""
+    cell = (text or "").strip()
+    try:
+        value = int(cell) if integer else float(cell)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise error(f"{path}:{line}: field '{name}': not {kind}: {cell!r}") from None
+    if not math.isfinite(value):
+        raise error(f"{path}:{line}: field '{name}': not finite: {cell!r}")
+    return float(value)
+
+
 def open_data_file(path: Path, error: type[ValueError]) -> TextIO:
     """``path`` opened to be read as CSV, or ``error`` naming the file when it cannot be."""
     try:
@@ -138,23 +159,11 @@ def load_csv(path: str | Path) -> Trajectory:
                 continue
             if len(row) != 4:
                 raise TrajectoryError(f"{path}:{line}: expected 4 fields, got {len(row)}")
-            values = []
-            for name, cell in zip(("t", "x", "y"), (row[0], row[2], row[3]), strict=True):
-                try:
-                    v = float(cell)
-                except ValueError:
-                    raise TrajectoryError(
-                        f"{path}:{line}: field '{name}': not a number: {cell.strip()!r}"
-                    ) from None
-                if not math.isfinite(v):
-                    raise TrajectoryError(f"{path}:{line}: field '{name}': not finite: {cell!r}")
-                values.append(v)
-            try:
-                robot = int(row[1])
-            except ValueError:
-                raise TrajectoryError(
-                    f"{path}:{line}: field 'robot': not an integer id: {row[1].strip()!r}"
-                ) from None
+            values = [
+                field_number(path, line, name, cell, TrajectoryError)
+                for name, cell in zip(("t", "x", "y"), (row[0], row[2], row[3]), strict=True)
+            ]
+            robot = int(field_number(path, line, "robot", row[1], TrajectoryError, integer=True))
             if robot < 0:
                 raise TrajectoryError(
                     f"{path}:{line}: field 'robot': ids must be >= 0, got {robot}"
