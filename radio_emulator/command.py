@@ -52,6 +52,10 @@ COMMANDS: dict[str, Command | dict[str, Command]] = {
     "animate": Command("radio_emulator.tools.animate", "render a run or recording as a video"),
     "recording": RECORDING,
     "certs": Command("rfloc_agent.net.certs_cli", "make a team's mTLS certificates and ACL"),
+    "calibrate": Command(
+        "radio_emulator.tools.calibrate",
+        "fit per-robot range offsets from a session of known positions",
+    ),
     "kernels": Command(
         "radio_emulator.tools.kernels_cli", "build, inspect or clean the native kernels"
     ),

@@ -41,9 +41,12 @@ def load_agent_config(
     profile: str | None,
     mc_draws: int | None,
     ranging_schedule: str | None = None,
+    tof_bias_m: float | None = None,
+    range_offsets: Path | None = None,
 ) -> AgentConfig:
     """An :class:`AgentConfig` from an optional TOML file (``[agent]`` and ``[ranging]``
-    tables), with command-line overrides. Errors name the file and the field."""
+    tables), with command-line overrides (``range_offsets``: a file of
+    :mod:`rfloc_agent.calibration`). Errors name the file and the field."""
     import dataclasses
     import tomllib
 
@@ -73,6 +76,12 @@ def load_agent_config(
         agent_fields["mc_draws"] = mc_draws
     if ranging_schedule is not None:
         agent_fields["ranging_schedule"] = ranging_schedule
+    if tof_bias_m is not None:
+        ranging_fields["tof_bias_m"] = tof_bias_m
+    if range_offsets is not None:
+        from rfloc_agent.calibration import read_range_offsets
+
+        agent_fields["range_offsets_m"] = read_range_offsets(range_offsets)
     try:
         ranging = profile_ranging(agent_fields["profile"], **ranging_fields)
         return AgentConfig(ranging=ranging, **agent_fields)
@@ -137,7 +146,14 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-agent") -> int:
         return config
 
     try:
-        config = load_agent_config(args.config, args.profile, args.mc_draws, args.ranging_schedule)
+        config = load_agent_config(
+            args.config,
+            args.profile,
+            args.mc_draws,
+            args.ranging_schedule,
+            args.tof_bias,
+            args.range_offsets,
+        )
         keys = protocol.Keys.for_team(args.team, args.prefix)
         # validates the Zenoh options now, so that mistakes exit with status 2
         make_config()

@@ -1,8 +1,9 @@
 """Command-line options shared by rfloc's tools, defined once, and command lines written from the
 parsers themselves.
 
-* :func:`add_estimator_arguments`: ``--profile``, ``--mc-draws`` and ``--ranging-schedule``, as
-  ``rfloc agent``, ``rfloc sim`` and ``rfloc launch`` take them.
+* :func:`add_estimator_arguments`: ``--profile``, ``--mc-draws``, ``--ranging-schedule``,
+  ``--tof-bias`` and ``--range-offsets``, as ``rfloc agent``, ``rfloc sim`` and ``rfloc launch``
+  take them; :func:`estimator_config` makes the agents' configuration from them.
 * :func:`to_argv`: the command line that a parser parses back to given values, each option
   spelled as the parser spells it. The team harness writes the emulator's and the agents'
   command lines with it, so a renamed flag needs no change there and a value for an option
@@ -13,9 +14,16 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
-from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, PROFILES
+from rfloc_agent.estimator.profiles import (
+    DEFAULT_PROFILE,
+    MEASURED_RANGES_PROFILE,
+    PROFILES,
+    AgentConfig,
+    profile_ranging,
+)
 from rfloc_agent.wire.tdma import RANGING_SCHEDULES, RANGING_SCHEDULES_HELP
 
 MC_DRAWS = 10
@@ -40,8 +48,9 @@ def add_estimator_arguments(
     group.add_argument(
         "--profile",
         choices=PROFILES,
-        default=None if config_file else DEFAULT_PROFILE,
-        help=f"estimator profile of {who} (default {DEFAULT_PROFILE})",
+        default=None,
+        help=f"estimator profile of {who} (default {DEFAULT_PROFILE}"
+        + (")" if config_file else f"; {MEASURED_RANGES_PROFILE} on measured ranges)"),
     )
     group.add_argument(
         "--mc-draws",
@@ -55,6 +64,59 @@ def add_estimator_arguments(
         choices=RANGING_SCHEDULES,
         default=None,
         help=f"whom {who} ranges in its slot: {RANGING_SCHEDULES_HELP}",
+    )
+    group.add_argument(
+        "--tof-bias",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the radio's calibrated ToF bias b [m], z = d + b + v (default: the emulated "
+        "radio's 0.243 m; 0 on measured ranges, whose radio is not calibrated)",
+    )
+    group.add_argument(
+        "--range-offsets",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="per-robot range offsets (robot,offset_m) from rfloc calibrate, added to the "
+        "ToF bias of every link of the robot",
+    )
+
+
+def estimator_config(args: argparse.Namespace, measured_ranges: bool = False) -> AgentConfig:
+    """The agents' configuration from :func:`add_estimator_arguments`' options.
+
+    Parameters
+    ----------
+    args : Namespace
+        Parsed options.
+    measured_ranges : bool
+        The run plays a real radio's recorded ranges: the profile is then
+        :data:`~rfloc_agent.estimator.profiles.MEASURED_RANGES_PROFILE` unless ``--profile``
+        is given, and the ToF bias 0 unless ``--tof-bias`` is (the emulated radio's
+        calibration is not that radio's).
+
+    Raises
+    ------
+    ValueError
+        For a bad value or offsets file (the message names the file, line and field).
+    """
+    from rfloc_agent.calibration import read_range_offsets
+
+    profile = args.profile or (MEASURED_RANGES_PROFILE if measured_ranges else DEFAULT_PROFILE)
+    ranging = {}
+    if args.tof_bias is not None:
+        ranging["tof_bias_m"] = args.tof_bias
+    elif measured_ranges:
+        ranging["tof_bias_m"] = 0.0
+    offsets = () if args.range_offsets is None else read_range_offsets(args.range_offsets)
+    fields = {"mc_draws": args.mc_draws} if args.mc_draws is not None else {}
+    return AgentConfig(
+        profile=profile,
+        ranging=profile_ranging(profile, **ranging),
+        ranging_schedule=args.ranging_schedule,
+        range_offsets_m=offsets,
+        **fields,
     )
 
 

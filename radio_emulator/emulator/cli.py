@@ -20,11 +20,10 @@ from typing import TYPE_CHECKING
 from tqdm import tqdm
 
 from radio_emulator.evaluation.histogram import LogHistogram
-from radio_emulator.evaluation.report import build_report, present, versions
-from radio_emulator.evaluation.sim_cli import add_scenario_arguments
+from radio_emulator.evaluation.report import build_report, measurements_of, present, versions
+from radio_emulator.evaluation.sim_cli import add_scenario_arguments, scenario_name, scenario_runs
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
-from radio_emulator.world.scenarios import build_runs
 from radio_emulator.world.trajectory import TrajectoryError
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
@@ -122,16 +121,10 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
     configure_logging(args.log_level)
-    scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
+    scenario = scenario_name(args)
     try:
-        specs = build_runs(
-            scenario,
-            args.run_index + 1,
-            args.duration,
-            args.seed,
-            args.trajectory,
-            robots=args.robots,
-        )
+        args.runs = args.run_index + 1
+        specs = scenario_runs(args, parser)
         spec = specs[args.run_index]
         channel = ChannelConfig(delivery=args.delivery)
         keys = protocol.Keys.for_team(args.team, args.prefix)
@@ -209,6 +202,7 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
                         "versions": versions(),
                         "trajectory": spec.trajectory.source,
                         "team": list(spec.trajectory.ids),
+                        "measurements": measurements_of(spec),
                     },
                 ),
             )

@@ -22,7 +22,11 @@ Report JSON, schema version 1. Top-level fields (stable; more may be added):
 ``paper_frame``      the same error fields, ``coverage`` and ``nees_mean`` in the paper's frame
 ``per_run``          list of per-run objects: ``label``, ``seed``, ``duration_s``,
                      ``all_links_measured_s`` and the same metrics
-``config``           delivery probability, Monte-Carlo draws, seed, trajectory sources
+``measurements``     what the radio measured: the channel model's ToF + RSSI, or a range file's
+                     ToF (and RSSI if it has it), with the file's dropped rows by reason
+``config``           delivery probability, Monte-Carlo draws, seed, trajectory sources (a
+                     ``measurements`` entry given here, as a recording's, stands for the
+                     runs' own)
 ===================  ==========================================================================
 """
 
@@ -34,6 +38,7 @@ from pathlib import Path
 
 from radio_emulator.evaluation.runs import RunResult
 from radio_emulator.evaluation.scoring import Samples, ideal_coverage, summarise
+from radio_emulator.world.spec import RunSpec
 
 SCHEMA_VERSION = 1
 
@@ -75,6 +80,8 @@ def build_report(
                 **s,
             }
         )
+    config = dict(config)
+    measurements = config.pop("measurements", None) or measurements_of(results[0].spec)
     report = {
         "schema_version": SCHEMA_VERSION,
         "scenario": scenario,
@@ -87,6 +94,7 @@ def build_report(
         "warmup_s": warmup_s,
         **summary,
         "coverage_ideal": ideal_coverage(),
+        "measurements": measurements,
         "per_run": per_run,
         "config": {
             **config,
@@ -94,6 +102,20 @@ def build_report(
         },
     }
     return report
+
+
+def measurements_of(spec: RunSpec) -> dict:
+    """The report's ``measurements``: what the run's radio measured, and for recorded ranges
+    the file, its exchanges kept, its rows dropped by reason and the tolerance."""
+    out: dict = {"radio": spec.measurements}
+    if spec.ranges is not None:
+        out.update(
+            ranges=spec.ranges.source,
+            exchanges=spec.ranges.exchanges,
+            dropped=dict(spec.ranges.dropped),
+            tolerance_s=spec.range_tolerance_s,
+        )
+    return out
 
 
 def versions() -> dict[str, str]:
@@ -150,6 +172,15 @@ def format_table(report: dict) -> str:
         f"{report['wall_s']:.1f} s ({report['speed_x']:.0f}x real time); "
         f"warm-up {report['warmup_s']:g} s excluded; {report['samples']} samples"
     )
+    measured = report.get("measurements")
+    if measured is not None:
+        head += f"\nmeasurements: {measured['radio']}"
+        if "exchanges" in measured:
+            dropped = ", ".join(f"{v} {k}" for k, v in measured["dropped"].items())
+            head += (
+                f"; {measured['exchanges']} exchanges, nearest within "
+                f"{measured['tolerance_s']:g} s, dropped: {dropped or 'none'}"
+            )
     if report["samples"] == 0:
         per_run = report["simulated_s"] / max(report["runs"], 1)
         return f"{head}\n\nnothing to score: each run's {per_run:g} s " + (

@@ -21,11 +21,39 @@ from radio_emulator.evaluation.runs import RunResult
 from radio_emulator.evaluation.simulation import run
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
+from radio_emulator.world.ranges import DEFAULT_TOLERANCE_S
 from radio_emulator.world.scenarios import SCENARIOS, build_runs
 from radio_emulator.world.spec import RunSpec
 from radio_emulator.world.trajectory import TrajectoryError
 from rfloc_agent.estimator.profiles import AgentConfig
-from rfloc_agent.options import add_estimator_arguments
+from rfloc_agent.options import add_estimator_arguments, estimator_config
+
+
+def scenario_runs(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[RunSpec]:
+    """The runs that :func:`add_scenario_arguments`' options name (``parser.error`` for a bad
+    combination of options; ValueError for a bad value or file)."""
+    scenario = scenario_name(args)
+    if args.trajectory and scenario != "trajectory":
+        parser.error("--trajectory goes with --scenario trajectory (or no --scenario)")
+    if args.ranges is not None and args.trajectory is None:
+        parser.error("--ranges needs --trajectory, the truth of the same session")
+    runs = getattr(args, "runs", None)
+    return build_runs(
+        scenario,
+        runs,
+        args.duration,
+        args.seed,
+        args.trajectory,
+        robots=args.robots,
+        ranges_path=args.ranges,
+        range_tolerance_s=args.range_tolerance,
+    )
+
+
+def scenario_name(args: argparse.Namespace) -> str:
+    """The scenario the options name: ``--scenario``, else ``trajectory`` with a trajectory
+    file, else ``paper``."""
+    return args.scenario or ("trajectory" if args.trajectory else "paper")
 
 
 def _positive_float(text: str) -> float:
@@ -63,6 +91,21 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, runs: bool = True) -
         type=Path,
         metavar="CSV",
         help="ground-truth CSV with header t,robot,x,y (seconds, metres)",
+    )
+    g.add_argument(
+        "--ranges",
+        type=Path,
+        metavar="CSV",
+        help="a real radio's recorded ranges, header t,i,j,range_m[,rssi_dbm], on the time base "
+        "of --trajectory: every ranging query takes the pair's nearest recorded exchange",
+    )
+    g.add_argument(
+        "--range-tolerance",
+        type=_positive_float,
+        default=DEFAULT_TOLERANCE_S,
+        metavar="S",
+        help="farthest in time a recorded exchange may be from the query it answers "
+        f"(default {DEFAULT_TOLERANCE_S:g} s; none within it: the exchange is lost)",
     )
     if runs:
         g.add_argument(
@@ -122,19 +165,13 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
-    if args.trajectory and scenario != "trajectory":
-        parser.error("--trajectory goes with --scenario trajectory (or no --scenario)")
+    scenario = scenario_name(args)
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
     try:
-        agent = AgentConfig(
-            profile=args.profile, mc_draws=args.mc_draws, ranging_schedule=args.ranging_schedule
-        )
+        specs = scenario_runs(args, parser)
+        agent = estimator_config(args, measured_ranges=specs[0].ranges is not None)
         channel = ChannelConfig(delivery=args.delivery)
-        specs = build_runs(
-            scenario, args.runs, args.duration, args.seed, args.trajectory, robots=args.robots
-        )
     except (TrajectoryError, ArenaError, ValueError) as exc:
         print(f"rfloc-sim: error: {exc}", file=sys.stderr)
         return 2
@@ -154,7 +191,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
     report = build_report(
         results,
         scenario=scenario,
-        profile=args.profile,
+        profile=agent.profile,
         warmup_s=args.warmup,
         wall_s=wall,
         config={

@@ -148,6 +148,8 @@ class EmulatorOptions:
 
     scenario: str | None = None
     trajectory: Path | None = None
+    ranges: Path | None = None
+    range_tolerance: float | None = None
     duration_s: float | None = None
     robots: int | None = None
     delivery: float | None = None
@@ -191,6 +193,8 @@ class AgentOptions:
     profile: str | None = None
     mc_draws: int | None = None
     ranging_schedule: str | None = None
+    tof_bias: float | None = None
+    range_offsets: Path | None = None
     range_timeout_s: float | None = None
     exit_at_end: bool = True
     """Exit after the run's end (False: wait for the next run, as on a robot computer)."""

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from radio_emulator.evaluation.report import build_report, present
 from radio_emulator.evaluation.results_io import load_run
-from radio_emulator.evaluation.sim_cli import add_scenario_arguments
+from radio_emulator.evaluation.sim_cli import add_scenario_arguments, scenario_name, scenario_runs
 from radio_emulator.tools.harness import (
     AgentOptions,
     EmulatorOptions,
@@ -33,10 +33,8 @@ from radio_emulator.tools.harness import (
 )
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
-from radio_emulator.world.scenarios import build_runs
 from radio_emulator.world.trajectory import TrajectoryError
-from rfloc_agent.estimator.profiles import AgentConfig
-from rfloc_agent.options import add_estimator_arguments
+from rfloc_agent.options import add_estimator_arguments, estimator_config
 
 VIEW_PORT = 8765
 AGENT_EXIT_S = 15.0
@@ -79,11 +77,11 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
         "rfloc recording report DIR/*.mcap gives the same report from the recordings",
     )
     args = parser.parse_args(argv)
-    scenario = args.scenario or ("trajectory" if args.trajectory else "paper")
+    scenario = scenario_name(args)
     try:
-        specs = build_runs(
-            scenario, args.runs, args.duration, args.seed, args.trajectory, robots=args.robots
-        )
+        specs = scenario_runs(args, parser)
+        measured = specs[0].ranges is not None
+        agent_config = estimator_config(args, measured_ranges=measured)
         channel = ChannelConfig(delivery=args.delivery)
     except (TrajectoryError, ArenaError, ValueError) as exc:
         print(f"rfloc-launch: error: {exc}", file=sys.stderr)
@@ -103,7 +101,9 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
         raise KeyboardInterrupt  # leaves the team's with block, which stops every process
 
     signal.signal(signal.SIGTERM, on_term)
-    took = prepare_kernels([args.profile], args.mc_draws, say=lambda s: print(s, flush=True))
+    took = prepare_kernels(
+        [agent_config.profile], args.mc_draws, say=lambda s: print(s, flush=True)
+    )
     if took > 5.0:
         print(f"kernels ready in {took:.0f} s (kept for the next runs)", flush=True)
     results = []
@@ -120,6 +120,8 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
             emulator = EmulatorOptions(
                 scenario=None if args.trajectory else (args.scenario or "paper"),
                 trajectory=args.trajectory,
+                ranges=args.ranges,
+                range_tolerance=args.range_tolerance if measured else None,
                 duration_s=args.duration,
                 robots=args.robots,
                 delivery=args.delivery,
@@ -136,9 +138,11 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
                 AgentOptions(
                     rid,
                     seed=spec.seed,
-                    profile=args.profile,
+                    profile=agent_config.profile,
                     mc_draws=args.mc_draws,
                     ranging_schedule=args.ranging_schedule,
+                    tof_bias=agent_config.ranging.tof_bias_m if measured else args.tof_bias,
+                    range_offsets=args.range_offsets,
                     log_level=args.log_level,
                 )
                 for rid in spec.trajectory.ids
@@ -185,16 +189,15 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
     report = build_report(
         results,
         scenario=scenario,
-        profile=args.profile,
+        profile=agent_config.profile,
         warmup_s=args.warmup,
         wall_s=wall,
         config={
             "seed": args.seed,
             "delivery": args.delivery,
             "mc_draws": args.mc_draws,
-            "ranging_schedule": AgentConfig(
-                profile=args.profile, ranging_schedule=args.ranging_schedule
-            ).ranging_schedule,
+            "ranging_schedule": agent_config.ranging_schedule,
+            "agent": dataclasses.asdict(agent_config),
             "mode": args.mode,
             "processes": len(specs[0].trajectory.ids) + 1,
             "channel": dataclasses.asdict(channel),

@@ -6,7 +6,8 @@ about how messages travel:
 
 * :meth:`Medium.start_slot` / :meth:`Medium.finish`: the clock of a slot (and the ranging
   queries held for it, now answered);
-* :meth:`Medium.range_query`: what a ranging query gives -- answered (ToF and RSSI), lost,
+* :meth:`Medium.range_query`: what a ranging query gives -- answered (ToF and RSSI drawn by
+  the channel model, or a real radio's recorded exchange: ``docs/design.md`` §5.2), lost,
   held (sent one slot early: answered as its slot starts), ended (for a slot that never
   comes), or refused (:class:`~rfloc_agent.wire.messages.OutOfPlaceError`);
 * :meth:`Medium.deliveries`: who receives a broadcast row and with what RSSI;
@@ -30,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from radio_emulator.world.channel import Channel, ChannelConfig
+from radio_emulator.world.ranges import RangePlayback
 from radio_emulator.world.spec import RunSpec
 from radio_emulator.world.trajectory import separation_m
 from rfloc_agent.wire.messages import (
@@ -48,7 +50,7 @@ class Exchange(enum.Enum):
     """What a ranging query gives."""
 
     ANSWERED = "answered"
-    """The exchange got through: the reply holds ToF and RSSI."""
+    """The exchange got through: the reply holds ToF and RSSI (None: the radio has none)."""
     LOST = "lost"
     """The exchange was lost (the channel's draw, or no live agent at the target): no reply."""
     HELD = "held"
@@ -106,6 +108,9 @@ class Medium:
         Whether the final clock has been given.
     live : set of int
         Robots with a live agent.
+    playback : RangePlayback or None
+        The recorded exchanges this run's ranging queries take (``spec.ranges``), or None for
+        the channel model.
     """
 
     def __init__(
@@ -125,6 +130,11 @@ class Medium:
         self.slots = spec.slots
         self.channel = Channel(channel_config, seed=spec.seed)
         self.truth_m: NDArray[np.float64] = spec.trajectory.at_slots(self.slots, spec.slot_s)
+        self.playback = (
+            None if spec.ranges is None else RangePlayback(spec.ranges, spec.range_tolerance_s)
+        )
+        self._t0_s = float(spec.trajectory.t_s[0])
+        """The time of slot 0 on the trajectory's (and the recorded ranges') time base [s]."""
         self.index = {rid: k for k, rid in enumerate(self.ids)}
         self.slot = -1
         self.ended = False
@@ -201,10 +211,20 @@ class Medium:
         return Ranging(Exchange.HELD, handle=handle)
 
     def exchange(self, slot: int, src: int, dst: int) -> RangeReply | None:
-        """The ranging exchange of ``src`` with ``dst`` in ``slot`` (Eq. 18-20), or None when
-        it is lost or ``dst`` has no live agent (no radio to answer)."""
+        """The ranging exchange of ``src`` with ``dst`` in ``slot``, or None when it is lost or
+        ``dst`` has no live agent (no radio to answer).
+
+        Drawn by the channel (Eq. 18-20), or, with measured ranges, the pair's recorded
+        exchange nearest to the slot's time within the tolerance, each used once
+        (:meth:`RangePlayback.take`; none: lost)."""
         if dst not in self.live:
             return None
+        if self.playback is not None:
+            t = self._t0_s + slot * self.spec.slot_s
+            taken = self.playback.take(src, dst, t)
+            if taken is None:
+                return None
+            return RangeReply(slot, src, dst, taken[0], taken[1], run=self.run)
         d = separation_m(self.truth_m[slot], self.index[src], self.index[dst])
         result = self.channel.ranging(slot, src, dst, d)
         return None if result is None else RangeReply(slot, src, dst, *result, run=self.run)
@@ -227,10 +247,12 @@ class Medium:
             raise OutOfPlaceError(f"robot {src} does not own slot {row.slot}")
         return row.slot == self.slot
 
-    def deliveries(self, row: Row) -> list[tuple[int, float]]:
+    def deliveries(self, row: Row) -> list[tuple[int, float | None]]:
         """Who receives the broadcast ``row`` and with what RSSI: ``(robot, rssi_dbm)`` for
         every other robot with a live agent whose frame gets through, in team order; the
-        geometry and draws are those of the row's slot."""
+        geometry and draws are those of the row's slot. With measured ranges the frames
+        travel as the channel decides but carry no RSSI (None): the recording has none of
+        them, and the model's would not be the real radio's."""
         p = self.truth_m[row.slot]
         src = self.index[row.src]
         out = []
@@ -241,7 +263,7 @@ class Medium:
                 row.slot, row.src, rid, separation_m(p, src, self.index[rid])
             )
             if rssi is not None:
-                out.append((rid, rssi))
+                out.append((rid, rssi if self.playback is None else None))
         return out
 
     def check_estimate(self, estimate: Estimate) -> None:

@@ -1,4 +1,4 @@
-"""Measured ranges as the radio (issue 26, first part): a file of recorded two-way ranging
+"""Measured ranges as the radio (``docs/design.md`` §5.2): a file of recorded two-way ranging
 exchanges, checked row by row, from which the medium takes, for a robot's ranging query, the
 recorded exchange of that pair nearest in time.
 
@@ -9,9 +9,10 @@ field (:class:`RangeFileError`); rows that are well formed but cannot be used --
 truth does not have, times outside the truth's span, a pair's exchange repeated at one time --
 are dropped and counted by reason (:attr:`MeasuredRanges.dropped`), never used silently.
 
-:meth:`MeasuredRanges.take` answers a query: the pair's unused exchange nearest to the query's
-time within a tolerance, each exchange used at most once; none within it, and the exchange is
-lost. Not yet wired into the medium, the command lines or a scenario.
+:class:`RangePlayback` (one per run: the medium's) answers a query: the pair's unused exchange
+nearest to the query's time within a tolerance, each exchange used at most once; none within
+it, and the exchange is lost. The file's data stay unchanged (:class:`MeasuredRanges`), so
+that every run of a study plays the same exchanges.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from __future__ import annotations
 import csv
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,28 +33,39 @@ OPTIONAL = ("rssi_dbm",)
 MAX_RANGE_M = 1000.0
 """Longest range a row may report [m]; beyond, the row is an error (a unit or parse mistake,
 not a measurement of robots in one arena)."""
-DEFAULT_TOLERANCE_S = 0.1
-"""How far in time a recorded exchange may be from the query it answers [s] by default."""
+DEFAULT_TOLERANCE_S = 0.5
+"""How far in time a recorded exchange may be from the query it answers [s] by default.
+
+Half a second: a pair ranged at 1 Hz (the slowest rate rfloc supports) then answers nearly
+every query, as a real radio ranging on its own schedule would; at the TIERS data's 7 Hz per
+pair the exchange taken is at most about 0.07 s from the query all the same, because the
+nearest unused one is taken."""
 
 
 class RangeFileError(ValueError):
     """A range file is invalid; the message names the file, line and field."""
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class PairRanges:
-    """The recorded exchanges of one pair of robots, by time."""
+    """The recorded exchanges of one pair of robots, by time.
+
+    Attributes
+    ----------
+    t_s : ndarray of shape (k,)
+        Times [s], strictly increasing.
+    range_m : ndarray of shape (k,)
+        Ranges as the radio reported them [m].
+    rssi_dbm : ndarray of shape (k,) or None
+        The exchanges' RSSI [dBm], when the file had it.
+    """
 
     t_s: NDArray[np.float64]
     range_m: NDArray[np.float64]
     rssi_dbm: NDArray[np.float64] | None
-    used: NDArray[np.bool_] = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.used = np.zeros(self.t_s.size, dtype=bool)
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class MeasuredRanges:
     """Recorded exchanges by unordered pair ``(min(i, j), max(i, j))``.
 
@@ -77,26 +89,62 @@ class MeasuredRanges:
         """Exchanges kept."""
         return sum(p.t_s.size for p in self.pairs.values())
 
-    def take(
-        self, i: int, j: int, t_s: float, tolerance_s: float = DEFAULT_TOLERANCE_S
-    ) -> tuple[float, float | None] | None:
-        """The recorded exchange of robots ``i`` and ``j`` nearest to ``t_s`` [s] within
-        ``tolerance_s`` that no query has taken yet: ``(range_m, rssi_dbm or None)``, now
-        used; None when there is none (the exchange is lost)."""
-        pair = self.pairs.get((min(i, j), max(i, j)))
+    @property
+    def measurements(self) -> str:
+        """What the radio measured: ``"ToF"`` or ``"ToF + RSSI"``."""
+        return "ToF + RSSI" if self.has_rssi else "ToF"
+
+
+class RangePlayback:
+    """The recorded exchanges as one run's radio plays them: each used at most once.
+
+    Parameters
+    ----------
+    ranges : MeasuredRanges
+    tolerance_s : float
+        Farthest in time an exchange may be from the query it answers [s].
+
+    Attributes
+    ----------
+    answered, lost : int
+        Queries answered and lost (no unused exchange within the tolerance).
+    offset_sum_s : float
+        Sum of ``|t_exchange - t_query|`` over the answered queries [s].
+    """
+
+    def __init__(self, ranges: MeasuredRanges, tolerance_s: float = DEFAULT_TOLERANCE_S) -> None:
+        if not tolerance_s >= 0:
+            raise ValueError(f"the range tolerance must be >= 0 s, got {tolerance_s}")
+        self.ranges = ranges
+        self.tolerance_s = float(tolerance_s)
+        self._used = {key: np.zeros(p.t_s.size, dtype=bool) for key, p in ranges.pairs.items()}
+        self.answered = 0
+        self.lost = 0
+        self.offset_sum_s = 0.0
+
+    def take(self, i: int, j: int, t_s: float) -> tuple[float, float | None] | None:
+        """The recorded exchange of robots ``i`` and ``j`` nearest to ``t_s`` [s] within the
+        tolerance that no query has taken yet: ``(range_m, rssi_dbm or None)``, now used; None
+        when there is none (the exchange is lost)."""
+        key = (min(i, j), max(i, j))
+        pair = self.ranges.pairs.get(key)
         if pair is None:
+            self.lost += 1
             return None
-        t = pair.t_s
-        lo = int(np.searchsorted(t, t_s - tolerance_s, side="left"))
-        hi = int(np.searchsorted(t, t_s + tolerance_s, side="right"))
+        t, used, tol = pair.t_s, self._used[key], self.tolerance_s
+        lo = int(np.searchsorted(t, t_s - tol, side="left"))
+        hi = int(np.searchsorted(t, t_s + tol, side="right"))
         best, best_dt = -1, math.inf
         for k in range(lo, hi):
             dt = abs(t[k] - t_s)
-            if not pair.used[k] and dt < best_dt:
+            if not used[k] and dt < best_dt:
                 best, best_dt = k, dt
         if best < 0:
+            self.lost += 1
             return None
-        pair.used[best] = True
+        used[best] = True
+        self.answered += 1
+        self.offset_sum_s += best_dt
         rssi = None if pair.rssi_dbm is None else float(pair.rssi_dbm[best])
         return float(pair.range_m[best]), rssi
 

@@ -80,7 +80,11 @@ class AgentCore:
         self.self_index = self.index[self.robot_id]
         self._mates = [rid for rid in self.team if rid != self.robot_id]
         self._link_of = {rid: k for k, rid in enumerate(self._mates)}
-        self.links = LinkFilters(self.n - 1, self.config.ranging)
+        # each link's ToF bias: the radio's, plus both ends' calibrated offsets
+        offsets = dict(self.config.range_offsets_m)
+        own = self.config.ranging.tof_bias_m + offsets.get(self.robot_id, 0.0)
+        bias = np.array([own + offsets.get(r, 0.0) for r in self._mates])
+        self.links = LinkFilters(self.n - 1, self.config.ranging, bias)
         self.ranging_schedule = resolve_schedule(self.config.ranging_schedule, self.n)
         """``round-robin`` or ``neediest``: the configured schedule for this team's size."""
         # Row table (Eq. 1-2): row i is what robot i last broadcast, with its slot.
@@ -136,16 +140,19 @@ class AgentCore:
         self._finished = False
         self.links.predict(self.t)
 
-    def on_range(self, dst: int, tof_m: float, rssi_dbm: float) -> None:
-        """Apply this slot's own ranging exchange with ``dst``: ToF [m], then RSSI [dBm]."""
+    def on_range(self, dst: int, tof_m: float, rssi_dbm: float | None) -> None:
+        """Apply this slot's own ranging exchange with ``dst``: ToF [m], then RSSI [dBm] (None:
+        the radio measures none, and the link runs on ToF alone)."""
         link = self._link_of.get(int(dst))
         if link is None:
             raise ValueError(f"robot {dst} is not a team mate of robot {self.robot_id}")
         self.links.update_tof(link, float(tof_m))
-        self.links.update_rssi(link, float(rssi_dbm))
+        if rssi_dbm is not None:
+            self.links.update_rssi(link, float(rssi_dbm))
 
-    def on_row(self, row: Row, rssi_dbm: float) -> None:
-        """A received broadcast: store the sender's row and apply the frame's RSSI [dBm].
+    def on_row(self, row: Row, rssi_dbm: float | None) -> None:
+        """A received broadcast: store the sender's row and apply the frame's RSSI [dBm] (None:
+        none measured).
 
         Entries for ids outside the team are ignored; team ids missing from the row count as
         never measured.
@@ -167,7 +174,8 @@ class AgentCore:
                     self.D[i, j], self.V[i, j] = dist, v
         self.D[i, i] = self.V[i, i] = 0.0
         self.row_slot[i] = row.slot
-        self.links.update_rssi(self._link_of[row.src], float(rssi_dbm))
+        if rssi_dbm is not None:
+            self.links.update_rssi(self._link_of[row.src], float(rssi_dbm))
 
     def own_row(self) -> Row:
         """This robot's current row of ``D`` and ``V``, to broadcast in its slot."""

@@ -11,6 +11,9 @@ four steps in bold; it is chosen once, when the core is made, from ``AgentConfig
 * :class:`ImprovedProfile` (``improved``, the default): both directions of a link fused and
   stale rows aged, weighted SMACOF with least-squares alignment, the Fisher-information
   covariance with fold ambiguities, and each slot's measurement taken as the state.
+* :class:`UwbProfile` (``uwb``): ``improved`` for a real two-way-ranging radio: each robot's
+  range offset learnt online from the team's redundant geometry, and the ranging filters'
+  noise scaled to their own innovations (``docs/design.md`` §4.4).
 
 A new profile is one new class here: subclass :class:`Profile`, give it a ``name`` (and, if it
 needs them, ``ranging_defaults``) and implement the four steps; defining it registers it, and
@@ -29,6 +32,7 @@ from numpy.typing import NDArray
 
 from rfloc_agent.estimator import keyed_random
 from rfloc_agent.estimator.measurement import improved_measurement_kernel, paper_measurement_kernel
+from rfloc_agent.estimator.offsets import OffsetConfig, RangeOffsets
 from rfloc_agent.estimator.ranging import LinkFilters, RangingConfig
 from rfloc_agent.estimator.rows import fuse_kernel, symmetrise_kernel
 from rfloc_agent.estimator.smacof import DEFAULT_MAX_ITERATIONS, DEFAULT_TOLERANCE
@@ -65,6 +69,11 @@ class Profile:
     """:class:`rfloc_agent.estimator.ranging.RangingConfig` fields that differ from its defaults."""
     ranging_schedule: ClassVar[str] = "round-robin"
     """The default :attr:`AgentConfig.ranging_schedule`."""
+    learns_offsets: ClassVar[bool] = False
+    """The default :attr:`AgentConfig.online_offsets`."""
+    offset_defaults: ClassVar[Mapping[str, Any]] = {}
+    """:class:`rfloc_agent.estimator.offsets.OffsetConfig` fields that differ from its
+    defaults, for :attr:`AgentConfig.offsets`."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -226,6 +235,10 @@ class ImprovedProfile(Profile):
         self._age_var = np.zeros(self.n)
         self._unmeasured = np.zeros(self.n, dtype=np.int64)
         """Slots since each robot last entered a measurement."""
+        c = self.config
+        self.offsets = RangeOffsets(self.n, c.offsets, self.slot_s) if c.online_offsets else None
+        self._exchange_var_m2 = c.ranging.tof_var_m2
+        """The team's range offsets, learned online (``docs/design.md`` §4.4), or None."""
 
     def link_matrices(self, D, V, row_slot, slot, links, G, W) -> None:
         # both directions fused by inverse variance, a row of age a grown by (v a)^2
@@ -233,6 +246,10 @@ class ImprovedProfile(Profile):
         np.multiply(slot - row_slot, self._speed_m_s * self.slot_s, out=self._age_var)
         np.square(self._age_var, out=self._age_var)
         fuse_kernel(D, V, self._age_var, G, W)
+        if self.offsets is not None:
+            self.offsets.correct(G, W)
+            # what one exchange weighs: the ToF variance the filters use
+            self._exchange_var_m2 = links.config.tof_var_m2 * links.noise_scale
 
     def process_variance(self, tracker, W, out) -> None:
         # robots not measured for a slots have moved up to a v slot_s since
@@ -252,6 +269,14 @@ class ImprovedProfile(Profile):
             c.prior_sd_fraction,
             c.fold_prior,
         )
+        t = slot * self.slot_s
+        if self.offsets is not None and G.shape[0] == self.n and self.offsets.due(t):
+            # the whole team: its links' residuals
+            cov = np.zeros((2 * self.n, 2 * self.n))
+            others = np.ones(2 * self.n, dtype=bool)
+            others[2 * self_index : 2 * self_index + 2] = False
+            cov[np.ix_(others, others)] = Q
+            self.offsets.update(G, W, measured, t, self._exchange_var_m2, cov)
         return measured, Q
 
     def track(self, tracker, measured, Q, selected) -> None:
@@ -282,11 +307,44 @@ class ImprovedProfile(Profile):
         return max(math.sqrt(float(rate2.mean())), c.stale_speed_floor_m_s)
 
 
+class UwbProfile(ImprovedProfile):
+    """``improved`` for a real two-way-ranging radio (``docs/design.md`` §4.4 and §10).
+
+    Measured on the TIERS UWB data (``tiers4``), a real radio's ranges read long by an offset
+    per robot (+0.1 to +0.6 m) and spread far less than the emulated radio's (0.09 m against
+    0.63 m): the profile learns every robot's offset online from the residuals of the team's
+    fitted shape (:mod:`rfloc_agent.estimator.offsets`), and scales the ranging filters'
+    noise to their own ToF innovations (:attr:`RangingConfig.noise_scale_window`). On the
+    emulated radio, whose ranges have no offsets, learning them costs accuracy (README), so
+    ``improved`` does not.
+    """
+
+    name = "uwb"
+    ranging_defaults: ClassVar[Mapping[str, Any]] = {
+        **ImprovedProfile.ranging_defaults,
+        "noise_scale_window": 60,
+        "noise_scale_bounds": (0.025, 10.0),
+    }
+    """Fit the filters' noise to their last 60 ToF innovations, down to a fortieth of the
+    configured (the ToF variance then no less than 0.01 m^2: a real radio's error constant
+    on a link, which innovations cannot show, is about 0.1 m after the offsets)."""
+    learns_offsets: ClassVar[bool] = True
+    offset_defaults: ClassVar[Mapping[str, Any]] = {"excess_time_s": 10.0}
+    """Add the links' excess variance that the shape's residuals show, over 10 s."""
+
+
 PROFILES: tuple[str, ...] = tuple(_REGISTRY)
-"""Names of the estimator profiles: ``paper`` is the paper's method exactly, ``improved`` ours."""
+"""Names of the estimator profiles: ``paper`` is the paper's method exactly, ``improved`` ours,
+``uwb`` ours for a real ranging radio."""
 
 DEFAULT_PROFILE = ImprovedProfile.name
 """The profile used when none is named."""
+
+MEASURED_RANGES_PROFILE = UwbProfile.name
+"""The profile that ``rfloc sim``, ``rfloc emulator`` and ``rfloc launch`` use when none is
+named and the run plays a real radio's recorded ranges (``--ranges``, ``tiers4``): ``uwb``
+learns what a real radio gets wrong, which the emulated radio does not (``docs/design.md``
+§10)."""
 
 
 def profile_class(name: str) -> type[Profile]:
@@ -344,6 +402,16 @@ class AgentConfig:
         ``improved``: prior weight of a folded alternative solution (a robot reflected across
         the line through two others) against the chosen one; its likelihood ratio
         ``exp(-stress excess / 2)`` multiplies it. Chosen by measurement (README).
+    online_offsets : bool, optional
+        ``improved`` and ``uwb``: learn each robot's range offset online from the team's
+        redundant geometry (:mod:`rfloc_agent.estimator.offsets`, ``docs/design.md`` §4.4);
+        default the profile's (``uwb`` only).
+    offsets : OffsetConfig, optional
+        Their tuning; default the profile's (``offset_defaults``).
+    range_offsets_m : tuple of (int, float)
+        Calibrated ``(robot, offset [m])`` pairs (``rfloc calibrate``,
+        :mod:`rfloc_agent.calibration`): link ``i -> j``'s ToF bias is
+        ``ranging.tof_bias_m + o_i + o_j``; a robot not named has offset 0.
     """
 
     profile: str = DEFAULT_PROFILE
@@ -358,6 +426,9 @@ class AgentConfig:
     smacof_tolerance: float = DEFAULT_TOLERANCE
     prior_sd_fraction: float = 0.5
     fold_prior: float = 0.1
+    online_offsets: bool = None  # type: ignore[assignment]  # set in __post_init__
+    offsets: OffsetConfig = None  # type: ignore[assignment]  # set in __post_init__
+    range_offsets_m: tuple[tuple[int, float], ...] = ()
 
     def __post_init__(self) -> None:
         profile_class(self.profile)  # raises for an unknown name
@@ -389,3 +460,14 @@ class AgentConfig:
             raise ValueError("smacof_max_iterations must be >= 1 and smacof_tolerance >= 0")
         if self.min_robots < 3:
             raise ValueError(f"min_robots must be >= 3 for 2-D positions, got {self.min_robots}")
+        if self.online_offsets is None:
+            learns = profile_class(self.profile).learns_offsets
+            object.__setattr__(self, "online_offsets", learns)
+        defaults = profile_class(self.profile).offset_defaults
+        if self.offsets is None or isinstance(self.offsets, Mapping):  # a TOML table
+            fields = {**defaults, **(self.offsets or {})}
+            object.__setattr__(self, "offsets", OffsetConfig(**fields))
+        pairs = tuple((int(r), float(o)) for r, o in self.range_offsets_m)
+        if len({r for r, _ in pairs}) != len(pairs):
+            raise ValueError(f"range_offsets_m names a robot twice: {pairs}")
+        object.__setattr__(self, "range_offsets_m", pairs)

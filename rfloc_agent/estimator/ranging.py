@@ -75,6 +75,16 @@ class RangingConfig:
     """Distances are clamped to at least this after each update [m]."""
     gate_chi2: float | None = None
     """If set, measurements whose normalised innovation ``y^2/S`` exceeds this are rejected."""
+    noise_scale_window: int | None = None
+    """If set, the filters' noise (``Q``, and ``R`` of ToF) is scaled by a factor ``lambda``
+    fitted online to the last this many ToF innovations of the robot's links, so that they
+    match it: ``lambda = median(y^2 / S_1) / 0.4549``, ``S_1 = S / lambda`` the innovation
+    variance at scale 1 and 0.4549 the median of a chi-square with one degree of freedom (the
+    median: a non-line-of-sight reading does not move it). A real radio's spread and a real
+    team's motion are not the configuration's; this fits them without truth
+    (``docs/design.md`` §4.1). Until ten innovations are in, ``lambda = 1``."""
+    noise_scale_bounds: tuple[float, float] = (0.01, 10.0)
+    """Least and largest ``lambda``."""
     rssi_censor_margin_db: float | None = None
     """If set, RSSI readings are skipped whenever the link's predicted RSSI lies within this
     margin [dB] of a saturation limit. Skipping only the saturated readings (the default)
@@ -105,6 +115,11 @@ class RangingConfig:
                 f"RangingConfig.rssi_censor_margin_db must be >= 0 or None, "
                 f"got {self.rssi_censor_margin_db}"
             )
+        if self.noise_scale_window is not None and self.noise_scale_window < 10:
+            raise ValueError(
+                f"RangingConfig.noise_scale_window must be >= 10 or None, "
+                f"got {self.noise_scale_window}"
+            )
         for name in ("rate_time_constant_s", "gate_chi2"):
             value = getattr(self, name)
             if value is not None and not value > 0:
@@ -117,6 +132,8 @@ class RangingConfig:
 
 
 _LN10 = math.log(10.0)
+_CHI2_1_MEDIAN = 0.45493642311957283
+"""Median of the chi-square with one degree of freedom."""
 _H_TOF = np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -319,6 +336,9 @@ class LinkFilters:
         Number of links (team mates).
     config : RangingConfig
         Filter tuning.
+    bias_m : ndarray of shape (n_links,), optional
+        Each link's ToF bias ``b`` [m] (default ``config.tof_bias_m`` for every link): with
+        calibrated per-robot offsets, ``tof_bias_m + o_self + o_mate``.
 
     Attributes
     ----------
@@ -330,8 +350,13 @@ class LinkFilters:
         A link is initialised by its first ToF measurement; until then it reports no distance.
     """
 
-    def __init__(self, n_links: int, config: RangingConfig) -> None:
+    def __init__(
+        self, n_links: int, config: RangingConfig, bias_m: NDArray[np.float64] | None = None
+    ) -> None:
         self.config = config
+        self.bias_m = np.full(n_links, config.tof_bias_m) if bias_m is None else np.array(bias_m)
+        if self.bias_m.shape != (n_links,) or not np.all(np.isfinite(self.bias_m)):
+            raise ValueError(f"bias_m must be {n_links} finite numbers, got {bias_m}")
         self.x = np.zeros((n_links, 4))
         self.P = np.zeros((n_links, 4, 4))
         self.initialised = np.zeros(n_links, dtype=bool)
@@ -341,6 +366,12 @@ class LinkFilters:
         self._Q = np.zeros((4, 4))
         self._F = (0.0, 1.0)
         self._gate = 0.0 if config.gate_chi2 is None else float(config.gate_chi2)
+        self.noise_scale = 1.0
+        """``lambda`` of :attr:`RangingConfig.noise_scale_window` (1 without it)."""
+        window = config.noise_scale_window
+        self._unit_nis = np.zeros(window or 0)
+        """The last ToF innovations' ``y^2 / S_1``, a ring."""
+        self._nis_count = 0
         self._rssi_var = config.rssi_total_var_dbm2
 
     def predict(self, t: float) -> None:
@@ -359,7 +390,8 @@ class LinkFilters:
             self._F = transition(dt, self.config)
             self._cached_dt = dt
         a, b = self._F
-        _predict_links_kernel(self.x, self.P, a, b, self._Q, self.config.min_distance_m)
+        Q = self._Q if self.noise_scale == 1.0 else self._Q * self.noise_scale
+        _predict_links_kernel(self.x, self.P, a, b, Q, self.config.min_distance_m)
 
     def update_tof(self, link: int, tof_m: float) -> bool:
         """Apply a ToF measurement ``z = d + b + v`` [m] to ``link``; initialises it the first time.
@@ -370,9 +402,10 @@ class LinkFilters:
             Whether the measurement was used.
         """
         c = self.config
+        bias = float(self.bias_m[link])
         if not self.initialised[link]:
             self.x[link] = (
-                max(tof_m - c.tof_bias_m, c.min_distance_m),
+                max(tof_m - bias, c.min_distance_m),
                 0.0,
                 c.prior_rho0_dbm,
                 c.prior_alpha,
@@ -382,17 +415,31 @@ class LinkFilters:
             )
             self.initialised[link] = True
             return True
+        var = c.tof_var_m2 * self.noise_scale
+        if self._unit_nis.size:
+            self._fit_noise_scale(tof_m - (self.x[link, 0] + bias), self.P[link, 0, 0] + var)
+            var = c.tof_var_m2 * self.noise_scale
         used = _tof_update_kernel(
             self.x[link],
             self.P[link],
             tof_m,
-            c.tof_bias_m,
-            c.tof_var_m2,
+            bias,
+            var,
             self._gate,
             c.min_distance_m,
         )
         self.rejected += not used
         return used
+
+    def _fit_noise_scale(self, y: float, S: float) -> None:
+        """Take the innovation ``y`` [m] of variance ``S`` [m^2] into ``lambda``."""
+        ring = self._unit_nis
+        ring[self._nis_count % ring.size] = y * y * self.noise_scale / S
+        self._nis_count += 1
+        if self._nis_count >= 10:
+            low, high = self.config.noise_scale_bounds
+            median = float(np.median(ring[: min(self._nis_count, ring.size)]))
+            self.noise_scale = min(max(median / _CHI2_1_MEDIAN, low), high)
 
     def update_rssi(self, link: int, rssi_dbm: float) -> bool:
         """Apply an RSSI reading [dBm] to ``link`` in the RSSI domain.

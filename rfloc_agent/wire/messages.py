@@ -116,10 +116,11 @@ class Row:
 
 @dataclass(frozen=True, eq=False)
 class RxFrame:
-    """A broadcast row as one robot received it, with the RSSI it measured [dBm]."""
+    """A broadcast row as one robot received it, with the RSSI it measured [dBm] (None: the
+    radio measures none)."""
 
     row: Row
-    rssi_dbm: float
+    rssi_dbm: float | None
     run: int = field(default=0, kw_only=True)
 
 
@@ -133,13 +134,14 @@ class RangeQuery:
 
 @dataclass(frozen=True)
 class RangeReply:
-    """The result of a ranging exchange: ToF distance [m] and RSSI [dBm] (Eq. 18-20)."""
+    """The result of a ranging exchange: ToF distance [m] and RSSI [dBm] (Eq. 18-20); RSSI
+    None when the radio measures none (recorded ranges without it, ``docs/design.md`` §5.2)."""
 
     slot: int
     src: int
     dst: int
     tof_m: float
-    rssi_dbm: float
+    rssi_dbm: float | None
     run: int = field(default=0, kw_only=True)
 
 

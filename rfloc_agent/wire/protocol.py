@@ -164,7 +164,7 @@ class RxFrameEncoder:
     def __init__(self, row: Row, run: int | None = None) -> None:
         self._body = _row_body(row, row.run if run is None else run)
 
-    def encode(self, rssi_dbm: float) -> bytes:
+    def encode(self, rssi_dbm: float | None) -> bytes:
         """The payload of ``RxFrame(row, rssi_dbm)``."""
         return msgpack.packb({**self._body, "rssi_dbm": rssi_dbm}, use_bin_type=True)
 
@@ -234,6 +234,13 @@ def _float(body: dict, name: str, low: float, high: float) -> float:
             f"field {name!r} must be a finite number in [{low}, {high}], got {value!r}"
         )
     return float(value)
+
+
+def _rssi(body: dict) -> float | None:
+    """``rssi_dbm``: a number in :data:`RSSI_RANGE_DBM`, or nil when the radio measures none."""
+    if "rssi_dbm" in body and body["rssi_dbm"] is None:
+        return None
+    return _float(body, "rssi_dbm", *RSSI_RANGE_DBM)
 
 
 def _ids(body: dict, name: str = "ids") -> tuple[int, ...]:
@@ -403,7 +410,7 @@ def decode_range_reply(payload: bytes, src: int, dst: int) -> RangeReply:
         _src(body, src),
         _int(body, "dst", 0, MAX_ID),
         _float(body, "tof_m", -MAX_DISTANCE_M, MAX_DISTANCE_M),
-        _float(body, "rssi_dbm", *RSSI_RANGE_DBM),
+        _rssi(body),
         run=_run(body),
     )
     if reply.dst != dst:
@@ -418,7 +425,7 @@ def decode_row(payload: bytes, key_src: int | None = None) -> Row:
 def decode_rx_frame(payload: bytes) -> RxFrame:
     body = _unpack(payload, "row")
     row = _decode_row(body, None)
-    return RxFrame(row, _float(body, "rssi_dbm", *RSSI_RANGE_DBM), run=row.run)
+    return RxFrame(row, _rssi(body), run=row.run)
 
 
 def decode_estimate(payload: bytes, key_src: int | None = None) -> Estimate:

@@ -66,9 +66,6 @@ def test_the_estimator_options_are_one_definition_with_the_tools_defaults():
     tool, agent = argparse.ArgumentParser(), argparse.ArgumentParser()
     add_estimator_arguments(tool)
     add_estimator_arguments(agent, config_file=True)
-    assert vars(tool.parse_args([])) == {
-        "profile": "improved", "mc_draws": MC_DRAWS, "ranging_schedule": None
-    }  # fmt: skip
-    assert vars(agent.parse_args([])) == {
-        "profile": None, "mc_draws": None, "ranging_schedule": None
-    }  # fmt: skip
+    unset = {"ranging_schedule": None, "tof_bias": None, "range_offsets": None}
+    assert vars(tool.parse_args([])) == {"profile": None, "mc_draws": MC_DRAWS, **unset}
+    assert vars(agent.parse_args([])) == {"profile": None, "mc_draws": None, **unset}

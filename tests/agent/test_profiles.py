@@ -13,23 +13,25 @@ from rfloc_agent.estimator.profiles import (
     AgentConfig,
     ImprovedProfile,
     PaperProfile,
+    UwbProfile,
     profile_class,
     profile_ranging,
 )
 from rfloc_agent.estimator.ranging import RangingConfig
 
 
-def test_the_two_profiles_are_registered_by_name():
-    assert PROFILES == ("paper", "improved")
+def test_the_profiles_are_registered_by_name():
+    assert PROFILES == ("paper", "improved", "uwb")
     assert DEFAULT_PROFILE == "improved"
     assert profile_class("paper") is PaperProfile
     assert profile_class("improved") is ImprovedProfile
+    assert profile_class("uwb") is UwbProfile
     with pytest.raises(ValueError, match=r"unknown profile 'magic'; expected one of"):
         profile_class("magic")
 
 
 def test_the_core_runs_the_profile_its_config_names():
-    for name, cls in (("paper", PaperProfile), ("improved", ImprovedProfile)):
+    for name, cls in (("paper", PaperProfile), ("improved", ImprovedProfile), ("uwb", UwbProfile)):
         core = AgentCore(1, (1, 2, 3), AgentConfig(profile=name))
         assert type(core.profile) is cls
 

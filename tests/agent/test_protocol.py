@@ -72,7 +72,11 @@ def test_row_round_trip(row):
     np.testing.assert_array_equal(back.var_m2, row.var_m2)
 
 
-@given(rows(), st.floats(-97, -35))
+RSSI = st.none() | st.floats(-97, -35)
+"""A frame's or an exchange's RSSI: None when the radio measures none (recorded ToF ranges)."""
+
+
+@given(rows(), RSSI)
 def test_rx_frame_round_trip(row, rssi):
     back = p.decode_rx_frame(p.encode(RxFrame(row, rssi, run=row.run)))
     assert back.rssi_dbm == rssi and back.row.ids == row.ids
@@ -109,9 +113,9 @@ def test_clock_round_trip(slot, slots, team, run, lockstep):
     assert p.decode_clock(p.encode(clock)) == clock
 
 
-@given(runs)
-def test_range_and_truth_round_trip(run):
-    reply = RangeReply(7, 1, 2, 3.5, -61.0, run=run)
+@given(runs, RSSI)
+def test_range_and_truth_round_trip(run, rssi):
+    reply = RangeReply(7, 1, 2, 3.5, rssi, run=run)
     assert p.decode_range_reply(p.encode(reply), 1, 2) == reply
     assert p.decode_range_query(p.encode(RangeQuery(9, run=run))) == RangeQuery(9, run=run)
     truth = Truth(3, 0.15, (1, 2), np.array([[0.0, 1.0], [2.0, 3.0]]), run=run)
@@ -297,6 +301,9 @@ def test_bad_clock_and_reply():
         p.decode_range_reply(reply, 1, 3)
     with pytest.raises(p.ProtocolError, match="rssi_dbm"):
         p.decode_range_reply(msgpack.packb(dict(msgpack.unpackb(reply), rssi_dbm=1e6)), 1, 2)
+    without = {k: v for k, v in msgpack.unpackb(reply).items() if k != "rssi_dbm"}
+    with pytest.raises(p.ProtocolError, match="rssi_dbm"):  # nil, not left out
+        p.decode_range_reply(msgpack.packb(without), 1, 2)
 
 
 @given(st.binary(max_size=300))
@@ -344,7 +351,7 @@ def test_keys():
             p.Keys(bad)
 
 
-@given(rows(), st.floats(-97, -35))
+@given(rows(), RSSI)
 def test_rx_frame_encoder_equals_encode(row, rssi):
     frame = RxFrame(row, rssi, run=row.run)
     assert p.RxFrameEncoder(row).encode(rssi) == p.encode(frame)

@@ -252,3 +252,54 @@ def test_rssi_near_saturation_is_skipped_by_the_prediction_not_the_reading():
     plain.predict(0.0)
     plain.update_tof(0, 0.5 + config.tof_bias_m)
     assert plain.update_rssi(0, -40.0)
+
+
+# ----------------------------------------------------- noise fitted online (noise_scale_window)
+NOISE_SCALE_TOLERANCE = 0.15
+"""Relative tolerance on the fitted noise scale from 200 innovations (the median's spread)."""
+
+
+def test_the_noise_scale_is_fitted_to_the_innovations_median():
+    """Innovations whose variance is a tenth of what the filter predicts at scale 1: the
+    fitted scale comes out at 0.1, and a few wild readings do not move it."""
+    config = RangingConfig(noise_scale_window=200)
+    links = LinkFilters(1, config)
+    rng = np.random.default_rng(3)
+    unit_S = 0.5
+    for k in range(200):
+        y = rng.normal(0.0, np.sqrt(0.1 * unit_S))
+        if k % 20 == 0:
+            y = 5.0  # a non-line-of-sight reading
+        links._fit_noise_scale(y, unit_S * links.noise_scale)
+    assert links.noise_scale == pytest.approx(0.1, rel=NOISE_SCALE_TOLERANCE)
+
+
+def test_the_noise_scale_stays_1_until_ten_innovations_and_within_its_bounds():
+    config = RangingConfig(noise_scale_window=30, noise_scale_bounds=(0.05, 2.0))
+    links = LinkFilters(1, config)
+    for _ in range(9):
+        links._fit_noise_scale(1e-6, 1.0)
+    assert links.noise_scale == 1.0
+    for _ in range(30):
+        links._fit_noise_scale(1e-6, 1.0)
+    assert links.noise_scale == 0.05
+    for _ in range(30):
+        links._fit_noise_scale(100.0, 1.0)
+    assert links.noise_scale == 2.0
+    with pytest.raises(ValueError, match="noise_scale_window"):
+        RangingConfig(noise_scale_window=5)
+
+
+def test_a_link_ranged_without_rssi_keeps_its_path_loss_prior_and_stays_finite():
+    from rfloc_agent.estimator.core import AgentCore
+
+    core = AgentCore(1, (1, 2, 3))
+    c = core.config.ranging
+    for slot in range(0, 60, 3):
+        core.start_slot(slot, 0.05 * slot)
+        core.on_range(2 + (slot // 3) % 2, 4.0 + c.tof_bias_m, None)
+    x = core.links.x
+    assert np.all(np.isfinite(x)) and np.all(np.isfinite(core.links.P))
+    np.testing.assert_array_equal(x[:, 2], c.prior_rho0_dbm)  # no RSSI: never updated
+    np.testing.assert_array_equal(x[:, 3], c.prior_alpha)
+    np.testing.assert_allclose(x[:, 0], 4.0, atol=1e-6)

@@ -223,3 +223,55 @@ def test_an_estimate_must_be_of_the_run_and_of_a_slot_that_has_finished():
         m.check_estimate(estimate(2, run=RUN + 1))
     m.finish()
     m.check_estimate(estimate(3))  # after the final clock, the last slot's
+
+
+# ------------------------------------------------------------------- measured ranges (§5.2)
+def measured_medium(tmp_path, text: str, duration_s: float = 1.0, live=(1, 2, 3)) -> Medium:
+    """A medium of robots 1-3 (truth from t = 0.5 s, 50 ms slots) whose ranging queries take
+    the exchanges of ``text``."""
+    from radio_emulator.world.ranges import read_ranges
+    from radio_emulator.world.spec import RunSpec
+    from radio_emulator.world.trajectory import Trajectory
+
+    t = np.array([0.5, 5.0])
+    xy = np.array([[[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]]] * 2)
+    truth = Trajectory((1, 2, 3), t, xy)
+    path = tmp_path / "ranges.csv"
+    path.write_text(text)
+    ranges = read_ranges(path, truth.ids, (0.5, 5.0))
+    spec = RunSpec(truth, 0, duration_s, ranges=ranges, range_tolerance_s=0.04)
+    return Medium(spec, ChannelConfig(delivery=1.0), live=live)
+
+
+def test_measured_ranges_answer_the_query_with_the_recording_at_the_slots_time(tmp_path):
+    # slot k starts at the truth's first time (0.5 s) + k * 50 ms
+    text = "t,i,j,range_m\n0.51,1,2,3.40\n0.65,2,1,3.45\n0.66,1,3,4.30\n"
+    m = measured_medium(tmp_path, text)
+    m.start_slot(0)  # robot 1's slot at 0.50 s ranges robot 2: the exchange at 0.51 s
+    got = m.range_query(1, 2, 0)
+    assert got.exchange is Exchange.ANSWERED
+    assert (got.reply.tof_m, got.reply.rssi_dbm) == (3.40, None)  # no RSSI in the file
+    m.start_slot(3)  # robot 1 at 0.65 s ranges 3: the exchange at 0.66 s
+    assert m.range_query(1, 3, 3).reply.tof_m == 4.30
+    m.start_slot(6)  # 0.80 s: the pair's exchanges are all further than 0.04 s: lost
+    assert m.range_query(1, 2, 6).exchange is Exchange.LOST
+    assert (m.playback.answered, m.playback.lost) == (2, 1)
+    assert m.spec.measurements.startswith("ToF (recorded: ")
+
+
+def test_measured_ranges_are_each_used_once_and_held_queries_take_them_too(tmp_path):
+    text = "t,i,j,range_m,rssi_dbm\n0.55,1,2,3.1,-60\n"
+    m = measured_medium(tmp_path, text)
+    m.start_slot(0)
+    assert m.range_query(2, 1, 1).exchange is Exchange.HELD  # robot 2's query, a slot early
+    _, released = m.start_slot(1)  # answered at its slot's time, 0.55 s
+    assert [r.reply.rssi_dbm for r in released] == [-60.0]  # the file's RSSI
+    m.start_slot(3)  # robot 1 at 0.65 s: the one exchange is used
+    assert m.range_query(1, 2, 3).exchange is Exchange.LOST
+
+
+def test_with_measured_ranges_frames_carry_no_rssi_and_a_robot_without_agent_no_range(tmp_path):
+    m = measured_medium(tmp_path, "t,i,j,range_m\n0.5,1,3,4.0\n", live=(1, 2))
+    m.start_slot(0)
+    assert m.range_query(1, 3, 0).exchange is Exchange.LOST  # robot 3 has no agent
+    assert m.deliveries(row_of(m, 0)) == [(2, None)]

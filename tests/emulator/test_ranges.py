@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from radio_emulator.world.ranges import MAX_RANGE_M, RangeFileError, read_ranges
+from radio_emulator.world.ranges import MAX_RANGE_M, RangeFileError, RangePlayback, read_ranges
 
 ROBOTS = (1, 2, 3)
 SPAN = (0.0, 10.0)
@@ -22,12 +22,17 @@ def test_a_query_takes_the_pairs_nearest_unused_exchange_within_the_tolerance(tm
     path = write(tmp_path, "t,i,j,range_m\n1.00,1,2,3.10\n1.04,2,1,3.20\n1.50,1,3,5.00\n")
     ranges = read_ranges(path, ROBOTS, SPAN)
     assert ranges.exchanges == 3 and not ranges.has_rssi and not ranges.dropped
-    assert ranges.take(2, 1, 1.03) == (3.20, None)  # either order; the nearest
-    assert ranges.take(1, 2, 1.03) == (3.10, None)  # used once: the next nearest
-    assert ranges.take(1, 2, 1.03) is None  # both used: the exchange is lost
-    assert ranges.take(1, 3, 1.30, tolerance_s=0.1) is None  # 0.2 s away
-    assert ranges.take(3, 1, 1.45, tolerance_s=0.1) == (5.00, None)
-    assert ranges.take(2, 3, 1.0) is None  # a pair never ranged
+    radio = RangePlayback(ranges, tolerance_s=0.1)
+    assert radio.take(2, 1, 1.03) == (3.20, None)  # either order; the nearest
+    assert radio.take(1, 2, 1.03) == (3.10, None)  # used once: the next nearest
+    assert radio.take(1, 2, 1.03) is None  # both used: the exchange is lost
+    assert radio.take(1, 3, 1.30) is None  # 0.2 s away
+    assert radio.take(3, 1, 1.45) == (5.00, None)
+    assert radio.take(2, 3, 1.0) is None  # a pair never ranged
+    assert (radio.answered, radio.lost) == (3, 3)
+    assert radio.offset_sum_s == pytest.approx(0.01 + 0.03 + 0.05)
+    # another run's playback starts afresh: the file's data are not used up
+    assert RangePlayback(ranges, 0.1).take(1, 2, 1.03) == (3.20, None)
 
 
 @pytest.mark.parametrize("rate_hz", [1.0, 7.4, 25.0])
@@ -36,14 +41,16 @@ def test_pairs_ranged_from_1_to_25_hz_answer_every_query_of_their_rate(tmp_path,
     rows = "".join(f"{k / rate_hz:.6f},1,2,{2 + k * 0.01:.3f}\n" for k in range(n))
     ranges = read_ranges(write(tmp_path, "t,i,j,range_m\n" + rows), ROBOTS, SPAN)
     tolerance = 0.5 / rate_hz
-    got = [ranges.take(1, 2, k / rate_hz + 0.3 * tolerance, tolerance) for k in range(n)]
+    radio = RangePlayback(ranges, tolerance)
+    got = [radio.take(1, 2, k / rate_hz + 0.3 * tolerance) for k in range(n)]
     assert [g[0] for g in got] == pytest.approx([2 + k * 0.01 for k in range(n)])
 
 
 def test_rssi_is_read_when_the_file_has_it(tmp_path):
     path = write(tmp_path, "t,i,j,range_m,rssi_dbm\n2.0,1,3,4.5,-61.5\n")
     ranges = read_ranges(path, ROBOTS, SPAN)
-    assert ranges.has_rssi and ranges.take(1, 3, 2.0) == (4.5, -61.5)
+    assert ranges.has_rssi and RangePlayback(ranges).take(1, 3, 2.0) == (4.5, -61.5)
+    assert ranges.measurements == "ToF + RSSI"
 
 
 def test_unusable_rows_are_dropped_and_counted_by_reason(tmp_path):

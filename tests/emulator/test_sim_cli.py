@@ -135,3 +135,54 @@ def test_a_run_inside_the_warm_up_says_there_is_nothing_to_score(capsys):
     out = capsys.readouterr().out
     assert "nothing to score: each run's 5 s lie within the 10-s warm-up" in out
     assert "coverage 1 sigma" not in out
+
+
+# ---------------------------------------------------------------- measured ranges (issue 26)
+def test_tiers4_runs_on_its_recorded_ranges_with_every_estimate_finite(tmp_path, capsys):
+    """The real UWB session (15 s of it), each profile: the report says the radio measured
+    ToF only, from the recording; no NaN anywhere; the default on measured ranges is uwb."""
+    for profile in ("paper", "improved", None):
+        path = tmp_path / f"{profile}.json"
+        argv = ["--scenario", "tiers4", "--duration", "15", "--warmup", "5", "--no-progress"]
+        assert (
+            main([*argv, "--report-json", str(path)] + (["--profile", profile] * bool(profile)))
+            == 0
+        )
+        report = json.loads(path.read_text())
+        assert report["profile"] == (profile or "uwb")
+        assert report["robots"] == 7 and report["samples"] > 0
+        m = report["measurements"]
+        assert (
+            m["radio"].startswith("ToF (recorded: ") and "TIERS_case4_test3_ranges" in m["ranges"]
+        )
+        assert m["exchanges"] == 11068 and m["dropped"] == {"outside the truth's time span": 9}
+        assert report["config"]["agent"]["ranging"]["tof_bias_m"] == 0.0  # not calibrated
+        for key in ("mean_error_m", "p90_error_m", "nees_mean"):
+            assert report[key] is not None and 0 < report[key] < 10
+    assert "measurements: ToF (recorded:" in capsys.readouterr().out
+
+
+def test_own_ranges_and_offsets_files_are_taken_and_bad_ones_named(tmp_path, capsys):
+    from radio_emulator.world.scenarios import _shipped
+
+    truth = _shipped("TIERS_case4_test3_groundtruth.csv")
+    ranges = _shipped("TIERS_case4_test3_ranges.csv")
+    offsets = tmp_path / "offsets.csv"
+    offsets.write_text("robot,offset_m\n4,0.6\n")
+    path = tmp_path / "r.json"
+    argv = ["--trajectory", str(truth), "--ranges", str(ranges), "--duration", "12",
+            "--warmup", "5", "--no-progress", "--profile", "improved"]  # fmt: skip
+    assert main([*argv, "--range-offsets", str(offsets), "--report-json", str(path)]) == 0
+    report = json.loads(path.read_text())
+    assert report["config"]["agent"]["range_offsets_m"] == [[4, 0.6]]
+    assert report["measurements"]["ranges"] == str(ranges)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,i,j,range_m\n0.5,1,2,-3\n")
+    assert main([*argv[:2], "--ranges", str(bad), "--no-progress"]) == 2
+    assert f"{bad}:2: field 'range_m'" in capsys.readouterr().err
+    offsets.write_text("robot,offset_m\n4,far\n")
+    assert main([*argv, "--range-offsets", str(offsets)]) == 2
+    assert f"{offsets}:2: field 'offset_m'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as done:  # ranges need the truth of their session
+        main(["--scenario", "paper", "--ranges", str(ranges)])
+    assert done.value.code == 2

@@ -83,3 +83,46 @@ def _figures(report: dict) -> dict:
     if isinstance(report, list):
         return [_figures(v) for v in report]  # type: ignore[return-value]
     return report
+
+
+def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, capsys):
+    """The real UWB session (``tiers4``, 7 robots, 20 s of it) as 8 processes in lockstep:
+    every ranging query takes a recorded exchange through the emulator, and the report equals
+    the in-process simulator's to the last bit."""
+    prepare()
+    common = ["--scenario", "tiers4", "--duration", "20", "--warmup", "5"]
+    launched = tmp_path / "launch.json"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "radio_emulator.tools.launch",
+            *common,
+            "--report-json",
+            str(launched),
+            "--out",
+            str(tmp_path / "launch"),
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        out, _ = proc.communicate(timeout=LAUNCH_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=20)
+    assert proc.returncode == 0, out
+    reference = tmp_path / "sim.json"
+    assert sim_main([*common, "--report-json", str(reference), "--no-progress"]) == 0
+    capsys.readouterr()
+    a, b = json.loads(launched.read_text()), json.loads(reference.read_text())
+    assert a["profile"] == b["profile"] == "uwb"
+    assert a["samples"] == b["samples"] > 0
+    assert a["measurements"] == b["measurements"]
+    assert a["measurements"]["radio"].startswith("ToF (recorded")
+    assert _figures(a) == _figures(b)

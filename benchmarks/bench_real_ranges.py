@@ -1,0 +1,228 @@
+"""Real UWB ranges (the TIERS data, scenario ``tiers4``): rfloc's profiles against a naive
+estimator, side by side in one run.
+
+On test 3 (5 of 7 robots moving, 63.8 s), least-squares frame, each robot's view, warm-up 10 s
+excluded, rows:
+
+* ``naive``: every 0.5 s, per pair the median of the last 0.5 s of recorded ranges (every
+  exchange, not only those the agents' TDMA would take), SMACOF with equal weights started from
+  classical MDS and from the previous solution (the lower stress kept); no bias or outlier
+  handling. No covariance: coverage and NEES are not given.
+* ``paper``, ``improved``, ``uwb`` (the default on measured ranges): rfloc's profiles through
+  the simulator (the agents' own code, 50 ms TDMA slots, 94 % frame delivery), on the recorded
+  ranges only: ToF bias 0 (the radio is not calibrated), nothing learnt from the truth.
+* ``improved + cal``, ``uwb + cal``: the same with the per-robot offsets that ``rfloc
+  calibrate`` fits on the static test 1 (``--range-offsets``).
+* ``naive - truth bias``: the naive estimator with the median of ``range - true distance``
+  over the run subtracted from every range: a reference that uses the truth.
+
+Targets, for the default profile on measured ranges (``uwb``) online-only: mean error at most
+0.6x the naive estimator's, coverage within 5 points of the ideal at 1, 2 and 3 sigma, mean NEES
+in [1.6, 2.6]; exit status 1 when one is missed. ``improved`` (the default on the emulated
+radio) is checked against the same targets and reported, not counted.
+
+Two more tables, not counted: what each part of ``uwb`` wins on test 3 (the profile without its
+online offsets, without its noise fitted to the innovations, without the links' excess
+variance), and the profiles on the static test 1 online-only (a team that never moves: what the
+offsets and the shape absorb there never shows).
+
+Usage: ``python benchmarks/bench_real_ranges.py [--markdown [FILE]]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+import to_markdown
+
+from radio_emulator.evaluation.runs import RunRecorder
+from radio_emulator.evaluation.scoring import ideal_coverage, summarise
+from radio_emulator.evaluation.simulation import run
+from radio_emulator.tools.calibrate import calibrate, range_errors
+from radio_emulator.world.scenarios import build_runs, tiers4
+from radio_emulator.world.spec import RunSpec
+from rfloc_agent.estimator.mds import classical_mds
+from rfloc_agent.estimator.profiles import (
+    DEFAULT_PROFILE,
+    MEASURED_RANGES_PROFILE,
+    AgentConfig,
+    profile_ranging,
+)
+from rfloc_agent.estimator.smacof import weighted_smacof
+from rfloc_agent.wire.messages import Estimate
+
+WARMUP_S = 10.0
+NAIVE_PERIOD_S = 0.5
+NAIVE_WINDOW_S = 0.5
+ERROR_RATIO_TARGET = 0.6
+COVERAGE_TOLERANCE = 0.05
+NEES_RANGE = (1.6, 2.6)
+
+
+def naive(spec: RunSpec, subtract_m: float = 0.0) -> dict:
+    """The naive estimator's scores (module docstring)."""
+    assert spec.ranges is not None
+    truth = spec.trajectory
+    ids = truth.ids
+    n = len(ids)
+    index = {rid: k for k, rid in enumerate(ids)}
+    recorder = RunRecorder(spec, truth.at_slots(spec.slots, spec.slot_s))
+    every = round(NAIVE_PERIOD_S / spec.slot_s)
+    previous = None
+    equal = np.ones((n, n))
+    for slot in range(every, spec.slots, every):
+        t = truth.t_s[0] + slot * spec.slot_s
+        G = np.zeros((n, n))
+        complete = True
+        for (i, j), pair in spec.ranges.pairs.items():
+            recent = (pair.t_s > t - NAIVE_WINDOW_S) & (pair.t_s <= t)
+            if not recent.any():
+                complete = False
+                break
+            G[index[i], index[j]] = G[index[j], index[i]] = (
+                np.median(pair.range_m[recent]) - subtract_m
+            )
+        if not complete or len(spec.ranges.pairs) < n * (n - 1) // 2:
+            continue
+        starts = [classical_mds(G)] + ([previous] if previous is not None else [])
+        X = min((weighted_smacof(G, equal, X0) for X0 in starts), key=lambda r: r[1])[0]
+        previous = X
+        cov = np.tile(np.eye(2), (n, 1, 1))  # not scored: the naive estimator has none
+        for k, rid in enumerate(ids):
+            c = cov.copy()
+            c[k] = 0.0
+            recorder.add(Estimate(rid, slot, slot * spec.slot_s, ids, X - X[k], c, "naive"))
+        recorder.forget(slot)
+    return summarise(recorder.result(spec.slots, 0.0).samples, WARMUP_S)
+
+
+def profile(
+    spec: RunSpec, name: str, calibration: tuple = (), ranging: dict | None = None, **fields
+) -> dict:
+    """A profile's scores through the simulator, uncalibrated radio (ToF bias 0)."""
+    config = AgentConfig(
+        profile=name,
+        ranging=profile_ranging(name, tof_bias_m=0.0, **(ranging or {})),
+        range_offsets_m=calibration,
+        **fields,
+    )
+    return summarise(run(spec, config).samples, WARMUP_S)
+
+
+def ablation(spec: RunSpec) -> dict[str, dict]:
+    """``uwb`` whole and without each of its parts."""
+    from rfloc_agent.estimator.offsets import OffsetConfig
+
+    base = AgentConfig(profile="uwb")
+    return {
+        "uwb": profile(spec, "uwb"),
+        "  without online offsets": profile(spec, "uwb", online_offsets=False),
+        "  without the noise fit": profile(spec, "uwb", ranging={"noise_scale_window": None}),
+        "  without excess variance": profile(
+            spec, "uwb", offsets=OffsetConfig(**{**vars(base.offsets), "excess_time_s": None})
+        ),
+    }
+
+
+def print_short(title: str, rows: dict[str, dict]) -> None:
+    """Mean, coverage and NEES of each row."""
+    print(title)
+    head = f"{'':<28}{'mean':>7}{'p90':>7}{'1 sig':>8}{'2 sig':>8}{'3 sig':>8}{'NEES':>7}"
+    print(head)
+    print("-" * len(head))
+    for label, r in rows.items():
+        cov = "".join(f"{100 * r['coverage'][k]:7.1f}%" for k in ("1", "2", "3"))
+        print(
+            f"{label:<28}{r['mean_error_m']:7.3f}{r['p90_error_m']:7.3f}{cov}{r['nees_mean']:7.2f}"
+        )
+
+
+def misses(row: dict, naive_mean: float) -> list[str]:
+    """The targets a row misses."""
+    out = []
+    if not row["mean_error_m"] <= ERROR_RATIO_TARGET * naive_mean:
+        out.append(f"mean {row['mean_error_m']:.3f} m > {ERROR_RATIO_TARGET} x naive")
+    ideal = ideal_coverage()
+    for k in ("1", "2", "3"):
+        if abs(row["coverage"][k] - ideal[k]) > COVERAGE_TOLERANCE:
+            out.append(f"coverage {k} sigma {100 * row['coverage'][k]:.1f} %")
+    low, high = NEES_RANGE
+    if not low <= row["nees_mean"] <= high:
+        out.append(f"mean NEES {row['nees_mean']:.2f}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.parse_args(argv)
+    spec = build_runs("tiers4")[0]
+    static_truth, static_ranges = tiers4(1)
+    offsets = tuple(calibrate(static_truth, static_ranges).offsets_m.items())
+    bias = float(np.median(range_errors(spec.trajectory, spec.ranges)[2]))
+    rows = {"naive": naive(spec)}
+    for name in ("paper", "improved", "uwb"):
+        rows[name] = profile(spec, name)
+    for name in ("improved", "uwb"):
+        rows[f"{name} + cal"] = profile(spec, name, offsets)
+    rows[f"naive - truth bias ({bias:.2f} m)"] = naive(spec, bias)
+    ideal = ideal_coverage()
+    naive_mean = rows["naive"]["mean_error_m"]
+    print(
+        f"tiers4 (TIERS case 4, test 3): {len(spec.trajectory.ids)} robots, "
+        f"{spec.duration_s:.1f} s, {spec.ranges.exchanges} exchanges; LS frame, warm-up "
+        f"{WARMUP_S:g} s; calibration: rfloc calibrate on test 1"
+    )
+    print()
+    head = f"{'estimator':<28}{'mean':>7}{'/naive':>8}{'p90':>7}{'1 sig':>8}{'2 sig':>8}"
+    print(head + f"{'3 sig':>8}{'NEES':>7}")
+    print("-" * (len(head) + 15))
+    for label, r in rows.items():
+        has_cov = not label.startswith("naive")
+        cov = (
+            "".join(f"{100 * r['coverage'][k]:7.1f}%" for k in ("1", "2", "3"))
+            if has_cov
+            else f"{'-':>8}" * 3
+        )
+        nees = f"{r['nees_mean']:7.2f}" if has_cov else f"{'-':>7}"
+        print(
+            f"{label:<28}{r['mean_error_m']:7.3f}{r['mean_error_m'] / naive_mean:8.2f}"
+            f"{r['p90_error_m']:7.3f}{cov}{nees}"
+        )
+    print(
+        f"{'ideal':<28}{'':>7}{'':>8}{'':>7}"
+        + "".join(f"{100 * ideal[k]:7.1f}%" for k in ("1", "2", "3"))
+        + f"{2.0:7.2f}"
+    )
+    print()
+    print(
+        f"targets (default profile on measured ranges '{MEASURED_RANGES_PROFILE}', "
+        f"online-only): mean <= "
+        f"{ERROR_RATIO_TARGET} x naive ({ERROR_RATIO_TARGET * naive_mean:.3f} m), coverage "
+        f"within {100 * COVERAGE_TOLERANCE:.0f} points at 1-3 sigma, mean NEES in "
+        f"[{NEES_RANGE[0]}, {NEES_RANGE[1]}]"
+    )
+    status = 0
+    for name in (MEASURED_RANGES_PROFILE, DEFAULT_PROFILE):
+        missed = misses(rows[name], naive_mean)
+        verdict = "all met" if not missed else "missed: " + "; ".join(missed)
+        counted = "" if name == MEASURED_RANGES_PROFILE else " (not counted)"
+        print(f"  {name:<10}{verdict}{counted}")
+        if name == MEASURED_RANGES_PROFILE and missed:
+            status = 1
+    print()
+    print_short("what each part of uwb wins (test 3, online-only; not counted)", ablation(spec))
+    print()
+    static = build_runs("tiers4-static")[0]
+    print_short(
+        f"the static session (test 1, {static.duration_s:.1f} s, online-only; not counted)",
+        {name: profile(static, name) for name in ("paper", "improved", "uwb")},
+    )
+    finite = all(math.isfinite(r["mean_error_m"]) for r in rows.values())
+    return status if finite else 1
+
+
+if __name__ == "__main__":
+    sys.exit(to_markdown.main(main))
