@@ -1,5 +1,5 @@
 """The range-offsets file: each robot's calibrated range offset, as ``rfloc calibrate`` writes it
-and agents and the simulator load it (``--range-offsets FILE``; ``docs/design.md`` §4.4).
+and agents and the simulator load it (``--range-offsets FILE``; ``docs/design.md`` §4.10).
 
 CSV with the header ``robot,offset_m`` and one row per robot: the robot's share of every range it
 measures, in metres (the range of robots ``i`` and ``j`` reads ``d + o_i + o_j`` on top of the

@@ -1,5 +1,5 @@
 """``rfloc calibrate``: per-robot range offsets from a session with known positions, as UWB users
-calibrate their radios (``docs/design.md`` §4.4).
+calibrate their radios (``docs/design.md`` §4.10).
 
 The robots stand (or move) where the truth says; every recorded exchange of robots ``i`` and
 ``j`` then gives ``range - |p_i - p_j| = o_i + o_j + v``. The offsets are first fitted to each

@@ -7,7 +7,7 @@ about how messages travel:
 * :meth:`Medium.start_slot` / :meth:`Medium.finish`: the clock of a slot (and the ranging
   queries held for it, now answered);
 * :meth:`Medium.range_query`: what a ranging query gives -- answered (ToF and RSSI drawn by
-  the channel model, or a real radio's recorded exchange: ``docs/design.md`` §5.2), lost,
+  the channel model, or a real radio's recorded exchange: ``docs/design.md`` §5.1), lost,
   held (sent one slot early: answered as its slot starts), ended (for a slot that never
   comes), or refused (:class:`~rfloc_agent.wire.messages.OutOfPlaceError`);
 * :meth:`Medium.deliveries`: who receives a broadcast row and with what RSSI;

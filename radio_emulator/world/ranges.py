@@ -1,4 +1,4 @@
-"""Measured ranges as the radio (``docs/design.md`` §5.2): a file of recorded two-way ranging
+"""Measured ranges as the radio (``docs/design.md`` §5.1): a file of recorded two-way ranging
 exchanges, checked row by row, from which the medium takes, for a robot's ranging query, the
 recorded exchange of that pair nearest in time.
 

@@ -8,7 +8,7 @@
 * ``tiers4``: real UWB ranges between 7 robots with motion-capture truth, test 3 of case 4 of
   the TIERS dataset (5 robots moving, 63.8 s; MIT licence), shipped in
   ``radio_emulator/world/data``: every ranging query takes a recorded exchange
-  (``docs/design.md`` §5.2); run ``r`` uses seed ``seed + r`` for the frames and the draws.
+  (``docs/design.md`` §5.1); run ``r`` uses seed ``seed + r`` for the frames and the draws.
 * ``tiers4-static``: its test 1 (all 7 static, 34.2 s), the calibration session.
 * ``trajectory``: any CSV ``t,robot,x,y`` given by path, with measured ranges if a range file
   is given too; run ``r`` uses seed ``seed + r``.

@@ -28,7 +28,7 @@ class RunSpec:
         TDMA slot [s]; the one place a run's slot length is set.
     ranges : MeasuredRanges or None
         A real radio's recorded exchanges, on the trajectory's time base: the medium answers
-        every ranging query from them (``docs/design.md`` §5.2). None: the channel model
+        every ranging query from them (``docs/design.md`` §5.1). None: the channel model
         (Eq. 18-20) draws them.
     range_tolerance_s : float
         Farthest a recorded exchange may be from the query it answers [s].

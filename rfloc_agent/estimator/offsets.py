@@ -1,5 +1,5 @@
 """Per-robot range offsets learned online from the team's redundant geometry
-(``docs/design.md`` §4.4).
+(``docs/design.md`` §4.10).
 
 A real two-way-ranging radio reads long by an offset of its own (antenna delay, body and mount
 of the robot): the range of robots ``i`` and ``j`` is ``z_ij = d_ij + o_i + o_j + v`` with

@@ -13,7 +13,7 @@ four steps in bold; it is chosen once, when the core is made, from ``AgentConfig
   covariance with fold ambiguities, and each slot's measurement taken as the state.
 * :class:`UwbProfile` (``uwb``): ``improved`` for a real two-way-ranging radio: each robot's
   range offset learnt online from the team's redundant geometry, and the ranging filters'
-  noise scaled to their own innovations (``docs/design.md`` §4.4).
+  noise scaled to their own innovations (``docs/design.md`` §4.10).
 
 A new profile is one new class here: subclass :class:`Profile`, give it a ``name`` (and, if it
 needs them, ``ranging_defaults``) and implement the four steps; defining it registers it, and
@@ -238,7 +238,7 @@ class ImprovedProfile(Profile):
         c = self.config
         self.offsets = RangeOffsets(self.n, c.offsets, self.slot_s) if c.online_offsets else None
         self._exchange_var_m2 = c.ranging.tof_var_m2
-        """The team's range offsets, learned online (``docs/design.md`` §4.4), or None."""
+        """The team's range offsets, learned online (``docs/design.md`` §4.10), or None."""
 
     def link_matrices(self, D, V, row_slot, slot, links, G, W) -> None:
         # both directions fused by inverse variance, a row of age a grown by (v a)^2
@@ -308,7 +308,7 @@ class ImprovedProfile(Profile):
 
 
 class UwbProfile(ImprovedProfile):
-    """``improved`` for a real two-way-ranging radio (``docs/design.md`` §4.4 and §10).
+    """``improved`` for a real two-way-ranging radio (``docs/design.md`` §4.10 and §10).
 
     Measured on the TIERS UWB data (``tiers4``), a real radio's ranges read long by an offset
     per robot (+0.1 to +0.6 m) and spread far less than the emulated radio's (0.09 m against
@@ -404,7 +404,7 @@ class AgentConfig:
         ``exp(-stress excess / 2)`` multiplies it. Chosen by measurement (README).
     online_offsets : bool, optional
         ``improved`` and ``uwb``: learn each robot's range offset online from the team's
-        redundant geometry (:mod:`rfloc_agent.estimator.offsets`, ``docs/design.md`` §4.4);
+        redundant geometry (:mod:`rfloc_agent.estimator.offsets`, ``docs/design.md`` §4.10);
         default the profile's (``uwb`` only).
     offsets : OffsetConfig, optional
         Their tuning; default the profile's (``offset_defaults``).

@@ -135,7 +135,7 @@ class RangeQuery:
 @dataclass(frozen=True)
 class RangeReply:
     """The result of a ranging exchange: ToF distance [m] and RSSI [dBm] (Eq. 18-20); RSSI
-    None when the radio measures none (recorded ranges without it, ``docs/design.md`` §5.2)."""
+    None when the radio measures none (recorded ranges without it, ``docs/design.md`` §5.1)."""
 
     slot: int
     src: int

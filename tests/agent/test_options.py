@@ -69,3 +69,22 @@ def test_the_estimator_options_are_one_definition_with_the_tools_defaults():
     unset = {"ranging_schedule": None, "tof_bias": None, "range_offsets": None}
     assert vars(tool.parse_args([])) == {"profile": None, "mc_draws": MC_DRAWS, **unset}
     assert vars(agent.parse_args([])) == {"profile": None, "mc_draws": None, **unset}
+
+
+def test_the_estimator_config_follows_the_runs_radio():
+    """On measured ranges: the uwb profile and an uncalibrated ToF bias unless the options
+    say otherwise; on the emulated radio the profile's own defaults."""
+    from rfloc_agent.estimator.ranging import EMULATED_TOF_BIAS_M
+    from rfloc_agent.options import estimator_config
+
+    tool = argparse.ArgumentParser()
+    add_estimator_arguments(tool)
+    emulated = estimator_config(tool.parse_args([]))
+    assert emulated.profile == "improved" and emulated.ranging.tof_bias_m == EMULATED_TOF_BIAS_M
+    measured = estimator_config(tool.parse_args([]), measured_ranges=True)
+    assert measured.profile == "uwb" and measured.ranging.tof_bias_m == 0.0
+    assert measured.online_offsets and not emulated.online_offsets
+    chosen = estimator_config(
+        tool.parse_args(["--profile", "paper", "--tof-bias", "0.1"]), measured_ranges=True
+    )
+    assert chosen.profile == "paper" and chosen.ranging.tof_bias_m == 0.1

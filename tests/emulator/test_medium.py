@@ -225,7 +225,7 @@ def test_an_estimate_must_be_of_the_run_and_of_a_slot_that_has_finished():
     m.check_estimate(estimate(3))  # after the final clock, the last slot's
 
 
-# ------------------------------------------------------------------- measured ranges (§5.2)
+# ------------------------------------------------------------------- measured ranges (§5.1)
 def measured_medium(tmp_path, text: str, duration_s: float = 1.0, live=(1, 2, 3)) -> Medium:
     """A medium of robots 1-3 (truth from t = 0.5 s, 50 ms slots) whose ranging queries take
     the exchanges of ``text``."""

@@ -186,3 +186,35 @@ def test_own_ranges_and_offsets_files_are_taken_and_bad_ones_named(tmp_path, cap
     with pytest.raises(SystemExit) as done:  # ranges need the truth of their session
         main(["--scenario", "paper", "--ranges", str(ranges)])
     assert done.value.code == 2
+
+
+@pytest.mark.parametrize("rate_hz", [1.0, 25.0])
+def test_ranges_at_1_and_25_hz_per_pair_give_estimates(tmp_path, rate_hz):
+    """The TIERS truth with made-up ranges (the true distances plus 0.3 m) at the slowest
+    and fastest supported rates per pair: the run estimates, and better than the offset."""
+    import numpy as np
+
+    from radio_emulator.world.scenarios import _shipped
+    from radio_emulator.world.trajectory import load_csv
+
+    truth_path = _shipped("TIERS_case4_test3_groundtruth.csv")
+    truth = load_csv(truth_path)
+    t = np.arange(truth.t_s[0], truth.t_s[0] + 30.0, 1.0 / rate_hz)
+    p = truth.sampled(t - truth.t_s[0])
+    lines = ["t,i,j,range_m"]
+    n = len(truth.ids)
+    for k, tk in enumerate(t):
+        for a in range(n):
+            for b in range(a + 1, n):
+                d = float(np.hypot(*(p[k, a] - p[k, b]))) + 0.3
+                lines.append(
+                    f"{tk + 0.001 * (a * n + b):.4f},{truth.ids[a]},{truth.ids[b]},{d:.3f}"
+                )
+    ranges = tmp_path / "ranges.csv"
+    ranges.write_text("\n".join(lines) + "\n")
+    path = tmp_path / "r.json"
+    argv = ["--trajectory", str(truth_path), "--ranges", str(ranges), "--duration", "30",
+            "--no-progress", "--report-json", str(path)]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(path.read_text())
+    assert report["samples"] > 0 and report["mean_error_m"] < 0.3

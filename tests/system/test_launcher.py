@@ -102,6 +102,8 @@ def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, c
             str(launched),
             "--out",
             str(tmp_path / "launch"),
+            "--record",
+            str(tmp_path / "recordings"),
             "--no-progress",
         ],
         cwd=ROOT,
@@ -126,3 +128,12 @@ def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, c
     assert a["measurements"] == b["measurements"]
     assert a["measurements"]["radio"].startswith("ToF (recorded")
     assert _figures(a) == _figures(b)
+    # the recording alone reports the same, measurements included
+    recorded = tmp_path / "recorded.json"
+    assert (
+        report_main([str(tmp_path / "recordings" / "run0.mcap"), "--report-json", str(recorded)])
+        == 0
+    )
+    from_recording = json.loads(recorded.read_text())
+    assert from_recording["measurements"] == a["measurements"]
+    assert _figures(from_recording) == _figures(a)
