@@ -21,6 +21,10 @@ Targets, for the default profile on measured ranges (``uwb``) online-only: mean 
 in [1.6, 2.6]; exit status 1 when one is missed. ``improved`` (the default on the emulated
 radio) is checked against the same targets and reported, not counted.
 
+The default profile is also run with seeds 1 to 4 (the frames' delivery draws and the agents'
+keyed draws change; the recorded ranges do not): the range over the five seeds is printed, and
+every seed must meet the targets.
+
 Two more tables, not counted: what each part of ``uwb`` wins on test 3 (the profile without its
 online offsets, without its noise fitted to the innovations, without the links' excess
 variance), and the profiles on the static test 1 online-only (a team that never moves: what the
@@ -60,6 +64,8 @@ NAIVE_WINDOW_S = 0.5
 ERROR_RATIO_TARGET = 0.6
 COVERAGE_TOLERANCE = 0.05
 NEES_RANGE = (1.6, 2.6)
+SEEDS = (1, 2, 3, 4)
+"""Seeds run beside seed 0 for the default profile's range."""
 
 
 def naive(spec: RunSpec, subtract_m: float = 0.0) -> dict:
@@ -212,6 +218,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:<10}{verdict}{counted}")
         if name == MEASURED_RANGES_PROFILE and missed:
             status = 1
+    seeds = [rows[MEASURED_RANGES_PROFILE]] + [
+        profile(build_runs("tiers4", seed=seed)[0], MEASURED_RANGES_PROFILE) for seed in SEEDS
+    ]
+    spans = {
+        "mean": [r["mean_error_m"] for r in seeds],
+        "1 sig": [100 * r["coverage"]["1"] for r in seeds],
+        "2 sig": [100 * r["coverage"]["2"] for r in seeds],
+        "3 sig": [100 * r["coverage"]["3"] for r in seeds],
+        "NEES": [r["nees_mean"] for r in seeds],
+    }
+    print(
+        f"  {MEASURED_RANGES_PROFILE}, seeds 0-{SEEDS[-1]}: "
+        + ", ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in spans.items())
+    )
+    missed_seeds = [k for k, r in enumerate(seeds) if misses(r, naive_mean)]
+    if missed_seeds:
+        print(f"  seeds missing a target: {missed_seeds}")
+        status = 1
     print()
     print_short("what each part of uwb wins (test 3, online-only; not counted)", ablation(spec))
     print()
