@@ -13,6 +13,7 @@ from test_recording_files import record_simulation
 
 from radio_emulator.tools import ros2_bag
 from radio_emulator.tools.recording import read_recording
+from radio_emulator.tools.ros2_messages import ELLIPSE_SIGMAS, UNOBSERVED_VAR, ellipse_outline
 from radio_emulator.tools.view import view_of
 
 SAME = 1e-12
@@ -54,8 +55,21 @@ def test_a_bag_read_back_gives_the_estimates_covariances_truth_and_transforms(tm
         assert msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped"
         cov = np.asarray(mate.pose.covariance).reshape(6, 6)
         np.testing.assert_allclose(cov[:2, :2], view.cov_m2[k], atol=SAME)
-        assert np.all(np.diag(cov)[2:] == ros2_bag.UNOBSERVED_VAR)  # never zeros
+        assert np.all(np.diag(cov)[2:] == UNOBSERVED_VAR)  # never zeros
         assert mate.pose.pose.position.x == view.pos_m[k][0]
+    # the ellipses: a DELETEALL, then 1/2/3 sigma of every mate, on its k-sigma contour
+    _, _, markers = got["/robot_2/ellipses"][-1]
+    assert markers.markers[0].action == 3  # DELETEALL
+    drawn = {(m.ns, m.id): m for m in markers.markers[1:]}
+    mates = [rid for rid in view.ids if rid != 2]
+    assert set(drawn) == {(f"robot_{r}", k) for r in mates for k in ELLIPSE_SIGMAS}
+    k = view.ids.index(mates[0])
+    strip = drawn[(f"robot_{mates[0]}", 2)]
+    xy = np.array([[p.x, p.y] for p in strip.points])
+    np.testing.assert_allclose(xy, ellipse_outline(view.pos_m[k], view.cov_m2[k], 2), atol=SAME)
+    d = xy - view.pos_m[k]
+    m2 = np.einsum("ki,ij,kj->k", d, np.linalg.inv(view.cov_m2[k]), d)
+    np.testing.assert_allclose(m2, 4.0, rtol=1e-9)  # every point at 2 sigma
     # one /tf: world -> robot_<id> at each placed estimate
     transforms = [m.transforms[0] for _, _, m in got["/tf"]]
     assert len(transforms) == sum(len(e.ids) >= 2 for e in rec.estimates)
