@@ -1,0 +1,117 @@
+"""The team as ROS 2 sees it, sans I/O (``radio_emulator/tools/ros2_face.py``): the samples of a
+simulated run decode to the agents' estimates, under rmw_zenoh's keys and attachments, with a
+liveliness token for the node and for each publisher as its topic appears."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+from zenoh_ros2_sdk.attachment import Attachment as SdkAttachment
+
+from radio_emulator.evaluation.simulation import Simulation
+from radio_emulator.tools import rmw_zenoh as rz
+from radio_emulator.tools.ros2_face import Ros2Face
+from radio_emulator.tools.ros2_messages import DIAGNOSTIC_ARRAY, POSE_ARRAY, POSE_WITH_COVARIANCE
+from radio_emulator.tools.view import view_of
+from radio_emulator.world.scenarios import build_runs
+
+SAME = 1e-9
+"""The agents' numbers after a CDR round trip [m, m²] (the issue's tolerance; float64 gives
+them exactly)."""
+SESSION = "0123456789abcdef"
+
+
+@pytest.fixture(scope="module")
+def run():
+    spec = build_runs("paper", 1, 3.0, seed=3)[0]
+    sim = Simulation(spec)
+    estimates = sim.estimates()
+    return sim.medium, estimates
+
+
+def test_estimates_decode_to_the_agents_numbers_under_rmw_zenoh_keys(run):
+    _, estimates = run
+    face = Ros2Face(SESSION, domain=4)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    sequences: dict[str, list[int]] = {}
+    for est in estimates:
+        pubs = face.on_estimate(est, now_ns=round(est.t * 1e9))
+        by_topic = {p.topic: p for p in pubs}
+        arr = store.deserialize_cdr(by_topic[f"/robot_{est.src}/estimate"].payload, POSE_ARRAY)
+        assert arr.header.frame_id == f"robot_{est.src}"
+        assert arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec == round(est.t * 1e9)
+        got = np.array([[p.position.x, p.position.y] for p in arr.poses])
+        np.testing.assert_allclose(got, est.pos_m, atol=SAME, rtol=0)
+        for k, rid in enumerate(est.ids):
+            if rid == est.src:
+                continue
+            pub = by_topic[f"/robot_{est.src}/mates/robot_{rid}"]
+            mate = store.deserialize_cdr(pub.payload, POSE_WITH_COVARIANCE)
+            cov = np.asarray(mate.pose.covariance).reshape(6, 6)
+            np.testing.assert_allclose(cov[:2, :2], est.cov_m2[k], atol=SAME, rtol=0)
+            assert mate.pose.pose.position.x == pytest.approx(est.pos_m[k][0], abs=SAME)
+        for p in pubs:
+            assert p.key == rz.topic_key(4, p.topic, p.typename)
+            theirs = SdkAttachment.from_bytes(p.attachment)  # the independent decoder
+            assert theirs.timestamp_ns == round(est.t * 1e9) and len(theirs.gid) == 16
+            sequences.setdefault(p.topic, []).append(theirs.sequence_id)
+    # each publisher numbers its samples 1, 2, 3, ... and has a GID of its own
+    assert all(seq == list(range(1, len(seq) + 1)) for seq in sequences.values())
+    assert len({p.gid for p in face._publishers.values()}) == len(sequences)
+
+
+def test_the_node_and_each_publisher_get_one_token_as_they_appear(run):
+    medium, estimates = run
+    face = Ros2Face(SESSION, namespace="/lab", node_name="rfloc_face")
+    assert face.take_new_tokens() == [face.node.token()]
+    first = estimates[0]
+    pubs = face.on_estimate(first, 0)
+    tokens = face.take_new_tokens()
+    assert len(tokens) == len(pubs) and all("/MP/%/%lab/rfloc_face/" in t for t in tokens)
+    same = next(e for e in estimates[1:] if e.src == first.src and e.ids == first.ids)
+    assert face.on_estimate(same, 1) and face.take_new_tokens() == []  # no new topic
+    truth = medium.truth(first.slot)
+    pubs = face.on_truth(truth, 2)  # the truth, and the /tf of the estimate that waited
+    tokens = face.take_new_tokens()
+    assert tokens[0].endswith(
+        f"/%truth/geometry_msgs::msg::dds_::PoseArray_/{rz.type_hash(POSE_ARRAY)}/::,10:,:,:,,"
+    )
+    view = view_of(first, truth)
+    topics = [p.topic for p in pubs]
+    assert topics == (["/truth"] if view.mirrored else ["/truth", "/tf"])
+    assert face.stats.mirrored_tf_skipped == int(view.mirrored)
+
+
+def test_the_humble_format_writes_no_type_hash(run):
+    _, estimates = run
+    face = Ros2Face(SESSION, distro="humble")
+    pubs = face.on_estimate(estimates[0], 0)
+    assert all(p.key.endswith("/TypeHashNotSupported") for p in pubs)
+    assert all("/TypeHashNotSupported/" in t for t in face.take_new_tokens()[1:])
+
+
+def test_the_diagnostics_say_who_is_live_and_what_went_missing(run):
+    medium, estimates = run
+    face = Ros2Face(SESSION)
+    face.figures.warmup_s = 0.0
+    quiet = 3  # robot 3 is heard no more after the first slot
+    for est in estimates:
+        if est.src != quiet or est.slot < 2:
+            face.on_estimate(est, now_ns=round(est.t * 1e9))
+    for slot in range(medium.slots):
+        face.on_truth(medium.truth(slot), now_ns=round(slot * 0.05 * 1e9))
+    pub = face.diagnostics(now_ns=round(3.0 * 1e9))
+    msg = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(pub.payload, DIAGNOSTIC_ARRAY)
+    (status,) = msg.status
+    values = {v.key: v.value for v in status.values}
+    assert pub.topic == "/diagnostics" and status.level == 1  # WARN
+    assert status.message == "4 of 5 robots live" and values["live"] == "1 2 4 5"
+    assert int(values["missing estimates"]) > 50  # robot 3's, slot after slot
+    assert values["coverage 1 sigma"].endswith("%")
+
+
+def test_bad_settings_are_refused():
+    for bad in ({"distro": "rolling"}, {"domain": 300}, {"namespace": "lab"}):
+        with pytest.raises(ValueError):
+            Ros2Face(SESSION, **bad)
