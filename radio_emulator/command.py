@@ -51,6 +51,9 @@ COMMANDS: dict[str, Command | dict[str, Command]] = {
     "view": Command("radio_emulator.tools.view_cli", "serve a Foxglove live view of a team"),
     "animate": Command("radio_emulator.tools.animate", "render a run or recording as a video"),
     "recording": RECORDING,
+    "ros2": Command(
+        "radio_emulator.tools.ros2_cli", "publish a running team as ROS 2 topics (rmw_zenoh)"
+    ),
     "certs": Command("rfloc_agent.net.certs_cli", "make a team's mTLS certificates and ACL"),
     "calibrate": Command(
         "radio_emulator.tools.calibrate",

@@ -94,8 +94,9 @@ class Ros2Face:
     node_name : str
     distro : str
         ``jazzy`` (type hashes in keys and tokens) or ``humble`` (``TypeHashNotSupported``).
-    depth : int
-        The publishers' KEEP_LAST depth, as the tokens announce it.
+    qos : rmw_zenoh.Qos, optional
+        The publishers' QoS as the tokens announce it (default: reliable, volatile, keep all,
+        as the shell publishes: ``BLOCK``).
     """
 
     def __init__(
@@ -105,7 +106,7 @@ class Ros2Face:
         namespace: str = "/",
         node_name: str = NODE_NAME,
         distro: str = "jazzy",
-        depth: int = 10,
+        qos: rz.Qos | None = None,
     ) -> None:
         if distro not in rz.DISTROS:
             raise ValueError(f"unknown ROS 2 format {distro!r}; expected one of {rz.DISTROS}")
@@ -115,7 +116,7 @@ class Ros2Face:
             raise ValueError(f"a ROS 2 namespace starts with /, got {namespace!r}")
         self.distro = distro
         self.node = rz.Node(domain, session, 0, namespace, node_name)
-        self.qos = rz.Qos(depth=depth)
+        self.qos = rz.Qos(history=rz.KEEP_ALL) if qos is None else qos
         self.build = Ros2Messages()
         self.stats = FaceStats()
         self._publishers: dict[str, _Publisher] = {}
@@ -231,6 +232,18 @@ class Ros2Face:
         msg = self.build.diagnostics(now_s if t_s is None else t_s, self.health(now_s))
         return self._sample(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY, msg, now_ns)
 
+    def on_team(self, team: tuple[int, ...]) -> None:
+        """Announce every topic of a team of robots ``team`` before its first sample (as the
+        run's description names the team), so that ROS 2 lists them from the start."""
+        topics = [(TRUTH_TOPIC, POSE_ARRAY), (TF_TOPIC, TF_MESSAGE)]
+        topics.append((DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY))
+        for rid in team:
+            topics.append((estimate_topic(rid), POSE_ARRAY))
+            topics += [(mate_topic(rid, j), POSE_WITH_COVARIANCE) for j in team if j != rid]
+            topics.append((ellipses_topic(rid), MARKER_ARRAY))
+        for topic, typename in topics:
+            self._publisher(topic, typename)
+
     def take_new_tokens(self) -> list[str]:
         """The liveliness tokens to declare since the last call: the node's first, then one
         per publisher as its topic first appears."""
@@ -243,7 +256,7 @@ class Ros2Face:
         return {topic: p.key for topic, p in self._publishers.items()}
 
     # ---------------------------------------------------------------------------- internals
-    def _sample(self, topic: str, typename: str, message, now_ns: int) -> Publication:
+    def _publisher(self, topic: str, typename: str) -> _Publisher:
         pub = self._publishers.get(topic)
         if pub is None:
             entity = len(self._publishers) + 1  # the node is entity 0
@@ -256,6 +269,10 @@ class Ros2Face:
                 self.node.publisher_token(entity, topic, typename, self.qos, self.distro)
             )
             self.stats.topics += 1
+        return pub
+
+    def _sample(self, topic: str, typename: str, message, now_ns: int) -> Publication:
+        pub = self._publisher(topic, typename)
         pub.sequence += 1
         attachment = rz.Attachment(pub.sequence, int(now_ns), pub.gid).encode()
         self.stats.published += 1

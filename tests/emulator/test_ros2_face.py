@@ -75,7 +75,7 @@ def test_the_node_and_each_publisher_get_one_token_as_they_appear(run):
     pubs = face.on_truth(truth, 2)  # the truth, and the /tf of the estimate that waited
     tokens = face.take_new_tokens()
     assert tokens[0].endswith(
-        f"/%truth/geometry_msgs::msg::dds_::PoseArray_/{rz.type_hash(POSE_ARRAY)}/::,10:,:,:,,"
+        f"/%truth/geometry_msgs::msg::dds_::PoseArray_/{rz.type_hash(POSE_ARRAY)}/::2,:,:,:,,"
     )
     view = view_of(first, truth)
     topics = [p.topic for p in pubs]
