@@ -486,6 +486,27 @@ class Team:
         proc = self._spawn(name, argv)
         return proc, viewer_port(proc)
 
+    def start_ros2(
+        self, ros2_connect: str | None = None, domain: int = 0, name: str = "ros2"
+    ) -> ManagedProcess:
+        """Start ``rfloc ros2`` of the team's run (it exits after the run's last estimates),
+        publishing on ``ros2_connect`` (default: the team's router) in ROS domain ``domain``,
+        and wait (up to :data:`READY_TIMEOUT_S`) until it announces its node."""
+        from radio_emulator.tools.ros2_cli import READY
+
+        argv = _command(
+            "radio_emulator.tools.ros2_cli",
+            connect=[self.endpoint],
+            prefix=self.prefix,
+            domain_id=domain,
+            ros2_connect=ros2_connect,
+            exit_at_end=True,
+            tls_dir=self.emulator_options.tls_dir,
+        )
+        proc = self._spawn(name, argv)
+        proc.wait_for_log(re.escape(READY))
+        return proc
+
     def start_agents(self) -> None:
         """Start every agent of the team's options."""
         for options in self.agent_options:

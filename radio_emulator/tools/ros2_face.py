@@ -6,10 +6,11 @@ show them. A shell (a Zenoh session) puts the samples and declares the tokens.
 
 Per robot ``i`` (:mod:`radio_emulator.tools.ros2_messages` has the topics): the estimate as the
 agent published it (``PoseArray`` in ``robot_<i>``; positions and covariances unchanged, so a
-ROS 2 subscriber gets the agents' numbers), a ``PoseWithCovarianceStamped`` per mate, the mates'
-ellipses; the truth (``/truth`` in ``world``) and, from the scoring's alignment while truth
-comes, ``/tf`` ``world`` → ``robot_<i>``. An estimate whose least-squares alignment to the truth
-is a mirror image has no rotation that places it: its ``/tf`` is left out (counted).
+ROS 2 subscriber gets the agents' numbers), a ``PoseWithCovarianceStamped`` per mate, the
+mates' ellipses (at most every :data:`ELLIPSES_EVERY_S` of run time); the truth (``/truth`` in
+``world``) and, from the scoring's alignment while truth comes, ``/tf`` ``world`` →
+``robot_<i>``. An estimate whose least-squares alignment to the truth is a mirror image has no
+rotation that places it: its ``/tf`` is left out (counted).
 """
 
 from __future__ import annotations
@@ -47,6 +48,10 @@ TRUTH_KEPT = 256
 """Truths of recent slots kept to place estimates that come after a later slot's truth."""
 WAITING = 1024
 """Estimates kept waiting for their slot's truth (the oldest go first)."""
+ELLIPSES_EVERY_S = 0.2
+"""Each robot's ellipses are published at most once per this much run time [s] (5 Hz): a
+view's markers need no more, and they are the dearest samples (a MarkerArray of a 5-robot
+estimate costs as much to encode as 25 poses)."""
 LIVE_WINDOW_S = 2.0
 """A robot whose estimate came within this time [s] counts as live in the diagnostics."""
 
@@ -130,6 +135,7 @@ class Ros2Face:
         self._truth_order: deque[int] = deque()
         self._waiting: deque[Estimate] = deque(maxlen=WAITING)
         self._heard: dict[int, float] = {}
+        self._ellipses_at: dict[int, float] = {}
 
     # ------------------------------------------------------------------------------ events
     def on_estimate(self, est: Estimate, now_ns: int) -> list[Publication]:
@@ -162,8 +168,11 @@ class Ros2Face:
                 out.append(
                     self._sample(mate_topic(est.src, rid), POSE_WITH_COVARIANCE, msg, now_ns)
                 )
-        markers = b.ellipses(t, frame, est.ids, pos, cov, est.src)
-        out.append(self._sample(ellipses_topic(est.src), MARKER_ARRAY, markers, now_ns))
+        last = self._ellipses_at.get(est.src)
+        if last is None or est.t - last >= ELLIPSES_EVERY_S - 1e-9 or est.t < last:
+            self._ellipses_at[est.src] = est.t
+            markers = b.ellipses(t, frame, est.ids, pos, cov, est.src)
+            out.append(self._sample(ellipses_topic(est.src), MARKER_ARRAY, markers, now_ns))
         return out
 
     def on_truth(self, truth: Truth, now_ns: int) -> list[Publication]:

@@ -18,8 +18,11 @@ topic                              type                                         
 
 A mate's covariance is its 2x2 block in place in the 6x6 pose covariance (x, y), with
 :data:`UNOBSERVED_VAR` on z, roll, pitch and yaw: never zeros, which RViz mishandles. The
-ellipses are line strips at 1, 2 and 3 sigma (:data:`radio_emulator.tools.view.SIGMAS`), one
-namespace per mate, after a ``DELETEALL`` that clears the mates an estimate no longer holds.
+ellipses at 1, 2 and 3 sigma are flat cylinders (``CYLINDER`` markers: diameters ``2 k a`` and
+``2 k b`` along the ellipse's axes, turned by its angle, :data:`ELLIPSE_THICKNESS_M` high, fainter
+with ``k``), one namespace per mate, after a ``DELETEALL`` that clears the mates an estimate no
+longer holds: the ellipse in a few numbers, where a line strip took 49 points (and most of the
+face's CPU).
 Messages are built with the classes of a ``rosbags`` type store and serialised to CDR by it.
 """
 
@@ -40,8 +43,10 @@ STORE = "ROS2_JAZZY"
 """The type store. Humble, Jazzy and Kilted serialise the poses, transforms and diagnostics to
 the same bytes; ``visualization_msgs/msg/Marker`` gained texture and mesh fields in Iron, which
 a Humble store's Marker lacks (:meth:`Ros2Messages.ellipses` fills the fields its store has)."""
-ELLIPSE_POINTS = 48
-"""Points of each ellipse's line strip (the first repeated at the end)."""
+ELLIPSE_THICKNESS_M = 0.01
+"""Height of an ellipse's cylinder [m]."""
+ELLIPSE_ALPHA = {1: 0.45, 2: 0.25, 3: 0.12}
+"""Opacity of the 1, 2 and 3-sigma ellipses (as the live view draws them)."""
 ELLIPSE_SIGMAS = (1, 2, 3)
 """The confidence ellipses drawn around every mate [standard deviations]."""
 
@@ -81,28 +86,16 @@ TF_TOPIC = "/tf"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
 
-def covariance_6x6(cov_m2) -> list[float]:
-    """The row-major 6×6 pose covariance of a 2×2 position covariance [m²]."""
-    c = np.zeros((6, 6))
-    c[:2, :2] = cov_m2
-    for k in range(2, 6):
-        c[k, k] = UNOBSERVED_VAR
-    return c.reshape(-1).tolist()
+_UNOBSERVED_6x6 = np.diag([0.0, 0.0] + [UNOBSERVED_VAR] * 4).reshape(-1)
+_XY = [0, 1, 6, 7]
+"""Where the x/y block sits in the row-major 6x6."""
 
 
-def ellipse_outline(
-    center_m: Sequence[float], cov_m2: NDArray[np.float64], k: float, points: int = ELLIPSE_POINTS
-) -> NDArray[np.float64]:
-    """The ``k``-sigma ellipse of a 2x2 covariance around ``center_m`` as a closed polyline,
-    shape (points + 1, 2) [m]: ``x(θ) = c + k (a cos θ u + b sin θ v)``, ``a, b`` the semi-axes
-    and ``u, v`` their directions (:func:`~rfloc_agent.estimator.ellipse.ellipse_axes`)."""
-    major, minor, angle = (float(v[0]) for v in ellipse_axes(np.asarray(cov_m2)[None]))
-    theta = np.linspace(0.0, 2.0 * math.pi, points + 1)
-    theta[-1] = 0.0  # closed exactly
-    ca, sa = math.cos(angle), math.sin(angle)
-    x = k * (major * np.cos(theta) * ca - minor * np.sin(theta) * sa)
-    y = k * (major * np.cos(theta) * sa + minor * np.sin(theta) * ca)
-    return np.stack([x + center_m[0], y + center_m[1]], axis=1)
+def covariance_6x6(cov_m2) -> NDArray[np.float64]:
+    """The row-major 6×6 pose covariance (36,) of a 2×2 position covariance [m²]."""
+    c = _UNOBSERVED_6x6.copy()
+    c[_XY] = np.asarray(cov_m2, dtype=float).reshape(-1)
+    return c
 
 
 LEVELS = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
@@ -133,26 +126,54 @@ class Ros2Messages:
         from rosbags.typesys import Stores, get_typestore
 
         self.store = get_typestore(getattr(Stores, store))
-        self._T = self.store.types
+        self._T = T = self.store.types
+        self._Quaternion, self._Point, self._Pose = (
+            T["geometry_msgs/msg/Quaternion"],
+            T["geometry_msgs/msg/Point"],
+            T["geometry_msgs/msg/Pose"],
+        )
+        self._level = self._Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        self._last_header: tuple = (None, None)
+        # the parts every marker shares, built once
+        self._marker_fields = set(T["visualization_msgs/msg/Marker"].__dataclass_fields__)
+        self._zero3 = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        self._forever = T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0)
+        ColorRGBA = T["std_msgs/msg/ColorRGBA"]
+        self._colours = {0: ColorRGBA(r=0.0, g=0.0, b=0.0, a=0.0)} | {
+            k: ColorRGBA(r=0.1, g=0.4, b=0.9, a=a) for k, a in ELLIPSE_ALPHA.items()
+        }
+        self._no_texture = self._optional(
+            "sensor_msgs/msg/CompressedImage",
+            header=self.header(0.0, ""),
+            format="",
+            data=np.zeros(0, dtype=np.uint8),
+        )
+        self._no_mesh = self._optional(
+            "visualization_msgs/msg/MeshFile", filename="", data=np.zeros(0, dtype=np.uint8)
+        )
 
     # ------------------------------------------------------------------------------ parts
     def header(self, t_s: float, frame: str):
         """``std_msgs/msg/Header`` stamped ``t_s`` [s] in ``frame``."""
+        if self._last_header[0] == (t_s, frame):  # the messages of one estimate share it
+            return self._last_header[1]
         T = self._T
         ns = round(t_s * 1e9)
         stamp = T["builtin_interfaces/msg/Time"](
             sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
         )
-        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+        header = T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+        self._last_header = ((t_s, frame), header)
+        return header
 
     def pose(self, x: float, y: float, yaw_rad: float = 0.0):
         """``geometry_msgs/msg/Pose`` at ``(x, y, 0)`` [m] turned by ``yaw_rad`` about z."""
-        T = self._T
-        q = T["geometry_msgs/msg/Quaternion"](
-            x=0.0, y=0.0, z=math.sin(yaw_rad / 2), w=math.cos(yaw_rad / 2)
+        q = (
+            self._level
+            if yaw_rad == 0.0
+            else self._Quaternion(x=0.0, y=0.0, z=math.sin(yaw_rad / 2), w=math.cos(yaw_rad / 2))
         )
-        point = T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0)
-        return T["geometry_msgs/msg/Pose"](position=point, orientation=q)
+        return self._Pose(position=self._Point(x=float(x), y=float(y), z=0.0), orientation=q)
 
     # --------------------------------------------------------------------------- messages
     def pose_array(self, t_s: float, frame: str, pos_m: NDArray[np.float64]):
@@ -166,7 +187,7 @@ class Ros2Messages:
         """``PoseWithCovarianceStamped`` of one position [m] and its 2x2 covariance [m²]."""
         T = self._T
         inner = T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=self.pose(*pos_m), covariance=np.array(covariance_6x6(cov_m2))
+            pose=self.pose(*pos_m), covariance=covariance_6x6(cov_m2)
         )
         return T[POSE_WITH_COVARIANCE](header=self.header(t_s, frame), pose=inner)
 
@@ -179,19 +200,28 @@ class Ros2Messages:
         cov_m2: NDArray[np.float64],
         skip: int | None = None,
     ):
-        """``MarkerArray``: a ``DELETEALL``, then the 1/2/3-sigma line strips of every robot of
-        ``ids`` but ``skip`` (namespace ``robot_<j>``, ids 1, 2, 3 by sigma)."""
+        """``MarkerArray``: a ``DELETEALL``, then the 1/2/3-sigma ellipses of every robot of
+        ``ids`` but ``skip`` as flat cylinders (namespace ``robot_<j>``, ids 1, 2, 3 by sigma)."""
         T = self._T
-        Marker = T["visualization_msgs/msg/Marker"]
+        Marker, Vector3 = T["visualization_msgs/msg/Marker"], T["geometry_msgs/msg/Vector3"]
         header = self.header(t_s, frame)
-        markers = [self._marker(Marker, header, "", 0, Marker.DELETEALL, [])]
-        for rid, p, c in zip(ids, np.asarray(pos_m), np.asarray(cov_m2), strict=True):
+        markers = [self._marker(Marker, header, "", 0, Marker.DELETEALL, self.pose(0, 0), None)]
+        ids = list(ids)
+        pos, cov = np.asarray(pos_m, dtype=float), np.asarray(cov_m2, dtype=float)
+        major, minor, angle = ellipse_axes(cov)
+        for k_rid, rid in enumerate(ids):
             if rid == skip:
                 continue
+            x, y = pos[k_rid]
+            pose = self.pose(x, y, float(angle[k_rid]))
             for k in ELLIPSE_SIGMAS:
-                outline = ellipse_outline(p, c, k)
+                scale = Vector3(
+                    x=float(2 * k * major[k_rid]),
+                    y=float(2 * k * minor[k_rid]),
+                    z=ELLIPSE_THICKNESS_M,
+                )
                 markers.append(
-                    self._marker(Marker, header, robot_frame(rid), k, Marker.LINE_STRIP, outline)
+                    self._marker(Marker, header, robot_frame(rid), k, Marker.ADD, pose, scale)
                 )
         return T[MARKER_ARRAY](markers=markers)
 
@@ -244,37 +274,26 @@ class Ros2Messages:
         cls = self._T.get(typename)
         return None if cls is None else cls(**fields)
 
-    def _marker(self, Marker, header, ns: str, mid: int, action: int, outline):
-        T = self._T
-        points = [T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0) for x, y in outline]
-        # solid colours by sigma: 1 (opaque) to 3 (faint)
-        alpha = {0: 0.0, 1: 0.9, 2: 0.6, 3: 0.35}.get(mid, 0.5)
+    def _marker(self, Marker, header, ns: str, mid: int, action: int, pose, scale):
         fields = dict(
             header=header,
             ns=ns,
             id=mid,
-            type=Marker.LINE_STRIP,
+            type=Marker.CYLINDER,
             action=action,
-            pose=self.pose(0.0, 0.0),
-            scale=T["geometry_msgs/msg/Vector3"](x=0.03, y=0.0, z=0.0),
-            color=T["std_msgs/msg/ColorRGBA"](r=0.1, g=0.45, b=0.95, a=alpha),
-            lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+            pose=pose,
+            scale=scale if scale is not None else self._zero3,
+            color=self._colours[mid],
+            lifetime=self._forever,
             frame_locked=False,
-            points=points,
+            points=[],
             colors=[],
             texture_resource="",
-            texture=self._optional(
-                "sensor_msgs/msg/CompressedImage",
-                header=self.header(0.0, ""),
-                format="",
-                data=np.zeros(0, dtype=np.uint8),
-            ),
+            texture=self._no_texture,
             uv_coordinates=[],
             text="",
             mesh_resource="",
-            mesh_file=self._optional(
-                "visualization_msgs/msg/MeshFile", filename="", data=np.zeros(0, dtype=np.uint8)
-            ),
+            mesh_file=self._no_mesh,
             mesh_use_embedded_materials=False,
         )
-        return Marker(**{k: v for k, v in fields.items() if k in Marker.__dataclass_fields__})
+        return Marker(**{k: v for k, v in fields.items() if k in self._marker_fields})

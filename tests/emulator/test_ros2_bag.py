@@ -7,14 +7,16 @@ from __future__ import annotations
 from collections import defaultdict
 
 import numpy as np
+import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from test_recording_files import record_simulation
 
 from radio_emulator.tools import ros2_bag
 from radio_emulator.tools.recording import read_recording
-from radio_emulator.tools.ros2_messages import ELLIPSE_SIGMAS, UNOBSERVED_VAR, ellipse_outline
+from radio_emulator.tools.ros2_messages import ELLIPSE_SIGMAS, UNOBSERVED_VAR
 from radio_emulator.tools.view import view_of
+from rfloc_agent.estimator.ellipse import confidence_ellipse
 
 SAME = 1e-12
 """Positions and covariances after a CDR round trip [m, m²] (float64 on both sides)."""
@@ -57,19 +59,22 @@ def test_a_bag_read_back_gives_the_estimates_covariances_truth_and_transforms(tm
         np.testing.assert_allclose(cov[:2, :2], view.cov_m2[k], atol=SAME)
         assert np.all(np.diag(cov)[2:] == UNOBSERVED_VAR)  # never zeros
         assert mate.pose.pose.position.x == view.pos_m[k][0]
-    # the ellipses: a DELETEALL, then 1/2/3 sigma of every mate, on its k-sigma contour
+    # the ellipses: a DELETEALL, then 1/2/3 sigma of every mate, as flat cylinders whose
+    # diameters and turn are the k-sigma ellipse's
     _, _, markers = got["/robot_2/ellipses"][-1]
     assert markers.markers[0].action == 3  # DELETEALL
     drawn = {(m.ns, m.id): m for m in markers.markers[1:]}
     mates = [rid for rid in view.ids if rid != 2]
     assert set(drawn) == {(f"robot_{r}", k) for r in mates for k in ELLIPSE_SIGMAS}
     k = view.ids.index(mates[0])
-    strip = drawn[(f"robot_{mates[0]}", 2)]
-    xy = np.array([[p.x, p.y] for p in strip.points])
-    np.testing.assert_allclose(xy, ellipse_outline(view.pos_m[k], view.cov_m2[k], 2), atol=SAME)
-    d = xy - view.pos_m[k]
-    m2 = np.einsum("ki,ij,kj->k", d, np.linalg.inv(view.cov_m2[k]), d)
-    np.testing.assert_allclose(m2, 4.0, rtol=1e-9)  # every point at 2 sigma
+    disc = drawn[(f"robot_{mates[0]}", 2)]
+    want = confidence_ellipse(view.cov_m2[k], 2.0)
+    assert disc.type == 3 and disc.action == 0  # CYLINDER, ADD
+    assert (disc.pose.position.x, disc.pose.position.y) == tuple(view.pos_m[k])
+    assert disc.scale.x == pytest.approx(2 * want.semi_major_m, rel=1e-9)
+    assert disc.scale.y == pytest.approx(2 * want.semi_minor_m, rel=1e-9)
+    yaw = 2 * np.arctan2(disc.pose.orientation.z, disc.pose.orientation.w)
+    assert np.cos(2 * (yaw - want.angle_rad)) == pytest.approx(1.0, abs=1e-9)  # axis, mod pi
     # one /tf: world -> robot_<id> at each placed estimate
     transforms = [m.transforms[0] for _, _, m in got["/tf"]]
     assert len(transforms) == sum(len(e.ids) >= 2 for e in rec.estimates)

@@ -6,6 +6,7 @@ rfloc's node and topics (docs/design.md §6.3)."""
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 import threading
@@ -23,6 +24,7 @@ from teams import PROCESS_TIMEOUT_S, WAIT_S, running_team, wait_for
 from radio_emulator.tools import rmw_zenoh as rz
 from radio_emulator.tools.harness import EmulatorOptions, free_port
 from radio_emulator.tools.ros2_cli import ANNOUNCED, READY
+from radio_emulator.tools.ros2_face import ELLIPSES_EVERY_S
 from radio_emulator.tools.ros2_messages import (
     MARKER_ARRAY,
     POSE_ARRAY,
@@ -172,7 +174,10 @@ def test_an_independent_ros2_implementation_sees_the_team(tmp_path):
     assert received["/tf"] and all(
         m.transforms[0].header.frame_id == "world" for m in received["/tf"]
     )
-    assert len(received["/robot_1/ellipses"]) == len(received["/robot_1/estimate"])
+    stamps = [_slot(m.markers[0].header) for m in received["/robot_1/ellipses"]]
+    every = round(ELLIPSES_EVERY_S / SLOT_S)
+    assert stamps and all(b - a >= every for a, b in itertools.pairwise(stamps))
+    assert len(stamps) >= len(received["/robot_1/estimate"]) // every
     # the lockstep run with the ROS 2 face attached is the simulator's
     assert_same_estimates(heard.estimates, in_process(duration, seed), slots)
 
