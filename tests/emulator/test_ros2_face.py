@@ -115,3 +115,35 @@ def test_bad_settings_are_refused():
     for bad in ({"distro": "rolling"}, {"domain": 300}, {"namespace": "lab"}):
         with pytest.raises(ValueError):
             Ros2Face(SESSION, **bad)
+
+
+def test_the_shipped_rviz_configuration_shows_topics_the_face_publishes():
+    """deploy/ros2/rfloc.rviz (for robots 1-5) subscribes to topics the face announces, with
+    the display class that fits each one's type, in the fixed frame ``world``."""
+    from pathlib import Path
+
+    from ruamel.yaml import YAML
+
+    root = Path(__file__).resolve().parents[2]
+    config = YAML(typ="safe").load((root / "deploy" / "ros2" / "rfloc.rviz").read_text())
+    manager = config["Visualization Manager"]
+    assert manager["Global Options"]["Fixed Frame"] == "world"
+    face = Ros2Face(SESSION)
+    face.on_team((1, 2, 3, 4, 5))
+    types = {t: p for t, p in face.topics.items()}
+    display_for = {
+        "rviz_default_plugins/PoseArray": "geometry_msgs::msg::dds_::PoseArray_",
+        "rviz_default_plugins/MarkerArray": "visualization_msgs::msg::dds_::MarkerArray_",
+        "rviz_default_plugins/PoseWithCovariance": (
+            "geometry_msgs::msg::dds_::PoseWithCovarianceStamped_"
+        ),
+    }
+    shown = [d for d in manager["Displays"] if "Topic" in d]
+    assert {d["Topic"]["Value"] for d in shown} >= {
+        "/truth",
+        *(f"/robot_{r}/estimate" for r in (1, 2, 3, 4, 5)),
+    }
+    for display in shown:
+        topic = display["Topic"]["Value"]
+        assert topic in types, topic
+        assert display_for[display["Class"]] in types[topic], (topic, display["Class"])
