@@ -2,7 +2,8 @@
 Python (``docs/design.md`` §6.3). No ROS installation is needed: a ROS 2 computer on
 ``rmw_zenoh`` whose router reaches this process sees the node and its topics.
 
-A read-only client of the team (the viewer's options; under TLS the ``viewer`` certificate)
+A read-only client of the team (the viewer's options; under TLS its own ``ros2`` certificate,
+made by ``rfloc certs``, with the viewer's rights: it may hear the team and put nothing there)
 that turns every estimate and truth into ROS 2 samples (:mod:`radio_emulator.tools.ros2_face`)
 and puts them, with the node's and publishers' liveliness tokens, on a session of its own to a
 ROS 2 side router (``--ros2-connect``: ``rmw_zenohd`` or a ``zenohd``) or, without it, on the
@@ -150,9 +151,16 @@ def main(argv: list[str] | None = None, prog: str = "rfloc ros2") -> int:
     except ImportError as exc:
         print(f"{prog}: error: {exc.name} is not installed: pip install 'rfloc[ros2]'")
         return 2
+    if args.tls_dir is not None and args.ros2_connect is None:
+        parser.error(
+            "with --tls-dir the face publishes on a ROS 2 side router of its own: give "
+            "--ros2-connect (its certificate may only hear the team)"
+        )
     try:
+        from rfloc_agent.net.security import ROS2
+
         keys = protocol.Keys.for_team(args.team, args.prefix)
-        make_config = read_only_config_factory(args)
+        make_config = read_only_config_factory(args, identity=ROS2)
         Ros2Face("0", args.domain_id, args.ros_namespace, args.node_name, args.ros_format)
         if args.ros2_connect is not None:
             ros2_side_config(args.ros2_connect)

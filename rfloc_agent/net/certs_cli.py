@@ -13,7 +13,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from rfloc_agent.net.security import DEFAULT_DAYS, RECORDER, VIEWER, create_team_certificates
+from rfloc_agent.net.security import (
+    DEFAULT_DAYS,
+    READ_ONLY,
+    RECORDER,
+    create_team_certificates,
+)
 from rfloc_agent.net.transport import add_team_arguments
 from rfloc_agent.wire import protocol
 
@@ -49,8 +54,9 @@ def build_parser(prog: str = "rfloc-certs") -> argparse.ArgumentParser:
         "--viewer",
         action="append",
         default=None,
-        help=f"name of a read-only client's certificate (repeatable; default {VIEWER}): "
-        "may hear the estimates, the truth and the run's description",
+        help="name of a read-only client's certificate (repeatable; default "
+        f"{', '.join(READ_ONLY)}: the viewer's and the ROS 2 face's): may hear the estimates, "
+        "the truth and the run's description",
     )
     parser.add_argument(
         "--recorder",
@@ -80,7 +86,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-certs") -> int:
             args.address,
             keys,
             days=args.days,
-            viewers=tuple(args.viewer or (VIEWER,)),
+            viewers=tuple(args.viewer or READ_ONLY),
             new_ca=args.new_ca,
             recorders=tuple(args.recorder or (RECORDER,)),
         )

@@ -35,7 +35,11 @@ from rfloc_agent.wire.protocol import Keys
 CA = "ca"
 EMULATOR = "emulator"
 VIEWER = "viewer"
+ROS2 = "ros2"
+"""The ROS 2 face's certificate (``rfloc ros2``): read-only to the team, as a viewer."""
 RECORDER = "recorder"
+READ_ONLY = (VIEWER, ROS2)
+"""The read-only clients' certificates a team gets by default."""
 DEFAULT_DAYS = 365
 """Lifetime of the certificates made by :func:`create_team_certificates` [days]."""
 CA_DAYS = 3650
@@ -67,7 +71,7 @@ def create_team_certificates(
     addresses: Sequence[str],
     keys: Keys,
     days: int = DEFAULT_DAYS,
-    viewers: Sequence[str] = (VIEWER,),
+    viewers: Sequence[str] = READ_ONLY,
     new_ca: bool = False,
     recorders: Sequence[str] = (RECORDER,),
 ) -> list[Path]:
@@ -196,7 +200,7 @@ def _load(identity: Identity):
 def access_control(
     keys: Keys,
     robots: Iterable[int],
-    viewers: Sequence[str] = (VIEWER,),
+    viewers: Sequence[str] = READ_ONLY,
     recorders: Sequence[str] = (RECORDER,),
 ) -> dict:
     """The router's ``access_control`` section for a team: default deny; robot ``i``

@@ -34,7 +34,7 @@ def load(folder, name) -> x509.Certificate:
 
 def test_a_team_has_a_ca_an_emulator_one_certificate_per_robot_a_viewer_and_a_recorder(team):
     names = {p.name for p in team.iterdir()}
-    want = {"ca", "emulator", "viewer", "recorder", *(f"robot-{r}" for r in ROBOTS)}
+    want = {"ca", "emulator", "viewer", "ros2", "recorder", *(f"robot-{r}" for r in ROBOTS)}
     assert names == {f"{n}.{ext}" for n in want for ext in ("pem", "key")} | {"acl.json5"}
     ca = load(team, "ca")
     for name in want - {"ca"}:
@@ -113,6 +113,10 @@ def test_access_control_denies_by_default_and_gives_each_robot_its_own_keys():
     }
     assert allowed(acl, "viewer", "query", "ingress") == {f"{p}/run"}  # the run's description
     assert allowed(acl, "viewer", "put", "ingress") == set()  # read-only
+    # the ROS 2 face's certificate has the viewer's rights: it hears the team, puts nothing
+    for message, flow in (("declare_subscriber", "ingress"), ("put", "ingress")):
+        assert allowed(acl, "ros2", message, flow) == allowed(acl, "viewer", message, flow)
+    assert allowed(acl, "ros2", "liveliness_token", "ingress") == set()
     # a recorder hears every key and token of the team, and puts nothing
     assert allowed(acl, "recorder", "declare_subscriber", "ingress") == {f"{p}/**"}
     assert allowed(acl, "recorder", "put", "egress") == {f"{p}/**"}
@@ -126,6 +130,7 @@ def test_access_control_denies_by_default_and_gives_each_robot_its_own_keys():
         "robot-2": ["robot-2"],
         "robot-3": ["robot-3"],
         "viewer": ["viewer"],
+        "ros2": ["ros2"],
         "recorder": ["recorder"],
     }
     # nothing lets a robot put the clock, the truth or anything of another robot

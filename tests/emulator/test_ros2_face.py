@@ -147,3 +147,13 @@ def test_the_shipped_rviz_configuration_shows_topics_the_face_publishes():
         topic = display["Topic"]["Value"]
         assert topic in types, topic
         assert display_for[display["Class"]] in types[topic], (topic, display["Class"])
+
+
+def test_the_command_refuses_what_it_cannot_do(tmp_path, capsys):
+    from radio_emulator.tools.ros2_cli import main
+
+    with pytest.raises(SystemExit) as done:  # under mTLS its certificate may only hear
+        main(["--tls-dir", str(tmp_path)])
+    assert done.value.code == 2 and "--ros2-connect" in capsys.readouterr().err
+    assert main(["--domain-id", "500", "--connect", "tcp/127.0.0.1:9"]) == 2
+    assert "ROS_DOMAIN_ID must be in [0, 232]" in capsys.readouterr().err
