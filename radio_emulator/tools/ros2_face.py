@@ -16,10 +16,13 @@ rotation that places it: its ``/tf`` is left out (counted).
 from __future__ import annotations
 
 import hashlib
+import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from radio_emulator.tools import rmw_zenoh as rz
 from radio_emulator.tools.ros2_messages import (
@@ -39,7 +42,7 @@ from radio_emulator.tools.ros2_messages import (
     mate_topic,
     robot_frame,
 )
-from radio_emulator.tools.view import RunningFigures, view_of
+from radio_emulator.tools.view import RunningFigures
 from rfloc_agent.wire.messages import Estimate, Truth
 
 NODE_NAME = "rfloc"
@@ -54,6 +57,66 @@ view's markers need no more, and they are the dearest samples (a MarkerArray of 
 estimate costs as much to encode as 25 poses)."""
 LIVE_WINDOW_S = 2.0
 """A robot whose estimate came within this time [s] counts as live in the diagnostics."""
+
+
+class Placement(NamedTuple):
+    """An estimate placed over its slot's truth, as :func:`radio_emulator.tools.view.view_of`
+    places it (the same least-squares alignment), with only what the face needs: the
+    transform of its frame and its scores (for :class:`RunningFigures`)."""
+
+    src: int
+    slot: int
+    t: float
+    mirrored: bool
+    translation_m: NDArray[np.float64]
+    yaw_rad: float
+    error_m: dict[int, float]
+    mahalanobis2: NDArray[np.float64]
+
+
+def place(est: Estimate, truth: Truth) -> Placement | None:
+    """``est`` placed over ``truth`` (of its slot), None for a robot still alone: the truth
+    aligned to the estimate about the estimating robot, mirror image allowed (the scoring's
+    least-squares frame), in closed form for these few robots."""
+    ids = est.ids
+    if len(ids) < 2:
+        return None
+    index = {rid: k for k, rid in enumerate(truth.ids)}
+    world = np.asarray(truth.pos_m, dtype=float)[[index[r] for r in ids]]
+    i = ids.index(est.src)
+    L = np.asarray(est.pos_m, dtype=float)
+    X = world - world[i]
+    a = float(np.sum(X[:, 0] * L[:, 0] + X[:, 1] * L[:, 1]))
+    b = float(np.sum(X[:, 0] * L[:, 1] - X[:, 1] * L[:, 0]))
+    am = float(np.sum(-X[:, 0] * L[:, 0] + X[:, 1] * L[:, 1]))
+    bm = float(np.sum(-X[:, 0] * L[:, 1] - X[:, 1] * L[:, 0]))
+    mirrored = math.hypot(am, bm) > math.hypot(a, b)
+    angle = math.atan2(bm, am) if mirrored else math.atan2(b, a)
+    if mirrored:
+        X = X * np.array([-1.0, 1.0])
+    c, s = math.cos(angle), math.sin(angle)
+    fitted = X @ np.array([[c, s], [-s, c]])
+    err = L - fitted
+    others = [k for k in range(len(ids)) if k != i]
+    C = np.asarray(est.cov_m2, dtype=float)[others]
+    e = err[others]
+    det = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] * C[:, 1, 0]
+    det = np.where(det > 1e-24, det, 1e-24)
+    m2 = (
+        C[:, 1, 1] * e[:, 0] ** 2
+        - (C[:, 0, 1] + C[:, 1, 0]) * e[:, 0] * e[:, 1]
+        + C[:, 0, 0] * e[:, 1] ** 2
+    ) / det
+    return Placement(
+        est.src,
+        est.slot,
+        est.t,
+        mirrored,
+        world[i].copy(),
+        math.atan2(-s, c),
+        {ids[k]: float(math.hypot(*err[k])) for k in others},
+        m2,
+    )
 
 
 @dataclass(frozen=True)
@@ -193,9 +256,9 @@ class Ros2Face:
 
     def _placed(self, est: Estimate, truth: Truth, now_ns: int) -> list[Publication]:
         """``/tf`` ``world`` → ``robot_<src>`` of an estimate placed over its slot's truth
-        (:func:`radio_emulator.tools.view.view_of`), and the estimate counted in the
-        figures; no ``/tf`` for a mirror image, which no rotation places."""
-        view = view_of(est, truth)
+        (:func:`place`), and the estimate counted in the figures; no ``/tf`` for a mirror
+        image, which no rotation places."""
+        view = place(est, truth)
         if view is None:
             return []
         self.figures.add(view)

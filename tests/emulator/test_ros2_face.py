@@ -83,6 +83,27 @@ def test_the_node_and_each_publisher_get_one_token_as_they_appear(run):
     assert face.stats.mirrored_tf_skipped == int(view.mirrored)
 
 
+PLACED_SAME = 1e-9
+"""The face's closed-form placement against the live view's [m, rad, -]."""
+
+
+def test_the_face_places_estimates_as_the_live_view_does(run):
+    from radio_emulator.tools.ros2_face import place
+
+    medium, estimates = run
+    mirrored = 0
+    for est in estimates:
+        truth = medium.truth(est.slot)
+        view, ours = view_of(est, truth), place(est, truth)
+        assert ours.mirrored == view.mirrored
+        mirrored += ours.mirrored
+        np.testing.assert_allclose(ours.translation_m, view.translation_m, atol=PLACED_SAME)
+        assert np.cos(ours.yaw_rad - view.yaw_rad) == pytest.approx(1.0, abs=PLACED_SAME)
+        assert ours.error_m == pytest.approx(view.error_m, abs=PLACED_SAME)
+        np.testing.assert_allclose(ours.mahalanobis2, view.mahalanobis2, rtol=1e-9)
+    assert 0 < len(estimates)
+
+
 def test_the_humble_format_writes_no_type_hash(run):
     _, estimates = run
     face = Ros2Face(SESSION, distro="humble")
