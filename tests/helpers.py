@@ -1,4 +1,4 @@
-"""Geometry helpers shared by the numerical tests."""
+"""Helpers shared by the tests: geometry for the numerical ones, ROS 2 message definitions."""
 
 from __future__ import annotations
 
@@ -27,3 +27,20 @@ def inverse_variance_weights(W: np.ndarray) -> np.ndarray:
     off = ~np.eye(m, dtype=bool)
     w[off] = 1.0 / W[off]
     return w
+
+
+def ros2_msg_definitions(typename: str) -> dict[str, str]:
+    """The .msg text of ``typename`` and of every type it uses, by type name
+    (``pkg/msg/Name``), as rosbags has the Jazzy definitions: the first entry is
+    ``typename``'s own."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    text, _ = store.generate_msgdef(typename, ros_version=2)
+    main, *sections = text.split("=" * 80 + "\n")
+    out = {typename: main}
+    for section in sections:
+        head, _, body = section.partition("\n")
+        package, *_, name = head.removeprefix("MSG: ").strip().split("/")
+        out[f"{package}/msg/{name}"] = body
+    return out

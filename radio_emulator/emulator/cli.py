@@ -123,8 +123,7 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
     configure_logging(args.log_level)
     scenario = scenario_name(args)
     try:
-        args.runs = args.run_index + 1
-        specs = scenario_runs(args, parser)
+        specs = scenario_runs(args, parser, runs=args.run_index + 1)
         spec = specs[args.run_index]
         channel = ChannelConfig(delivery=args.delivery)
         keys = protocol.Keys.for_team(args.team, args.prefix)

@@ -29,15 +29,19 @@ from rfloc_agent.estimator.profiles import AgentConfig
 from rfloc_agent.options import add_estimator_arguments, estimator_config
 
 
-def scenario_runs(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[RunSpec]:
-    """The runs that :func:`add_scenario_arguments`' options name (``parser.error`` for a bad
-    combination of options; ValueError for a bad value or file)."""
+def scenario_runs(
+    args: argparse.Namespace, parser: argparse.ArgumentParser, runs: int | None = None
+) -> list[RunSpec]:
+    """The runs that :func:`add_scenario_arguments`' options name, ``runs`` of them (default
+    ``--runs``, else the scenario's); ``parser.error`` for a bad combination of options,
+    ValueError for a bad value or file."""
     scenario = scenario_name(args)
     if args.trajectory and scenario != "trajectory":
         parser.error("--trajectory goes with --scenario trajectory (or no --scenario)")
     if args.ranges is not None and args.trajectory is None:
         parser.error("--ranges needs --trajectory, the truth of the same session")
-    runs = getattr(args, "runs", None)
+    if runs is None:
+        runs = getattr(args, "runs", None)
     return build_runs(
         scenario,
         runs,

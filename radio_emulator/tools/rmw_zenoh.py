@@ -52,7 +52,7 @@ def dds_type_name(typename: str) -> str:
 def type_hash(typename: str, distro: str = "jazzy") -> str:
     """The RIHS01 type hash of ``typename`` in ``distro``'s message definitions (the rosbags
     type store of Jazzy computes it, REP-2016), or :data:`HUMBLE_HASH` for Humble."""
-    _check_distro(distro)
+    check_distro(distro)
     _split_type(typename)
     if distro == "humble":
         return HUMBLE_HASH
@@ -172,7 +172,8 @@ def _split_type(typename: str) -> tuple[str, str, str]:
     return parts[0], parts[1], parts[2]
 
 
-def _check_distro(distro: str) -> None:
+def check_distro(distro: str) -> None:
+    """ValueError naming the formats unless ``distro`` is one of :data:`DISTROS`."""
     if distro not in DISTROS:
         raise ValueError(f"unknown ROS 2 format {distro!r}; expected one of {DISTROS}")
 

@@ -34,11 +34,13 @@ import time
 from collections import deque
 
 from rfloc_agent.net.transport import (
+    RUN_INFO_EVERY_S,
     add_read_only_client_arguments,
     configure_logging,
     open_read_only_session,
     read_only_config_factory,
     undeclared_at_exit,
+    watch_team,
 )
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import MessageError
@@ -51,8 +53,6 @@ ANNOUNCED = "ROS 2 topics announced"
 """The start of the log line once the team's topics are announced (from the run's
 description)."""
 DIAGNOSTICS_EVERY_S = 1.0
-RUN_INFO_EVERY_S = 1.0
-RUN_INFO_TIMEOUT_S = 2.0
 END_GRACE_S = 2.0
 INTAKE = 20_000
 """The team's messages the face keeps waiting to be published, at most (about a minute of a
@@ -197,9 +197,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc ros2") -> int:
         )
         shell = _Shell(face, ros2, keep)
         shell.announce()
-        keep(team.declare_subscriber(keys.truth, lambda s: events.put(("truth", s))))
-        keep(team.declare_subscriber(keys.estimate("*"), lambda s: events.put(("estimate", s))))
-        keep(team.declare_subscriber(keys.run_info, lambda s: events.put(("run", s))))
+        ask_run_info = watch_team(team, keys, events.put, keep)
         log.info(
             "%s as node %s%s on domain %d (%s format)",
             READY,
@@ -208,13 +206,6 @@ def main(argv: list[str] | None = None, prog: str = "rfloc ros2") -> int:
             args.domain_id,
             args.ros_format,
         )
-
-        def ask_run_info() -> None:
-            def on_reply(reply) -> None:
-                if reply.ok is not None:
-                    events.put(("run", reply.ok))
-
-            team.get(keys.run_info, on_reply, timeout=RUN_INFO_TIMEOUT_S)
 
         _loop(shell, events, stop, args.exit_at_end, ask_run_info)
         log.info(

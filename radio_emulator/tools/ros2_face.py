@@ -176,8 +176,7 @@ class Ros2Face:
         distro: str = "jazzy",
         qos: rz.Qos | None = None,
     ) -> None:
-        if distro not in rz.DISTROS:
-            raise ValueError(f"unknown ROS 2 format {distro!r}; expected one of {rz.DISTROS}")
+        rz.check_distro(distro)
         if not 0 <= domain <= 232:
             raise ValueError(f"ROS_DOMAIN_ID must be in [0, 232], got {domain}")
         if not namespace.startswith("/"):

@@ -35,11 +35,13 @@ from collections import deque
 
 from rfloc_agent.estimator.ellipse import ellipse_axes
 from rfloc_agent.net.transport import (
+    RUN_INFO_EVERY_S,
     add_read_only_client_arguments,
     configure_logging,
     open_read_only_session,
     read_only_config_factory,
     undeclared_at_exit,
+    watch_team,
 )
 from rfloc_agent.wire import protocol
 from rfloc_agent.wire.messages import MessageError
@@ -53,8 +55,6 @@ TRUTH_KEPT = 256
 """Truths of recent slots kept to place estimates that arrive after the next slot's truth."""
 ELLIPSE_THICKNESS_M = 0.02
 SIGMA_ALPHA = {1: 0.45, 2: 0.25, 3: 0.12}
-RUN_INFO_EVERY_S = 1.0
-RUN_INFO_TIMEOUT_S = 2.0
 END_GRACE_S = 2.0
 """With ``--exit-at-end``: longest wait for the last slot's estimates after its truth [s]."""
 
@@ -318,16 +318,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-view") -> int:
             return 0 if stop.is_set() else 1
         done.enter_context(session)
         keep = undeclared_at_exit(done)
-        keep(session.declare_subscriber(keys.truth, lambda s: events.put(("truth", s))))
-        keep(session.declare_subscriber(keys.estimate("*"), lambda s: events.put(("estimate", s))))
-        keep(session.declare_subscriber(keys.run_info, lambda s: events.put(("run", s))))
-
-        def ask_run_info() -> None:  # the answer comes as an event
-            def on_reply(reply) -> None:
-                if reply.ok is not None:
-                    events.put(("run", reply.ok))
-
-            session.get(keys.run_info, on_reply, timeout=RUN_INFO_TIMEOUT_S)
+        ask_run_info = watch_team(session, keys, events.put, keep)
 
         _loop(view, server, events, stop, args.exit_at_end, ask_run_info)
     return 0

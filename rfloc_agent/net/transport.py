@@ -299,6 +299,32 @@ def open_read_only_session(make_config, stop, log: logging.Logger, what: str, ar
     return session
 
 
+RUN_INFO_EVERY_S = 1.0
+"""How often a read-only client asks for the run's description until it has it [s]."""
+RUN_INFO_TIMEOUT_S = 2.0
+"""How long one such question waits for its answer [s]."""
+
+
+def watch_team(session, keys, put: Callable[[tuple[str, object]], None], keep):
+    """Subscribe a read-only client to what it watches of a team -- the truth, every
+    estimate and the run's description -- each sample handed to ``put`` as ``(kind,
+    sample)`` (``truth``, ``estimate``, ``run``), every subscriber registered with ``keep``
+    (:func:`undeclared_at_exit`). Returns the function that asks for the run's description
+    (its answer comes to ``put`` as a ``run`` sample)."""
+    keep(session.declare_subscriber(keys.truth, lambda s: put(("truth", s))))
+    keep(session.declare_subscriber(keys.estimate("*"), lambda s: put(("estimate", s))))
+    keep(session.declare_subscriber(keys.run_info, lambda s: put(("run", s))))
+
+    def ask_run_info() -> None:
+        def on_reply(reply) -> None:
+            if reply.ok is not None:
+                put(("run", reply.ok))
+
+        session.get(keys.run_info, on_reply, timeout=RUN_INFO_TIMEOUT_S)
+
+    return ask_run_info
+
+
 def open_session(
     config_factory,
     stop,

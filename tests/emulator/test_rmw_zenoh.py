@@ -6,9 +6,9 @@ Jazzy with rmw_zenoh."""
 from __future__ import annotations
 
 import pytest
+from helpers import ros2_msg_definitions
 from hypothesis import given
 from hypothesis import strategies as st
-from rosbags.typesys import Stores, get_typestore
 from zenoh_ros2_sdk import utils as sdk_utils
 from zenoh_ros2_sdk.attachment import Attachment as SdkAttachment
 from zenoh_ros2_sdk.entity import EndpointEntity, EntityKind, NodeEntity
@@ -64,23 +64,10 @@ def test_every_published_type_has_its_known_hash():
         assert rz.type_hash(typename, "humble") == "TypeHashNotSupported"
 
 
-def msg_definitions(typename: str) -> tuple[str, dict[str, str]]:
-    """``typename``'s .msg text and its dependencies', as rosbags has the Jazzy definitions."""
-    store = get_typestore(Stores.ROS2_JAZZY)
-    text, _ = store.generate_msgdef(typename, ros_version=2)
-    main, *sections = text.split("=" * 80 + "\n")
-    deps = {}
-    for section in sections:
-        head, _, body = section.partition("\n")
-        package, *_, name = head.removeprefix("MSG: ").strip().split("/")
-        deps[f"{package}/msg/{name}"] = body
-    return main, deps
-
-
 @pytest.mark.parametrize("typename", TYPES)
 def test_the_sdks_own_hashing_gives_the_same_hash(typename):
-    main, deps = msg_definitions(typename)
-    assert sdk_utils.get_type_hash(typename, msg_definition=main, dependencies=deps) == (
+    main, *deps = ros2_msg_definitions(typename).items()
+    assert sdk_utils.get_type_hash(typename, msg_definition=main[1], dependencies=dict(deps)) == (
         rz.type_hash(typename)
     )
 

@@ -26,37 +26,10 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
     recordings alone equals the launcher's."""
     prepare()
     common = ["--scenario", "paper", "--seed", "5", "--runs", str(RUNS), "--duration", "100"]
-    launched = tmp_path / "launch.json"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "radio_emulator.tools.launch",
-            *common,
-            "--report-json",
-            str(launched),
-            "--out",
-            str(tmp_path / "launch"),
-            "--record",
-            str(tmp_path / "recordings"),
-            "--no-progress",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    try:
-        out, _ = proc.communicate(timeout=LAUNCH_TIMEOUT_S)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait(timeout=20)
-    assert proc.returncode == 0, out
+    launched = launch(tmp_path, common)
     reference = tmp_path / "sim.json"
     assert sim_main([*common, "--report-json", str(reference), "--no-progress"]) == 0
-    a, b = json.loads(launched.read_text()), json.loads(reference.read_text())
+    a, b = launched, json.loads(reference.read_text())
     assert a["samples"] == b["samples"] > 0
     # every figure equal to the last bit: the emulator scores a slot's estimates in the
     # simulator's order whatever order they arrived in
@@ -76,22 +49,10 @@ def test_launcher_paper_scenario_report_equals_in_process_report(tmp_path, capsy
     assert _figures(a) == _figures(from_recordings)
 
 
-def _figures(report: dict) -> dict:
-    """A report without its wall-clock fields and configuration (which say how it was run)."""
-    if isinstance(report, dict):
-        return {k: _figures(v) for k, v in report.items() if k not in (*WALL_FIELDS, "config")}
-    if isinstance(report, list):
-        return [_figures(v) for v in report]  # type: ignore[return-value]
-    return report
-
-
-def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, capsys):
-    """The real UWB session (``tiers4``, 7 robots, 20 s of it) as 8 processes in lockstep:
-    every ranging query takes a recorded exchange through the emulator, and the report equals
-    the in-process simulator's to the last bit."""
-    prepare()
-    common = ["--scenario", "tiers4", "--duration", "20", "--warmup", "5"]
-    launched = tmp_path / "launch.json"
+def launch(tmp_path, common: list[str]) -> dict:
+    """The report of ``rfloc-launch`` with ``common`` options, each run recorded into
+    ``tmp_path/recordings``, the launcher stopped by its process group in every path."""
+    report = tmp_path / "launch.json"
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -99,7 +60,7 @@ def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, c
             "radio_emulator.tools.launch",
             *common,
             "--report-json",
-            str(launched),
+            str(report),
             "--out",
             str(tmp_path / "launch"),
             "--record",
@@ -119,10 +80,29 @@ def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, c
             os.killpg(proc.pid, signal.SIGTERM)
             proc.wait(timeout=20)
     assert proc.returncode == 0, out
+    return json.loads(report.read_text())
+
+
+def _figures(report: dict) -> dict:
+    """A report without its wall-clock fields and configuration (which say how it was run)."""
+    if isinstance(report, dict):
+        return {k: _figures(v) for k, v in report.items() if k not in (*WALL_FIELDS, "config")}
+    if isinstance(report, list):
+        return [_figures(v) for v in report]  # type: ignore[return-value]
+    return report
+
+
+def test_launcher_on_measured_ranges_scores_exactly_as_the_simulator(tmp_path, capsys):
+    """The real UWB session (``tiers4``, 7 robots, 20 s of it) as 8 processes in lockstep:
+    every ranging query takes a recorded exchange through the emulator, and the report equals
+    the in-process simulator's to the last bit."""
+    prepare()
+    common = ["--scenario", "tiers4", "--duration", "20", "--warmup", "5"]
+    launched = launch(tmp_path, common)
     reference = tmp_path / "sim.json"
     assert sim_main([*common, "--report-json", str(reference), "--no-progress"]) == 0
     capsys.readouterr()
-    a, b = json.loads(launched.read_text()), json.loads(reference.read_text())
+    a, b = launched, json.loads(reference.read_text())
     assert a["profile"] == b["profile"] == "uwb"
     assert a["samples"] == b["samples"] > 0
     assert a["measurements"] == b["measurements"]

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from helpers import ros2_msg_definitions
 from reference import ROBOTS, assert_same_estimates, in_process
-from rosbags.typesys import Stores, get_typestore
 from teams import PROCESS_TIMEOUT_S, WAIT_S, running_team, wait_for
 
 from radio_emulator.tools import rmw_zenoh as rz
@@ -49,15 +49,8 @@ def write_message_definitions(folder: Path) -> Path:
     """The .msg files of every type rfloc publishes and of the types they use, from the Jazzy
     definitions (rosbags' store), where the SDK looks for them: it parses them and computes
     the type hashes itself, and needs no network to fetch them."""
-    store = get_typestore(Stores.ROS2_JAZZY)
     for typename in TYPES:
-        text, _ = store.generate_msgdef(typename, ros_version=2)
-        main, *sections = text.split("=" * 80 + "\n")
-        files = {typename: main}
-        for section in sections:
-            head, _, body = section.partition("\n")
-            package, *_, name = head.removeprefix("MSG: ").strip().split("/")
-            files[f"{package}/msg/{name}"] = body
+        files = ros2_msg_definitions(typename)
         for name, body in files.items():
             package, kind, leaf = name.split("/")
             path = folder / package / kind / f"{leaf}.msg"
