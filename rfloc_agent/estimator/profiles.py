@@ -315,8 +315,8 @@ class UwbProfile(ImprovedProfile):
     0.63 m): the profile learns every robot's offset online from the residuals of the team's
     fitted shape (:mod:`rfloc_agent.estimator.offsets`), and scales the ranging filters'
     noise to their own ToF innovations (:attr:`RangingConfig.noise_scale_window`). On the
-    emulated radio, whose ranges have no offsets, learning them costs accuracy (``docs/design.md`` §10), so
-    ``improved`` does not.
+    emulated radio, whose ranges have no offsets, learning them costs accuracy
+    (``docs/design.md`` §10), so ``improved`` does not.
     """
 
     name = "uwb"
