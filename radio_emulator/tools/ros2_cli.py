@@ -31,7 +31,6 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
 
 from rfloc_agent.net.transport import (
     RUN_INFO_EVERY_S,
@@ -52,6 +51,9 @@ READY = "ROS 2 face publishing"
 ANNOUNCED = "ROS 2 topics announced"
 """The start of the log line once the team's topics are announced (from the run's
 description)."""
+CPU = "CPU time"
+"""In the last log line: the face's CPU time since it announced its node, over the wall time
+(its running cost, start-up aside), and the CPU time its start-up took."""
 DIAGNOSTICS_EVERY_S = 1.0
 END_GRACE_S = 2.0
 INTAKE = 20_000
@@ -61,32 +63,29 @@ INTAKE = 20_000
 
 class _Intake:
     """The team's messages waiting to be published: bounded, the oldest dropped first; filled
-    from Zenoh's threads without blocking them."""
+    from Zenoh's threads without blocking them. A ``queue.SimpleQueue`` underneath, whose put
+    and blocking get are C code: the loop wakes for each message without Python-level locks."""
 
     def __init__(self, size: int = INTAKE) -> None:
-        self._items: deque = deque(maxlen=size)
-        self._ready = threading.Event()
+        self._items: queue.SimpleQueue = queue.SimpleQueue()
+        self._size = size
         self.dropped = 0
 
     def put(self, item) -> None:
-        if len(self._items) == self._items.maxlen:
-            self.dropped += 1
-        self._items.append(item)
-        self._ready.set()
+        if self._items.qsize() >= self._size:
+            try:
+                self._items.get_nowait()
+                self.dropped += 1
+            except queue.Empty:
+                pass
+        self._items.put(item)
 
     def get(self, timeout: float):
         """The oldest item; raises queue.Empty when none comes within ``timeout`` [s]."""
-        if not self._items:
-            self._ready.clear()
-            if not self._items and not self._ready.wait(timeout):
-                raise queue.Empty
-        try:
-            return self._items.popleft()
-        except IndexError:
-            raise queue.Empty from None
+        return self._items.get(timeout=timeout)
 
     def empty(self) -> bool:
-        return not self._items
+        return self._items.empty()
 
 
 def build_parser(prog: str = "rfloc ros2") -> argparse.ArgumentParser:
@@ -207,12 +206,20 @@ def main(argv: list[str] | None = None, prog: str = "rfloc ros2") -> int:
             args.ros_format,
         )
 
+        ready_cpu_s, ready_wall_s = time.process_time(), time.monotonic()
         _loop(shell, events, stop, args.exit_at_end, ask_run_info)
+        cpu_s, wall_s = time.process_time() - ready_cpu_s, time.monotonic() - ready_wall_s
         log.info(
-            "published %d samples on %d topics; %d messages of the team dropped unpublished",
+            "published %d samples on %d topics; %d messages of the team dropped unpublished; "
+            "%s %.2f s over %.1f s since ready (%.1f %% of a core; start-up took %.2f s)",
             face.stats.published,
             face.stats.topics,
             events.dropped,
+            CPU,
+            cpu_s,
+            wall_s,
+            100 * cpu_s / max(wall_s, 1e-9),
+            ready_cpu_s,
         )
     return 0
 
@@ -229,9 +236,11 @@ class _Shell:
         self.last_slot: int | None = None
 
     def announce(self) -> None:
-        liveliness = self.session.liveliness()
-        for token in self.face.take_new_tokens():
-            self.keep(liveliness.declare_token(token))
+        tokens = self.face.take_new_tokens()
+        if tokens:
+            liveliness = self.session.liveliness()
+            for token in tokens:
+                self.keep(liveliness.declare_token(token))
 
     def put(self, publications) -> None:
         for p in publications:

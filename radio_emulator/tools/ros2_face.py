@@ -77,50 +77,58 @@ class Placement(NamedTuple):
 def place(est: Estimate, truth: Truth) -> Placement | None:
     """``est`` placed over ``truth`` (of its slot), None for a robot still alone: the truth
     aligned to the estimate about the estimating robot, mirror image allowed (the scoring's
-    least-squares frame), in closed form for these few robots."""
+    least-squares frame), in closed form for these few robots.
+
+    With ``X`` the truth about the estimating robot and ``L`` the estimate (m, 2), the rotation
+    ``R(θ)`` that minimises ``Σ |L_k - R X_k|²`` has ``θ = atan2(b, a)``, ``a = Σ X·L``,
+    ``b = Σ X × L``; the mirror image (``x`` negated) likewise, and the better of the two is
+    kept. Plain floats: for a handful of robots numpy's per-call cost is most of the work.
+    """
     ids = est.ids
     if len(ids) < 2:
         return None
-    index = {rid: k for k, rid in enumerate(truth.ids)}
-    world = np.asarray(truth.pos_m, dtype=float)[[index[r] for r in ids]]
+    row = {rid: k for k, rid in enumerate(truth.ids)}
+    world = truth.pos_m.tolist()
     i = ids.index(est.src)
-    L = np.asarray(est.pos_m, dtype=float)
-    X = world - world[i]
-    a = float(np.sum(X[:, 0] * L[:, 0] + X[:, 1] * L[:, 1]))
-    b = float(np.sum(X[:, 0] * L[:, 1] - X[:, 1] * L[:, 0]))
-    am = float(np.sum(-X[:, 0] * L[:, 0] + X[:, 1] * L[:, 1]))
-    bm = float(np.sum(-X[:, 0] * L[:, 1] - X[:, 1] * L[:, 0]))
+    xi, yi = world[row[est.src]]
+    X = [(world[row[r]][0] - xi, world[row[r]][1] - yi) for r in ids]
+    L = est.pos_m.tolist()
+    a = b = am = bm = 0.0
+    for (x, y), (lx, ly) in zip(X, L, strict=True):
+        a += x * lx + y * ly
+        b += x * ly - y * lx
+        am += -x * lx + y * ly
+        bm += -x * ly - y * lx
     mirrored = math.hypot(am, bm) > math.hypot(a, b)
     angle = math.atan2(bm, am) if mirrored else math.atan2(b, a)
-    if mirrored:
-        X = X * np.array([-1.0, 1.0])
+    sign = -1.0 if mirrored else 1.0
     c, s = math.cos(angle), math.sin(angle)
-    fitted = X @ np.array([[c, s], [-s, c]])
-    err = L - fitted
-    others = [k for k in range(len(ids)) if k != i]
-    C = np.asarray(est.cov_m2, dtype=float)[others]
-    e = err[others]
-    det = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] * C[:, 1, 0]
-    det = np.where(det > 1e-24, det, 1e-24)
-    m2 = (
-        C[:, 1, 1] * e[:, 0] ** 2
-        - (C[:, 0, 1] + C[:, 1, 0]) * e[:, 0] * e[:, 1]
-        + C[:, 0, 0] * e[:, 1] ** 2
-    ) / det
+    C = est.cov_m2.tolist()
+    error_m: dict[int, float] = {}
+    m2: list[float] = []
+    for k, ((x, y), (lx, ly)) in enumerate(zip(X, L, strict=True)):
+        if k == i:
+            continue
+        ex = lx - (sign * x * c - y * s)
+        ey = ly - (sign * x * s + y * c)
+        error_m[ids[k]] = math.hypot(ex, ey)
+        (c00, c01), (c10, c11) = C[k]
+        det = c00 * c11 - c01 * c10
+        det = det if det > 1e-24 else 1e-24
+        m2.append((c11 * ex * ex - (c01 + c10) * ex * ey + c00 * ey * ey) / det)
     return Placement(
         est.src,
         est.slot,
         est.t,
         mirrored,
-        world[i].copy(),
+        np.array([xi, yi]),
         math.atan2(-s, c),
-        {ids[k]: float(math.hypot(*err[k])) for k in others},
-        m2,
+        error_m,
+        np.array(m2),
     )
 
 
-@dataclass(frozen=True)
-class Publication:
+class Publication(NamedTuple):
     """One sample to put: its key, CDR payload and rmw_zenoh attachment, and what it is."""
 
     key: str
@@ -198,6 +206,8 @@ class Ros2Face:
         self._waiting: deque[Estimate] = deque(maxlen=WAITING)
         self._heard: dict[int, float] = {}
         self._ellipses_at: dict[int, float] = {}
+        self._drawn: dict[int, set[int]] = {}
+        """The mates whose ellipses each robot's markers hold (the first array clears)."""
 
     # ------------------------------------------------------------------------------ events
     def on_estimate(self, est: Estimate, now_ns: int) -> list[Publication]:
@@ -233,7 +243,13 @@ class Ros2Face:
         last = self._ellipses_at.get(est.src)
         if last is None or est.t - last >= ELLIPSES_EVERY_S - 1e-9 or est.t < last:
             self._ellipses_at[est.src] = est.t
-            markers = b.ellipses(t, frame, est.ids, pos, cov, est.src)
+            drawn = self._drawn.get(est.src)
+            mates = set(est.ids) - {est.src}
+            gone = () if drawn is None else sorted(drawn - mates)
+            self._drawn[est.src] = mates
+            markers = b.ellipses(
+                t, frame, est.ids, pos, cov, est.src, clear=drawn is None, gone=gone
+            )
             out.append(self._sample(ellipses_topic(est.src), MARKER_ARRAY, markers, now_ns))
         return out
 

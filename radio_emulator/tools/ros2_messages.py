@@ -20,9 +20,9 @@ A mate's covariance is its 2x2 block in place in the 6x6 pose covariance (x, y),
 :data:`UNOBSERVED_VAR` on z, roll, pitch and yaw: never zeros, which RViz mishandles. The
 ellipses at 1, 2 and 3 sigma are flat cylinders (``CYLINDER`` markers: diameters ``2 k a`` and
 ``2 k b`` along the ellipse's axes, turned by its angle, :data:`ELLIPSE_THICKNESS_M` high, fainter
-with ``k``), one namespace per mate, after a ``DELETEALL`` that clears the mates an estimate no
-longer holds: the ellipse in a few numbers, where a line strip took 49 points (and most of the
-face's CPU).
+with ``k``), one namespace per mate, after a ``DELETEALL`` (or ``DELETE`` markers) that clears
+the mates an estimate no longer holds: the ellipse in a few numbers, where a line strip took 49
+points (and most of the face's CPU).
 Messages are built with the classes of a ``rosbags`` type store and serialised to CDR by it.
 """
 
@@ -133,6 +133,7 @@ class Ros2Messages:
             T["geometry_msgs/msg/Pose"],
         )
         self._level = self._Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        self._origin = self.pose(0.0, 0.0)
         self._last_header: tuple = (None, None)
         # the parts every marker shares, built once
         self._marker_fields = set(T["visualization_msgs/msg/Marker"].__dataclass_fields__)
@@ -199,13 +200,29 @@ class Ros2Messages:
         pos_m: NDArray[np.float64],
         cov_m2: NDArray[np.float64],
         skip: int | None = None,
+        clear: bool = True,
+        gone: Iterable[int] = (),
     ):
-        """``MarkerArray``: a ``DELETEALL``, then the 1/2/3-sigma ellipses of every robot of
-        ``ids`` but ``skip`` as flat cylinders (namespace ``robot_<j>``, ids 1, 2, 3 by sigma)."""
+        """``MarkerArray``: a ``DELETEALL`` if ``clear``, a ``DELETE`` of the ellipses of each
+        robot of ``gone``, then the 1/2/3-sigma ellipses of every robot of ``ids`` but
+        ``skip`` as flat cylinders (namespace ``robot_<j>``, ids 1, 2, 3 by sigma).
+
+        A bag clears in every array (a player may seek); a live face clears in its first and
+        then deletes only the mates an estimate no longer holds, since every marker it sends
+        replaces the one of its namespace and id."""
         T = self._T
         Marker, Vector3 = T["visualization_msgs/msg/Marker"], T["geometry_msgs/msg/Vector3"]
         header = self.header(t_s, frame)
-        markers = [self._marker(Marker, header, "", 0, Marker.DELETEALL, self.pose(0, 0), None)]
+        markers = []
+        if clear:
+            markers.append(
+                self._marker(Marker, header, "", 0, Marker.DELETEALL, self.pose(0, 0), None)
+            )
+        for rid in gone:
+            markers += [
+                self._marker(Marker, header, robot_frame(rid), k, Marker.DELETE, self._origin, None)
+                for k in ELLIPSE_SIGMAS
+            ]
         ids = list(ids)
         pos, cov = np.asarray(pos_m, dtype=float), np.asarray(cov_m2, dtype=float)
         major, minor, angle = ellipse_axes(cov)

@@ -135,13 +135,15 @@ class RunningFigures:
             self.late += 1
         else:
             self._seen.setdefault(view.slot, set()).add(view.src)
-        self.latest_error_m[view.src] = float(np.mean(list(view.error_m.values())))
+        errors = list(view.error_m.values())
+        self.latest_error_m[view.src] = math.fsum(errors) / len(errors)
         if view.t < self.warmup_s:
             return
         m2 = view.mahalanobis2
-        self.samples += m2.size
+        values = m2.tolist()  # a few numbers: plain floats beat numpy's per-call cost
+        self.samples += len(values)
         for k in SIGMAS:
-            self.inside[k] += int((m2 <= k * k).sum())
+            self.inside[k] += sum(v <= k * k for v in values)
         self.nees_sum += float(m2.sum())
 
     def alone(self, estimate: Estimate) -> None:

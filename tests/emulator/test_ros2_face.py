@@ -4,6 +4,8 @@ liveliness token for the node and for each publisher as its topic appears."""
 
 from __future__ import annotations
 
+import queue
+
 import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
@@ -15,6 +17,7 @@ from radio_emulator.tools.ros2_face import Ros2Face
 from radio_emulator.tools.ros2_messages import DIAGNOSTIC_ARRAY, POSE_ARRAY, POSE_WITH_COVARIANCE
 from radio_emulator.tools.view import view_of
 from radio_emulator.world.scenarios import build_runs
+from rfloc_agent.wire.messages import Estimate
 
 SAME = 1e-9
 """The agents' numbers after a CDR round trip [m, m²] (the issue's tolerance; float64 gives
@@ -178,3 +181,41 @@ def test_the_command_refuses_what_it_cannot_do(tmp_path, capsys):
     assert done.value.code == 2 and "--ros2-connect" in capsys.readouterr().err
     assert main(["--domain-id", "500", "--connect", "tcp/127.0.0.1:9"]) == 2
     assert "ROS_DOMAIN_ID must be in [0, 232]" in capsys.readouterr().err
+
+
+def test_the_intake_keeps_the_latest_messages_and_counts_the_dropped():
+    from radio_emulator.tools.ros2_cli import _Intake
+
+    intake = _Intake(size=3)
+    for k in range(5):
+        intake.put(k)
+    assert intake.dropped == 2
+    assert [intake.get(timeout=0.1) for _ in range(3)] == [2, 3, 4]
+    assert intake.empty()
+    with pytest.raises(queue.Empty):
+        intake.get(timeout=0.01)
+
+
+def test_a_robots_first_ellipses_clear_then_only_the_mates_that_left_are_deleted():
+    from radio_emulator.tools.ros2_face import ELLIPSES_EVERY_S
+    from radio_emulator.tools.ros2_messages import MARKER_ARRAY
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    Marker = store.types["visualization_msgs/msg/Marker"]
+    face = Ros2Face(SESSION)
+
+    def markers(ids, t):
+        pos = np.arange(2.0 * len(ids)).reshape(-1, 2)
+        cov = np.tile(np.diag([0.2, 0.1]), (len(ids), 1, 1))
+        cov[0] = 0.0  # robot 1, the estimating robot, at its origin
+        est = Estimate(1, round(t / 0.05), t, ids, pos, cov, "improved")
+        (pub,) = [p for p in face.on_estimate(est, round(t * 1e9)) if p.typename == MARKER_ARRAY]
+        return [
+            (m.action, m.ns, m.id) for m in store.deserialize_cdr(pub.payload, MARKER_ARRAY).markers
+        ]
+
+    adds = [(Marker.ADD, f"robot_{j}", k) for j in (2, 3) for k in (1, 2, 3)]
+    assert markers((1, 2, 3), 0.0) == [(Marker.DELETEALL, "", 0), *adds]
+    assert markers((1, 2, 3), ELLIPSES_EVERY_S) == adds  # the same mates: each replaces its own
+    left = [(Marker.DELETE, "robot_3", k) for k in (1, 2, 3)]
+    assert markers((1, 2), 2 * ELLIPSES_EVERY_S) == [*left, *adds[:3]]
