@@ -44,6 +44,10 @@ COMMANDS: dict[str, Command | dict[str, Command]] = {
     "sim": Command(
         "radio_emulator.evaluation.sim_cli", "run the evaluation in one process and report"
     ),
+    "sweep": Command(
+        "radio_emulator.sweep.cli",
+        "run a study (a grid of sim settings and seeds) locally or on a Dask cluster",
+    ),
     "agent": Command("rfloc_agent.cli", "run one robot's agent (the rfloc-agent process)"),
     "emulator": Command(
         "radio_emulator.emulator.cli", "run the radio emulator (the radio-emulator process)"

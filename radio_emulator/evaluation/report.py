@@ -133,14 +133,14 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _clean(obj):
+def json_safe(obj):
     """JSON-safe copy: non-finite floats become null."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     return obj
 
 
@@ -148,7 +148,9 @@ def write_report(report: dict, path: str | Path) -> Path:
     """Write ``report`` as indented JSON (non-finite numbers as null); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(report), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    path.write_text(
+        json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+    )
     return path
 
 

@@ -13,6 +13,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import NamedTuple
 
 from tqdm import tqdm
 
@@ -156,8 +157,10 @@ def _run_one(args: tuple[RunSpec, AgentConfig, ChannelConfig]) -> RunResult:
     return run(spec, agent, channel)
 
 
-def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
-    parser = argparse.ArgumentParser(
+def build_parser(prog: str = "rfloc-sim", parser_class=argparse.ArgumentParser):
+    """The options of ``rfloc sim`` (``parser_class``: an ``ArgumentParser`` subclass, such as
+    one whose ``error`` raises instead of exiting)."""
+    parser = parser_class(
         prog=prog,
         description="Simulate a robot team ranging by RF and estimating relative positions, "
         "in one process, and score the estimates.",
@@ -168,19 +171,38 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
         "--jobs", type=int, default=1, help="runs simulated in parallel processes (default 1)"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
-    scenario = scenario_name(args)
+    return parser
+
+
+class Plan(NamedTuple):
+    """What a simulation will run: its runs, the agents' and the channel's settings."""
+
+    specs: list[RunSpec]
+    agent: AgentConfig
+    channel: ChannelConfig
+
+
+def plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan:
+    """What the options ``args`` (parsed by :func:`build_parser`) name. ``parser.error`` for a
+    bad combination of options; ValueError (with TrajectoryError and ArenaError) for a bad
+    value or file."""
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
-    try:
-        specs = scenario_runs(args, parser)
-        agent = estimator_config(args, measured_ranges=specs[0].ranges is not None)
-        channel = ChannelConfig(delivery=args.delivery)
-    except (TrajectoryError, ArenaError, ValueError) as exc:
-        print(f"rfloc-sim: error: {exc}", file=sys.stderr)
-        return 2
+    specs = scenario_runs(args, parser)
+    agent = estimator_config(args, measured_ranges=specs[0].ranges is not None)
+    return Plan(specs, agent, ChannelConfig(delivery=args.delivery))
+
+
+def simulate(
+    args: argparse.Namespace, planned: Plan, progress: bool = False
+) -> tuple[dict, list[RunResult]]:
+    """Run a :func:`plan` of ``args`` and score it: the report
+    (:mod:`radio_emulator.evaluation.report`) and each run's results. ``progress`` shows a
+    progress bar on a terminal."""
+    specs, agent, channel = planned
+    scenario = scenario_name(args)
     total_slots = sum(s.slots for s in specs)
-    show = not args.no_progress and sys.stderr.isatty()
+    show = progress and sys.stderr.isatty()
     start = time.perf_counter()
     with tqdm(total=total_slots, unit="slot", disable=not show, desc="simulating") as bar:
         if args.jobs == 1:
@@ -207,6 +229,18 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
             "channel": dataclasses.asdict(channel),
         },
     )
+    return report, results
+
+
+def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    try:
+        planned = plan(args, parser)
+    except (TrajectoryError, ArenaError, ValueError) as exc:
+        print(f"rfloc-sim: error: {exc}", file=sys.stderr)
+        return 2
+    report, results = simulate(args, planned, progress=not args.no_progress)
     present(report, results, args.report_json, args.plots)
     return 0
 

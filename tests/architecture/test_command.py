@@ -19,8 +19,8 @@ ALL = [(name, c) for name, c in COMMANDS.items() if isinstance(c, Command)] + [
 
 def test_the_commands_are_the_tools_of_the_guide():
     assert set(COMMANDS) == {
-        "agent", "emulator", "launch", "sim", "view", "animate", "certs", "calibrate", "ros2",
-        "recording", "kernels",
+        "agent", "emulator", "launch", "sim", "sweep", "view", "animate", "certs", "calibrate",
+        "ros2", "recording", "kernels",
     }  # fmt: skip
     assert set(RECORDING) == {"record", "replay", "report", "to-ros2"}
 

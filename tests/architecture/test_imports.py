@@ -22,9 +22,10 @@ WIRE, NET, ESTIMATOR, AGENT = (
     "rfloc_agent.estimator",
     "rfloc_agent",
 )
-WORLD, EVALUATION, EMULATOR, TOOLS, COMMAND = (
+WORLD, EVALUATION, SWEEP, EMULATOR, TOOLS, COMMAND = (
     "radio_emulator.world",
     "radio_emulator.evaluation",
+    "radio_emulator.sweep",
     "radio_emulator.emulator",
     "radio_emulator.tools",
     "radio_emulator",
@@ -36,9 +37,10 @@ MAY_IMPORT: dict[str, set[str]] = {
     AGENT: {WIRE, NET, ESTIMATOR},
     WORLD: {WIRE, ESTIMATOR},
     EVALUATION: {WIRE, ESTIMATOR, AGENT, WORLD},
+    SWEEP: {WIRE, ESTIMATOR, AGENT, WORLD, EVALUATION},
     EMULATOR: {WIRE, NET, ESTIMATOR, WORLD, EVALUATION},
     TOOLS: {WIRE, NET, ESTIMATOR, AGENT, WORLD, EVALUATION, EMULATOR},
-    COMMAND: {TOOLS},
+    COMMAND: {TOOLS, SWEEP},
 }
 """The rule: which wings each wing's modules may import, besides their own wing's."""
 
