@@ -10,7 +10,8 @@ Re-running into the same folder skips the cells already there (finished or faile
 refuses a study whose cells changed, naming what changed.
 
 Exit codes: 0 when every cell finished; 1 when some failed (their errors are in the table);
-2 for a bad study file or options, or a changed study; 130 on Ctrl-C (finished rows kept).
+2 for a bad study file or options, a changed study or a scheduler out of reach; 130 on Ctrl-C
+(finished rows kept).
 """
 
 from __future__ import annotations
@@ -110,7 +111,13 @@ def main(argv: list[str] | None = None, prog: str = "rfloc sweep") -> int:
         len(study.seeds),
         engine.describe() if todo else "nothing",
     )
-    interrupted = _run(engine, todo, table, len(study.cells), not args.no_progress)
+    from radio_emulator.sweep.engines import EngineError
+
+    try:
+        interrupted = _run(engine, todo, table, len(study.cells), not args.no_progress)
+    except EngineError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
     failed = [r for r in table.rows if r.get("status") != "ok"]
     _finish(study, table, out)
     if interrupted:

@@ -3,7 +3,8 @@ distributed cluster. Both hand each finished cell's row to the sweep as it comes
 cell of a worker that died, and stop at once on Ctrl-C (KeyboardInterrupt goes through, the
 cells still running abandoned: their rows were never written).
 
-An engine is anything with ``run(cells, on_row)``.
+An engine is anything with ``run(cells, on_row)`` and ``describe()``; it raises EngineError when
+it cannot run cells at all.
 """
 
 from __future__ import annotations
@@ -16,6 +17,11 @@ from concurrent.futures.process import BrokenProcessPool
 
 from radio_emulator.sweep.cell import failed_row, run_cell
 from radio_emulator.sweep.study import Cell
+
+
+class EngineError(RuntimeError):
+    """An engine that cannot run cells at all (a scheduler out of reach)."""
+
 
 WORKER_DEATHS = 3
 """A cell whose worker died this many times is recorded as failed (it may be what kills them);
@@ -121,7 +127,11 @@ class DaskCluster:
     def run(self, cells: Sequence[Cell], on_row: Callable[[dict], None]) -> None:
         from distributed import Client, as_completed
 
-        with Client(self.address, timeout=self.timeout_s) as client:
+        try:
+            client = Client(self.address, timeout=self.timeout_s)
+        except (OSError, TimeoutError) as exc:
+            raise EngineError(f"cannot reach the Dask scheduler at {self.address}: {exc}") from exc
+        with client:
             futures = {
                 client.submit(run_cell, cell, key=f"rfloc-cell-{cell.key}", pure=False): cell
                 for cell in cells

@@ -138,3 +138,13 @@ def test_a_changed_study_names_what_changed(tmp_path):
     assert changed(stored, other) == ["axes.delivery: [0.5, 1.0] -> [0.5, 0.8]"]
     fewer = load_study(_write(tmp_path, GOOD.replace("seeds = 2", "seeds = 3")))
     assert changed(stored, fewer) == ["seeds: [0, 100] -> [0, 100, 200]"]
+
+
+def test_rfloc_sweep_exits_2_on_a_bad_study_naming_the_key(tmp_path, capsys):
+    from radio_emulator.sweep import cli
+
+    path = _write(tmp_path, "[axes]\nmc_drawz = [5, 10]\n")
+    assert cli.main([str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: axes.mc_drawz: not an option of rfloc sim" in err
+    assert not (tmp_path / "out").exists()  # nothing written for a study that cannot run

@@ -241,3 +241,12 @@ def test_a_changed_study_is_refused_naming_what_changed(study_file, tmp_path, ca
     err = capsys.readouterr().err
     assert "the study changed" in err and "axes.profile: ['paper'] -> ['improved']" in err
     assert len(ResultsTable(out / cli.RESULTS).rows) == 1  # the rows are untouched
+
+
+def test_a_scheduler_out_of_reach_is_a_clear_error(study_file):
+    from radio_emulator.sweep.engines import EngineError
+    from radio_emulator.tools.harness import free_port
+
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    with pytest.raises(EngineError, match=f"cannot reach the Dask scheduler at {address}"):
+        DaskCluster(address, timeout_s=2.0).run(load_study(study_file).cells, print)
