@@ -11,7 +11,7 @@ refuses a study whose cells changed, naming what changed.
 
 Exit codes: 0 when every cell finished; 1 when some failed (their errors are in the table);
 2 for a bad study file or options, a changed study or a scheduler out of reach; 130 on Ctrl-C
-(finished rows kept).
+or SIGTERM (finished rows kept).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import json
 import logging
 import os
 import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -72,6 +73,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc sweep") -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
+    signal.signal(signal.SIGTERM, _interrupt)  # a batch system's stop, as Ctrl-C
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
     try:
@@ -132,6 +134,10 @@ def main(argv: list[str] | None = None, prog: str = "rfloc sweep") -> int:
         log.error("cell %s failed: %s  (%s)", row["cell"], row.get("error"), row["command"])
     print(f"results: {out / RESULTS}\nsummary: {out / SUMMARY}\nfigures: {out / FIGURES}")
     return 1 if failed else 0
+
+
+def _interrupt(*_) -> None:
+    raise KeyboardInterrupt
 
 
 def _open_output(out: Path, study):

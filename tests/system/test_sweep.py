@@ -203,7 +203,10 @@ def _rows_in(path: Path) -> int:
         return 0
 
 
-def test_ctrl_c_keeps_every_finished_row_and_a_re_run_skips_them(study_file, local_rows, tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_stop_keeps_every_finished_row_and_a_re_run_skips_them(
+    study_file, local_rows, tmp_path, stop
+):
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "radio_emulator.sweep.cli", str(study_file), "--out", str(out)]
     argv += ["--jobs", "1", "--no-progress"]
@@ -213,8 +216,11 @@ def test_ctrl_c_keeps_every_finished_row_and_a_re_run_skips_them(study_file, loc
         while _rows_in(out / cli.RESULTS) < 3 and proc.poll() is None:
             assert time.monotonic() < deadline, "the sweep wrote no rows in time"
             time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
+        workers = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(stop)
         output, _ = proc.communicate(timeout=WAIT_S)
+        _, alive = psutil.wait_procs(workers, timeout=30)
+        assert not alive, "the sweep left worker processes behind"
     finally:
         if proc.poll() is None:
             proc.kill()
