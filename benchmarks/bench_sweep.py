@@ -1,11 +1,12 @@
 """What ``rfloc sweep``'s engines cost and win (``docs/design.md`` §6.4).
 
-1. **Speed-up**: a study of 40 cells (10 delivery rates x 2 profiles x 2 seeds, about 2 s each)
-   on 1 worker and on 2, side by side in this run, on the local pool and (with Dask installed)
-   on a Dask ``LocalCluster``. Target: 2 workers at least 1.7x faster than 1.
-2. **Overhead per cell**: cells of about 5 s (``--overhead-duration`` simulated seconds) on a
+1. **Speed-up**: a study of 40 cells (10 delivery rates x 2 profiles x 2 seeds, 1-2 s each)
+   on 1 worker and on 2, alternated ``--rounds`` times in this run (these VMs drift by a tenth
+   or more within minutes), on the local pool and (with Dask installed) on a Dask
+   ``LocalCluster``. Target: the mean wall time on 2 workers at least 1.7x shorter than on 1.
+2. **Overhead per cell**: cells of 5 s or more (``--overhead-duration`` simulated seconds) on a
    one-worker engine. A cell's engine time is the time between consecutive rows (the first row,
-   which pays the worker's start, is left out: its start-up is printed apart); the overhead is
+   which pays the worker's start, is left out: the time to it is printed apart); the overhead is
    that time over the simulator's own time for the cell, called directly in the worker
    (``sim_cli``'s parse, plan and simulate, as ``rfloc sim`` runs them), less one. Target:
    under 5 %. Beside it, the same cells called directly in this process, half before and half
@@ -122,12 +123,15 @@ def main(argv: list[str] | None = None) -> int:
         "--engines", default=None, help="local,dask (default: both, dask if installed)"
     )
     parser.add_argument(
-        "--speed-duration", type=float, default=60.0, help="simulated s per speed-up cell"
+        "--speed-duration", type=float, default=40.0, help="simulated s per speed-up cell"
     )
     parser.add_argument(
-        "--overhead-duration", type=float, default=150.0, help="simulated s per overhead cell"
+        "--overhead-duration", type=float, default=220.0, help="simulated s per overhead cell"
     )
     parser.add_argument("--overhead-cells", type=int, default=8)
+    parser.add_argument(
+        "--rounds", type=int, default=2, help="1- and 2-worker runs, alternated (default 2)"
+    )
     parser.add_argument(
         "--parts", default="speedup,overhead", help="what to measure (default: both)"
     )
@@ -156,20 +160,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"speed-up: {len(cells)} cells of {args.speed_duration:g} simulated s")
             print(f"{'engine':<8}{'1 worker':>12}{'2 workers':>12}{'speed-up':>10}{'target':>9}")
         for name in names if "speedup" in parts else []:
-            walls = {}
-            for workers in (1, 2):
-                ((_, engine, cluster),) = _engines([name], workers, _local_cluster)
-                try:
-                    walls[workers], _, _ = _timed(engine, cells)
-                finally:
-                    if cluster is not None:
-                        cluster.close(timeout=60)
-            gain = walls[1] / walls[2]
+            walls: dict[int, list[float]] = {1: [], 2: []}
+            for _ in range(args.rounds):  # 1, 2, 1, 2, ...: the machine's drift on both
+                for workers in (1, 2):
+                    ((_, engine, cluster),) = _engines([name], workers, _local_cluster)
+                    try:
+                        walls[workers].append(_timed(engine, cells)[0])
+                    finally:
+                        if cluster is not None:
+                            cluster.close(timeout=60)
+            one, two = statistics.mean(walls[1]), statistics.mean(walls[2])
+            gain = one / two
             met = gain >= SPEEDUP_TARGET
             ok &= met
+            spread = ", ".join(f"{a / b:.2f}" for a, b in zip(walls[1], walls[2], strict=True))
             print(
-                f"{name:<8}{walls[1]:11.1f}s{walls[2]:11.1f}s{gain:9.2f}x"
-                f"{'>= 1.7x':>9} {'ok' if met else 'MISSED'}"
+                f"{name:<8}{one:11.1f}s{two:11.1f}s{gain:9.2f}x"
+                f"{'>= 1.7x':>9} {'ok' if met else 'MISSED'}  (rounds: {spread})"
             )
 
         if "overhead" in parts:
@@ -198,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             print(
                 f"{'engine':<8}{'per cell':>10}{'in worker':>11}{'overhead':>10}{'directly':>10}"
-                f"{'vs direct':>11}{'start-up':>10}{'target':>9}"
+                f"{'vs direct':>11}{'first row':>11}{'target':>9}"
             )
             for name, engine, cluster in _engines(names, 1, _local_cluster):
                 half = len(over.cells) // 2
@@ -220,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"{name:<8}{per_cell:9.2f}s{inner:10.2f}s{100 * overhead:9.1f}%"
                     f"{directly:9.2f}s{100 * (per_cell / directly - 1):10.1f}%"
-                    f"{arrivals[0] - inner:9.1f}s{'< 5%':>9} {'ok' if met else 'MISSED'}"
+                    f"{arrivals[0]:10.1f}s{'< 5%':>9} {'ok' if met else 'MISSED'}"
                 )
     print()
     print("all met" if ok else "MISSED")

@@ -17,12 +17,14 @@ or SIGTERM (finished rows kept).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -73,9 +75,27 @@ def main(argv: list[str] | None = None, prog: str = "rfloc sweep") -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
-    signal.signal(signal.SIGTERM, _interrupt)  # a batch system's stop, as Ctrl-C
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
+    with _sigterm_as_ctrl_c():
+        return _sweep(args, prog)
+
+
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c():
+    """SIGTERM (a batch system's stop) raises KeyboardInterrupt, as Ctrl-C does, while the sweep
+    runs (in the main thread; the previous handler is put back after)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _sweep(args: argparse.Namespace, prog: str) -> int:
     try:
         study = load_study(args.study, quick=args.quick)
     except StudyError as exc:

@@ -115,10 +115,22 @@ def test_the_rows_are_the_same_on_dask_on_the_local_pool_and_by_hand(
     for key, row in rows.items():
         assert {k: v for k, v in row.items() if v != local_rows[key].get(k)} == {}, key
     assert rows == local_rows
-    # rfloc sim on each cell's command line, by hand: the row holds its report, field for field
-    for cell in load_study(study_file).cells:
+    # rfloc sim on each cell's command line, by hand (the first as its own process, the rest
+    # through the command's main): the row holds its report, field for field
+    for k, cell in enumerate(load_study(study_file).cells):
         report = tmp_path / f"{cell.key}.json"
-        assert sim_cli.main([*cell.argv, "--no-progress", "--report-json", str(report)]) == 0
+        argv = [*cell.argv, "--no-progress", "--report-json", str(report)]
+        if k == 0:
+            done = subprocess.run(
+                [sys.executable, "-m", "radio_emulator.evaluation.sim_cli", *argv],
+                capture_output=True,
+                text=True,
+                timeout=WAIT_S,
+                check=False,
+            )
+            assert done.returncode == 0, done.stderr
+        else:
+            assert sim_cli.main(argv) == 0
         fields = flatten(json.loads(report.read_text()))
         row = local_rows[cell.key]
         assert row["command"] == cell.command
