@@ -6,8 +6,9 @@ or on a Dask cluster, into an output folder (``docs/design.md`` §6.4):
 * ``summary.csv``: per setting, the mean and 95 % interval across seeds of each figure;
 * ``figures/``: each figure against each axis, one line per profile.
 
-Re-running into the same folder skips the cells already there (finished or failed) and
-refuses a study whose cells changed, naming what changed.
+Re-running into the same folder skips the cells already there (finished, or failed but with
+``--retry-failed``, which runs those again and adds their new rows) and refuses a study whose
+cells changed, naming what changed.
 
 Exit codes: 0 when every cell finished; 1 when some failed (their errors are in the table);
 2 for a bad study file or options, a changed study or a scheduler out of reach; 130 on Ctrl-C
@@ -64,6 +65,11 @@ def build_parser(prog: str = "rfloc sweep") -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="run on a Dask distributed cluster, e.g. tcp://HOST:8786 (needs rfloc[sweep])",
     )
+    parser.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="run again the cells whose rows say failed (their new rows are added after)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
@@ -119,7 +125,8 @@ def _sweep(args: argparse.Namespace, prog: str) -> int:
         from radio_emulator.sweep.engines import LocalPool
 
         engine = LocalPool(min(args.jobs, len(study.cells)))
-    done = {r["cell_key"] for r in table.rows}
+    latest = {r["cell_key"]: r.get("status") for r in table.rows}
+    done = {k for k, status in latest.items() if status == "ok" or not args.retry_failed}
     todo = [c for c in study.cells if c.key not in done]
     if table.recovered_torn_row:
         log.warning("%s: dropped a last row cut short (the sweep stopped while writing it)", out)
@@ -140,12 +147,13 @@ def _sweep(args: argparse.Namespace, prog: str) -> int:
     except EngineError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    failed = [r for r in table.rows if r.get("status") != "ok"]
+    latest_rows = {r["cell_key"]: r for r in table.rows}
+    failed = [r for r in latest_rows.values() if r.get("status") != "ok"]
     _finish(study, table, out)
     if interrupted:
-        left = len(study.cells) - len(table.rows)
+        left = len(study.cells) - len(latest_rows)
         print(
-            f"{prog}: interrupted: {len(table.rows)} of {len(study.cells)} cells are in "
+            f"{prog}: interrupted: {len(latest_rows)} of {len(study.cells)} cells are in "
             f"{out / RESULTS}; the same command runs the {left} left",
             file=sys.stderr,
         )
@@ -199,17 +207,19 @@ def _run(engine, cells, table, total: int, progress: bool) -> bool:
     with tqdm(
         total=total, initial=total - len(cells), unit="cell", disable=not show, desc="sweep"
     ) as bar:
+        finished = [total - len(cells)]
 
         def on_row(row: dict) -> None:
             table.append(row)
             bar.update(1)
+            finished[0] += 1
             if not show:
                 log.info(
                     "cell %d %s in %.1f s (%d of %d)",
                     row["cell"],
                     row["status"],
                     row.get("cell_wall_s") or 0.0,
-                    len(table.rows),
+                    finished[0],
                     total,
                 )
 

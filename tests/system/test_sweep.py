@@ -268,3 +268,30 @@ def test_a_scheduler_out_of_reach_is_a_clear_error(study_file):
     address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
     with pytest.raises(EngineError, match=f"cannot reach the Dask scheduler at {address}"):
         DaskCluster(address, timeout_s=2.0).run(load_study(study_file).cells, print)
+
+
+def test_retry_failed_runs_the_failed_cells_again(tmp_path):
+    truth = "t,robot,x,y\n" + "".join(
+        f"{t},{r},{x + 0.1 * t},{y}\n"
+        for t in range(6)
+        for r, x, y in ((1, 0, 0), (2, 4, 0), (3, 0, 3))
+    )
+    (tmp_path / "a.csv").write_text(truth)
+    path = tmp_path / "files.toml"
+    path.write_text('[settings]\nwarmup = 0\ntrajectory = "a.csv"\n[axes]\ndelivery = [0.8, 1.0]\n')
+    study = load_study(path)
+    out = tmp_path / "out"
+    (tmp_path / "a.csv").unlink()  # the first sweep's cells fail
+    cli._open_output(out, study)
+    table = ResultsTable(out / cli.RESULTS)
+    LocalPool(1).run(study.cells, table.append)
+    assert [r["status"] for r in table.rows] == ["failed", "failed"]
+    (tmp_path / "a.csv").write_text(truth)
+    argv = [str(path), "--out", str(out), "--jobs", "1", "--no-progress"]
+    assert cli.main(argv) == 1  # skipped: their rows say failed
+    assert len(ResultsTable(out / cli.RESULTS).rows) == 2
+    assert cli.main([*argv, "--retry-failed"]) == 0
+    rows = ResultsTable(out / cli.RESULTS).rows
+    assert [r["status"] for r in rows] == ["failed", "failed", "ok", "ok"]
+    summary = (out / cli.SUMMARY).read_text().splitlines()
+    assert len(summary) == 3 and all(",1,0," in line for line in summary[1:])  # 1 seed, 0 failed
