@@ -130,7 +130,8 @@ class ResultsTable:
     def _read(self) -> list[dict]:
         if not self.path.exists():
             return []
-        text = self.path.read_text(encoding="utf-8")
+        with self.path.open(encoding="utf-8", newline="") as f:  # a field may hold a \r
+            text = f.read()
         if text and not text.endswith("\n"):  # the last row was being written
             text = text[: text.rfind("\n") + 1]
             self.recovered_torn_row = True

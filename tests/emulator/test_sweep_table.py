@@ -8,7 +8,7 @@ import math
 import textwrap
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from radio_emulator.sweep.study import load_study
@@ -45,6 +45,7 @@ def _looks_like_a_number(text: str) -> bool:
 
 
 @given(rows=st.lists(st.dictionaries(st.sampled_from("abcdef"), values, min_size=1), max_size=6))
+@example(rows=[{"a": "0\r0", "b": "x,\ny"}])  # line ends and commas inside a field
 def test_rows_read_back_equal_the_rows_written(tmp_path_factory, rows):
     path = tmp_path_factory.mktemp("table") / "results.csv"
     table = ResultsTable(path)
