@@ -41,6 +41,12 @@ delivery = [0.6, 1.0]
 profile = ["paper", "improved"]
 """
 CELLS = 8
+TRUTH = "t,robot,x,y\n" + "".join(
+    f"{t},{r},{x + 0.1 * t},{y}\n"
+    for t in range(6)
+    for r, x, y in ((1, 0, 0), (2, 4, 0), (3, 0, 3))
+)
+"""A 6-s trajectory of three robots, robot 1 moving (a cell's file of its own)."""
 WAIT_S = 240.0
 """The longest any wait of these tests lasts [s]."""
 
@@ -189,13 +195,8 @@ def test_a_local_worker_killed_mid_study_loses_no_cell(study_file, local_rows):
 
 
 def test_a_cell_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path):
-    truth = "t,robot,x,y\n" + "".join(
-        f"{t},{r},{x + 0.1 * t},{y}\n"
-        for t in range(6)
-        for r, x, y in ((1, 0, 0), (2, 4, 0), (3, 0, 3))
-    )
-    (tmp_path / "a.csv").write_text(truth)
-    (tmp_path / "b.csv").write_text(truth)
+    (tmp_path / "a.csv").write_text(TRUTH)
+    (tmp_path / "b.csv").write_text(TRUTH)
     path = tmp_path / "files.toml"
     path.write_text('[settings]\nwarmup = 0\n[axes]\ntrajectory = ["a.csv", "b.csv"]\n')
     cells = load_study(path).cells
@@ -271,12 +272,7 @@ def test_a_scheduler_out_of_reach_is_a_clear_error(study_file):
 
 
 def test_retry_failed_runs_the_failed_cells_again(tmp_path):
-    truth = "t,robot,x,y\n" + "".join(
-        f"{t},{r},{x + 0.1 * t},{y}\n"
-        for t in range(6)
-        for r, x, y in ((1, 0, 0), (2, 4, 0), (3, 0, 3))
-    )
-    (tmp_path / "a.csv").write_text(truth)
+    (tmp_path / "a.csv").write_text(TRUTH)
     path = tmp_path / "files.toml"
     path.write_text('[settings]\nwarmup = 0\ntrajectory = "a.csv"\n[axes]\ndelivery = [0.8, 1.0]\n')
     study = load_study(path)
@@ -286,7 +282,7 @@ def test_retry_failed_runs_the_failed_cells_again(tmp_path):
     table = ResultsTable(out / cli.RESULTS)
     LocalPool(1).run(study.cells, table.append)
     assert [r["status"] for r in table.rows] == ["failed", "failed"]
-    (tmp_path / "a.csv").write_text(truth)
+    (tmp_path / "a.csv").write_text(TRUTH)
     argv = [str(path), "--out", str(out), "--jobs", "1", "--no-progress"]
     assert cli.main(argv) == 1  # skipped: their rows say failed
     assert len(ResultsTable(out / cli.RESULTS).rows) == 2
