@@ -12,9 +12,10 @@ wall time, as the face logs it: what it costs for as long as it runs. Its start-
 the type store, once, about half a second of CPU) is printed beside it, with the whole process's
 share over the run, start-up in.
 
-Target: the face's running cost at most 10 % of one core; exit status 1 when missed.
+Target: the face's running cost at most 10 % of one core in the worst of ``--repeats`` runs
+(the VM's load drifts from run to run), with every sample received; exit status 1 when missed.
 
-Usage: ``python benchmarks/bench_ros2.py [--seconds S]``
+Usage: ``python benchmarks/bench_ros2.py [--seconds S] [--repeats N]``
 """
 
 from __future__ import annotations
@@ -102,25 +103,35 @@ def run(seconds: float, work: Path, face: bool) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=30.0, help="run length [s]")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="runs with the face; the worst is held (default 3)"
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         without = run(args.seconds, work, face=False)
-        with_face = run(args.seconds, work, face=True)
-    share = with_face["running_share"]
-    rate = with_face["published"] / with_face["wall_s"]
+        faces = [run(args.seconds, work / f"r{k}", face=True) for k in range(args.repeats)]
+    shares = [f["running_share"] for f in faces]
+    worst = max(range(len(faces)), key=lambda k: shares[k])
+    with_face = faces[worst]
     print(f"realtime, {len(ROBOTS)} robots, {args.seconds:g} s, paper scenario")
+    print(f"{args.repeats} runs with the face; the worst shown, the target held on it")
     print()
     print(f"{'':<34}{'value':>12}{'target':>10}")
-    print(f"{'rfloc ros2 CPU, running':<34}{100 * share:11.1f}%{'<= 10%':>10}")
-    print(f"{'  whole process, start-up in':<34}{100 * with_face['share']:11.1f}%")
-    print(f"{'  start-up (CPU time)':<34}{with_face['startup_cpu_s']:11.2f}s")
+    print(f"{'rfloc ros2 CPU, running':<34}{100 * shares[worst]:11.1f}%{'<= 10%':>10}")
+    print(f"{'  in each run':<34}{'  '.join(f'{100 * v:.1f}%' for v in shares):>12}")
+    whole = "  ".join(f"{100 * f['share']:.1f}%" for f in faces)
+    print(f"{'  whole process, start-up in':<34}{whole:>12}")
+    startup = "  ".join(f"{f['startup_cpu_s']:.2f}s" for f in faces)
+    print(f"{'  start-up (CPU time)':<34}{startup:>12}")
+    rate = with_face["published"] / with_face["wall_s"]
     print(f"{'samples published per second':<34}{rate:12.0f}")
     print(f"{'samples the ROS 2 side received':<34}{with_face['received']:12d}")
     print(f"{'samples published':<34}{with_face['published']:12d}")
     print(f"{'team speed, with / without face':<34}{with_face['speed_x']:11.2f}x{'':>10}")
     print(f"{'':<34}{without['speed_x']:11.2f}x")
-    ok = share <= TARGET_SHARE and with_face["received"] == with_face["published"] > 0
+    complete = all(f["received"] == f["published"] > 0 for f in faces)
+    ok = max(shares) <= TARGET_SHARE and complete
     print()
     print("all met" if ok else "MISSED")
     return 0 if ok else 1

@@ -25,6 +25,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from radio_emulator.tools.ros2_cdr import Ros2Encoder
 from radio_emulator.tools.ros2_messages import (
     MARKER_ARRAY,
     POSE_ARRAY,
@@ -32,7 +33,6 @@ from radio_emulator.tools.ros2_messages import (
     TF_MESSAGE,
     TF_TOPIC,
     TRUTH_TOPIC,
-    Ros2Messages,
     ellipses_topic,
     estimate_topic,
     mate_topic,
@@ -48,20 +48,20 @@ def export(recording: Path, out: Path, progress=None) -> dict[str, int]:
     from radio_emulator.tools.view import view_of
 
     rec = read_recording(recording)
-    build = Ros2Messages()
+    build = Ros2Encoder()
     if out.exists():
         shutil.rmtree(out)
     counts: dict[str, int] = {}
     connections: dict[str, object] = {}
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
 
-        def write(topic: str, msgtype: str, message, t: float) -> None:
+        def write(topic: str, msgtype: str, payload: bytes, t: float) -> None:
             conn = connections.get(topic)
             if conn is None:
                 conn = connections[topic] = writer.add_connection(
                     topic, msgtype, typestore=build.store
                 )
-            writer.write(conn, round(t * 1e9), build.cdr(message, msgtype))
+            writer.write(conn, round(t * 1e9), payload)
             counts[topic] = counts.get(topic, 0) + 1
 
         for slot in sorted(rec.truth):

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from radio_emulator.tools import rmw_zenoh as rz
+from radio_emulator.tools.ros2_cdr import Ros2Encoder
 from radio_emulator.tools.ros2_messages import (
     DIAGNOSTIC_ARRAY,
     DIAGNOSTICS_TOPIC,
@@ -35,7 +36,6 @@ from radio_emulator.tools.ros2_messages import (
     TF_TOPIC,
     TRUTH_TOPIC,
     WORLD_FRAME,
-    Ros2Messages,
     Status,
     ellipses_topic,
     estimate_topic,
@@ -53,8 +53,7 @@ WAITING = 1024
 """Estimates kept waiting for their slot's truth (the oldest go first)."""
 ELLIPSES_EVERY_S = 0.2
 """Each robot's ellipses are published at most once per this much run time [s] (5 Hz): a
-view's markers need no more, and they are the dearest samples (a MarkerArray of a 5-robot
-estimate costs as much to encode as 25 poses)."""
+view's markers need no more, and a ROS 2 side pays for each MarkerArray it draws."""
 LIVE_WINDOW_S = 2.0
 """A robot whose estimate came within this time [s] counts as live in the diagnostics."""
 
@@ -192,7 +191,7 @@ class Ros2Face:
         self.distro = distro
         self.node = rz.Node(domain, session, 0, namespace, node_name)
         self.qos = rz.Qos(history=rz.KEEP_ALL) if qos is None else qos
-        self.build = Ros2Messages()
+        self.build = Ros2Encoder()
         self.stats = FaceStats()
         self._publishers: dict[str, _Publisher] = {}
         self._new_tokens: list[str] = [self.node.token()]
@@ -358,11 +357,10 @@ class Ros2Face:
             self.stats.topics += 1
         return pub
 
-    def _sample(self, topic: str, typename: str, message, now_ns: int) -> Publication:
+    def _sample(self, topic: str, typename: str, payload: bytes, now_ns: int) -> Publication:
         pub = self._publisher(topic, typename)
         pub.sequence += 1
         attachment = rz.Attachment(pub.sequence, int(now_ns), pub.gid).encode()
         self.stats.published += 1
         self.stats.per_type[typename] = self.stats.per_type.get(typename, 0) + 1
-        payload = self.build.cdr(message, typename)
         return Publication(pub.key, payload, attachment, topic, typename)

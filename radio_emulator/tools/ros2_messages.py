@@ -23,7 +23,9 @@ ellipses at 1, 2 and 3 sigma are flat cylinders (``CYLINDER`` markers: diameters
 with ``k``), one namespace per mate, after a ``DELETEALL`` (or ``DELETE`` markers) that clears
 the mates an estimate no longer holds: the ellipse in a few numbers, where a line strip took 49
 points (and most of the face's CPU).
-Messages are built with the classes of a ``rosbags`` type store and serialised to CDR by it.
+Messages are built with the classes of a ``rosbags`` type store, from the numbers on the wire
+(stamps as seconds and nanoseconds, turns as quaternions), and serialised to CDR by it;
+:mod:`radio_emulator.tools.ros2_cdr` gives their bytes at a live face's rate.
 """
 
 from __future__ import annotations
@@ -98,6 +100,48 @@ def covariance_6x6(cov_m2) -> NDArray[np.float64]:
     return c
 
 
+ELLIPSE_NUMBERS = 4 + 2 * len(ELLIPSE_SIGMAS)
+"""Numbers per robot of :func:`ellipse_numbers`."""
+
+
+def stamp(t_s: float) -> tuple[int, int]:
+    """``builtin_interfaces/msg/Time`` of ``t_s`` [s]: whole seconds and nanoseconds."""
+    return divmod(round(t_s * 1e9), 1_000_000_000)
+
+
+def yaw_quaternion(yaw_rad: float) -> tuple[float, float]:
+    """``(qz, qw)`` of the unit quaternion ``(0, 0, qz, qw)`` turning by ``yaw_rad`` about z."""
+    if yaw_rad == 0.0:
+        return 0.0, 1.0
+    return math.sin(yaw_rad / 2), math.cos(yaw_rad / 2)
+
+
+def ellipse_numbers(
+    ids: Iterable[int],
+    pos_m: NDArray[np.float64],
+    cov_m2: NDArray[np.float64],
+    skip: int | None = None,
+) -> tuple[tuple[int, ...], list[float]]:
+    """What the ellipses of the robots ``ids`` but ``skip`` are drawn from: the robots drawn
+    and, per robot, :data:`ELLIPSE_NUMBERS` numbers: its position ``x, y`` [m] (``pos_m``,
+    shape (n, 2)), the quaternion ``qz, qw`` of its major axis's angle, then for each sigma
+    ``k`` of :data:`ELLIPSE_SIGMAS` the diameters ``2 k a`` and ``2 k b`` [m] of its
+    covariance's ellipse (``cov_m2``, shape (n, 2, 2), [m²])."""
+    pos = np.asarray(pos_m, dtype=float).tolist()
+    major, minor, angle = (v.tolist() for v in ellipse_axes(np.asarray(cov_m2, dtype=float)))
+    drawn: list[int] = []
+    numbers: list[float] = []
+    for k, rid in enumerate(ids):
+        if rid == skip:
+            continue
+        drawn.append(rid)
+        numbers += pos[k]
+        numbers += yaw_quaternion(angle[k])
+        for sigma in ELLIPSE_SIGMAS:
+            numbers += (2 * sigma * major[k], 2 * sigma * minor[k])
+    return tuple(drawn), numbers
+
+
 LEVELS = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
 """``diagnostic_msgs/msg/DiagnosticStatus`` levels by name."""
 
@@ -132,7 +176,6 @@ class Ros2Messages:
             T["geometry_msgs/msg/Point"],
             T["geometry_msgs/msg/Pose"],
         )
-        self._level = self._Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         self._origin = self.pose(0.0, 0.0)
         self._last_header: tuple = (None, None)
         # the parts every marker shares, built once
@@ -145,7 +188,7 @@ class Ros2Messages:
         }
         self._no_texture = self._optional(
             "sensor_msgs/msg/CompressedImage",
-            header=self.header(0.0, ""),
+            header=self.header(0, 0, ""),
             format="",
             data=np.zeros(0, dtype=np.uint8),
         )
@@ -154,110 +197,100 @@ class Ros2Messages:
         )
 
     # ------------------------------------------------------------------------------ parts
-    def header(self, t_s: float, frame: str):
-        """``std_msgs/msg/Header`` stamped ``t_s`` [s] in ``frame``."""
-        if self._last_header[0] == (t_s, frame):  # the messages of one estimate share it
+    def header(self, sec: int, nanosec: int, frame: str):
+        """``std_msgs/msg/Header`` stamped ``sec`` s + ``nanosec`` ns in ``frame``."""
+        key = (sec, nanosec, frame)
+        if self._last_header[0] == key:  # the messages of one estimate share it
             return self._last_header[1]
         T = self._T
-        ns = round(t_s * 1e9)
-        stamp = T["builtin_interfaces/msg/Time"](
-            sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
-        )
+        stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
         header = T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
-        self._last_header = ((t_s, frame), header)
+        self._last_header = (key, header)
         return header
 
-    def pose(self, x: float, y: float, yaw_rad: float = 0.0):
-        """``geometry_msgs/msg/Pose`` at ``(x, y, 0)`` [m] turned by ``yaw_rad`` about z."""
-        q = (
-            self._level
-            if yaw_rad == 0.0
-            else self._Quaternion(x=0.0, y=0.0, z=math.sin(yaw_rad / 2), w=math.cos(yaw_rad / 2))
-        )
-        return self._Pose(position=self._Point(x=float(x), y=float(y), z=0.0), orientation=q)
+    def pose(self, x: float, y: float, qz: float = 0.0, qw: float = 1.0):
+        """``geometry_msgs/msg/Pose`` at ``(x, y, 0)`` [m], turned about z by the unit
+        quaternion ``(0, 0, qz, qw)`` (:func:`yaw_quaternion`)."""
+        q = self._Quaternion(x=0.0, y=0.0, z=qz, w=qw)
+        return self._Pose(position=self._Point(x=x, y=y, z=0.0), orientation=q)
 
     # --------------------------------------------------------------------------- messages
-    def pose_array(self, t_s: float, frame: str, pos_m: NDArray[np.float64]):
-        """``PoseArray`` of the positions ``pos_m`` (m, 2) [m]."""
-        poses = [self.pose(x, y) for x, y in np.asarray(pos_m, dtype=float)]
-        return self._T[POSE_ARRAY](header=self.header(t_s, frame), poses=poses)
+    def pose_array(self, sec: int, nanosec: int, frame: str, xy_m: Sequence[float]):
+        """``PoseArray`` of the positions ``xy_m`` = ``(x0, y0, x1, y1, ...)`` [m]."""
+        poses = [self.pose(xy_m[k], xy_m[k + 1]) for k in range(0, len(xy_m), 2)]
+        return self._T[POSE_ARRAY](header=self.header(sec, nanosec, frame), poses=poses)
 
     def pose_with_covariance(
-        self, t_s: float, frame: str, pos_m: Sequence[float], cov_m2: NDArray[np.float64]
+        self, sec: int, nanosec: int, frame: str, x: float, y: float, *cov_m2: float
     ):
-        """``PoseWithCovarianceStamped`` of one position [m] and its 2x2 covariance [m²]."""
+        """``PoseWithCovarianceStamped`` of one position ``(x, y)`` [m] and its 2x2 covariance
+        ``cov_m2`` = ``(c_xx, c_xy, c_yx, c_yy)`` [m²] (:func:`covariance_6x6`)."""
         T = self._T
         inner = T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=self.pose(*pos_m), covariance=covariance_6x6(cov_m2)
+            pose=self.pose(x, y), covariance=covariance_6x6(cov_m2)
         )
-        return T[POSE_WITH_COVARIANCE](header=self.header(t_s, frame), pose=inner)
+        return T[POSE_WITH_COVARIANCE](header=self.header(sec, nanosec, frame), pose=inner)
 
     def ellipses(
         self,
-        t_s: float,
+        sec: int,
+        nanosec: int,
         frame: str,
-        ids: Iterable[int],
-        pos_m: NDArray[np.float64],
-        cov_m2: NDArray[np.float64],
-        skip: int | None = None,
+        drawn: Sequence[int],
+        numbers: Sequence[float],
         clear: bool = True,
         gone: Iterable[int] = (),
     ):
         """``MarkerArray``: a ``DELETEALL`` if ``clear``, a ``DELETE`` of the ellipses of each
-        robot of ``gone``, then the 1/2/3-sigma ellipses of every robot of ``ids`` but
-        ``skip`` as flat cylinders (namespace ``robot_<j>``, ids 1, 2, 3 by sigma).
+        robot of ``gone``, then the 1/2/3-sigma ellipses of every robot of ``drawn`` as flat
+        cylinders (namespace ``robot_<j>``, ids 1, 2, 3 by sigma), from ``numbers``
+        (:func:`ellipse_numbers`: per robot ``x, y, qz, qw`` and per sigma the two diameters).
 
         A bag clears in every array (a player may seek); a live face clears in its first and
         then deletes only the mates an estimate no longer holds, since every marker it sends
         replaces the one of its namespace and id."""
         T = self._T
         Marker, Vector3 = T["visualization_msgs/msg/Marker"], T["geometry_msgs/msg/Vector3"]
-        header = self.header(t_s, frame)
+        header = self.header(sec, nanosec, frame)
         markers = []
         if clear:
             markers.append(
-                self._marker(Marker, header, "", 0, Marker.DELETEALL, self.pose(0, 0), None)
+                self._marker(Marker, header, "", 0, Marker.DELETEALL, self._origin, None)
             )
         for rid in gone:
             markers += [
                 self._marker(Marker, header, robot_frame(rid), k, Marker.DELETE, self._origin, None)
                 for k in ELLIPSE_SIGMAS
             ]
-        ids = list(ids)
-        pos, cov = np.asarray(pos_m, dtype=float), np.asarray(cov_m2, dtype=float)
-        major, minor, angle = ellipse_axes(cov)
-        for k_rid, rid in enumerate(ids):
-            if rid == skip:
-                continue
-            x, y = pos[k_rid]
-            pose = self.pose(x, y, float(angle[k_rid]))
-            for k in ELLIPSE_SIGMAS:
-                scale = Vector3(
-                    x=float(2 * k * major[k_rid]),
-                    y=float(2 * k * minor[k_rid]),
-                    z=ELLIPSE_THICKNESS_M,
-                )
+        per = ELLIPSE_NUMBERS
+        for k_rid, rid in enumerate(drawn):
+            x, y, qz, qw, *diameters = numbers[per * k_rid : per * (k_rid + 1)]
+            pose = self.pose(x, y, qz, qw)
+            for n, k in enumerate(ELLIPSE_SIGMAS):
+                scale = Vector3(x=diameters[2 * n], y=diameters[2 * n + 1], z=ELLIPSE_THICKNESS_M)
                 markers.append(
                     self._marker(Marker, header, robot_frame(rid), k, Marker.ADD, pose, scale)
                 )
         return T[MARKER_ARRAY](markers=markers)
 
-    def transform(self, t_s: float, child: str, translation_m: Sequence[float], yaw_rad: float):
-        """``TFMessage`` of one transform ``world`` → ``child``."""
+    def transform(
+        self, sec: int, nanosec: int, child: str, x: float, y: float, qz: float, qw: float
+    ):
+        """``TFMessage`` of one transform ``world`` → ``child``: translated by ``(x, y, 0)``
+        [m], turned by the quaternion ``(0, 0, qz, qw)``."""
         T = self._T
-        rotation = self.pose(0.0, 0.0, yaw_rad).orientation
         transform = T["geometry_msgs/msg/Transform"](
-            translation=T["geometry_msgs/msg/Vector3"](
-                x=float(translation_m[0]), y=float(translation_m[1]), z=0.0
-            ),
-            rotation=rotation,
+            translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0),
+            rotation=self.pose(0.0, 0.0, qz, qw).orientation,
         )
         stamped = T["geometry_msgs/msg/TransformStamped"](
-            header=self.header(t_s, WORLD_FRAME), child_frame_id=child, transform=transform
+            header=self.header(sec, nanosec, WORLD_FRAME),
+            child_frame_id=child,
+            transform=transform,
         )
         return T[TF_MESSAGE](transforms=[stamped])
 
-    def diagnostics(self, t_s: float, statuses: Iterable[Status]):
+    def diagnostics(self, sec: int, nanosec: int, statuses: Iterable[Status]):
         """``DiagnosticArray`` of ``statuses``."""
         T = self._T
         KeyValue, DiagnosticStatus = (
@@ -278,12 +311,12 @@ class Ros2Messages:
                     values=[KeyValue(key=k, value=v) for k, v in s.values],
                 )
             )
-        return T[DIAGNOSTIC_ARRAY](header=self.header(t_s, ""), status=out)
+        return T[DIAGNOSTIC_ARRAY](header=self.header(sec, nanosec, ""), status=out)
 
     def cdr(self, message, typename: str) -> bytes:
         """``message`` of type ``typename`` as CDR (little-endian, with its encapsulation
         header), as ROS 2 puts it on the wire and in bags."""
-        return bytes(self.store.serialize_cdr(message, typename))
+        return bytes(self.store.serialize_cdr(message, typename, little_endian=True))
 
     # ------------------------------------------------------------------------- internals
     def _optional(self, typename: str, **fields):
