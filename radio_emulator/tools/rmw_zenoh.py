@@ -4,8 +4,10 @@ ROS 2 discovers nodes and publishers.
 
 The format is that of ``rmw_zenoh_cpp`` in ROS 2 **Jazzy** as the independent
 ``zenoh-ros2-sdk`` writes it (PyPI, 0.1.8; tested by its authors against a Jazzy with
-``rmw_zenoh``), and the tests check ours against it; the attachment is also as
-``rmw_zenoh_cpp/src/detail/attachment_helpers.cpp`` serialises it (github.com/ros2/rmw_zenoh @
+``rmw_zenoh``), and the tests check ours against it and against the examples and words of
+rmw_zenoh's design document (``docs/design.md``, github.com/ros2/rmw_zenoh @
+2feea92b2e423b74ae2a4c0171c56ac851db45af); the attachment is also as
+``rmw_zenoh_cpp/src/detail/attachment_helpers.cpp`` serialises it (@
 534747dca92adf15e1b1b975123037ca278db5ba: two int64 and a 16-byte array through zenoh-ext):
 
 * **data key** ``<domain>/<topic without its leading />/<DDS type>/<type hash>``, the DDS type

@@ -1,7 +1,7 @@
 """ROS 2 over Zenoh as rmw_zenoh writes it (``radio_emulator/tools/rmw_zenoh.py``): the type hashes
 against ROS 2's own generated values, and the keys, tokens, QoS and attachment against the
 independent ``zenoh-ros2-sdk`` (pinned in the test extra), which its authors test against a
-Jazzy with rmw_zenoh."""
+Jazzy with rmw_zenoh, and against the examples and words of rmw_zenoh's own design document."""
 
 from __future__ import annotations
 
@@ -138,6 +138,49 @@ def test_attachments_are_the_sdks_and_round_trip(seq, ts, gid):
     assert data == SdkAttachment(seq, ts, gid).to_bytes()
     assert len(data) == 33 and data[16] == 16  # two int64, the GID's length, the GID
     assert rz.Attachment.decode(data) == ours
+
+
+# rmw_zenoh's design document, docs/design.md of github.com/ros2/rmw_zenoh
+# @ 2feea92b2e423b74ae2a4c0171c56ac851db45af: its examples and its words, taken as they are
+DESIGN_CHATTER_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+"""std_msgs/msg/String's hash in the design's examples ("Topic and Service name mapping")."""
+
+
+def test_keys_are_the_design_documents_examples():
+    string = "std_msgs/msg/String"
+    assert rz.type_hash(string) == DESIGN_CHATTER_HASH
+    assert rz.topic_key(0, "/chatter", string) == (
+        f"0/chatter/std_msgs::msg::dds_::String_/{DESIGN_CHATTER_HASH}"
+    )
+    assert rz.topic_key(0, "/robot1/chatter", string) == (
+        f"0/robot1/chatter/std_msgs::msg::dds_::String_/{DESIGN_CHATTER_HASH}"
+    )
+
+
+def test_liveliness_tokens_are_the_design_documents_examples():
+    """The section "Graph Cache": the listener node's token, the talker's publisher."""
+    listener = rz.Node(2, "aac3178e146ba6f1fc6e6a4085e77f21", 0, "/", "listener")
+    assert listener.token() == "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
+    talker = rz.Node(2, "8b20917502ee955ac4476e0266340d5c", 0, "/", "talker")
+    assert talker.publisher_token(10, "/chatter", "std_msgs/msg/String", rz.Qos(depth=7)) == (
+        "@ros2_lv/2/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/"
+        f"std_msgs::msg::dds_::String_/{DESIGN_CHATTER_HASH}/::,7:,:,:,,"
+    )
+
+
+def test_the_attachment_is_laid_out_as_the_design_document_says():
+    """The section "Publishers": "8 bytes for the sequence number (int64_t), encoded as a
+    little-endian; 8 bytes for the timestamp (number of ns since UNIX EPOCH as int64_t),
+    encoded as a little-endian; 1 byte for the length of the publisher GID (currently always
+    16); 16 bytes for the publisher GID (array of 16 int8_t)"."""
+    seq, ts, gid = 0x0102030405060708, 1_766_000_000_123_456_789, bytes(range(0xF0, 0x100))
+    expected = (
+        seq.to_bytes(8, "little", signed=True)
+        + ts.to_bytes(8, "little", signed=True)
+        + bytes([16])
+        + gid
+    )
+    assert rz.Attachment(seq, ts, gid).encode() == expected
 
 
 def test_bad_names_and_attachments_are_refused():
