@@ -32,6 +32,7 @@ from radio_emulator.tools.ros2_messages import (
     MARKER_ARRAY,
     POSE_ARRAY,
     POSE_WITH_COVARIANCE,
+    STORES,
     TF_MESSAGE,
     TF_TOPIC,
     TRUTH_TOPIC,
@@ -168,7 +169,8 @@ class Ros2Face:
         The node's namespace (``/`` for none); topics stay absolute.
     node_name : str
     distro : str
-        ``jazzy`` (type hashes in keys and tokens) or ``humble`` (``TypeHashNotSupported``).
+        ``jazzy`` (type hashes in keys and tokens) or ``humble`` (``TypeHashNotSupported``;
+        the messages of Humble's type store, which serialises them to the same bytes).
     qos : rmw_zenoh.Qos, optional
         The publishers' QoS as the tokens announce it (default: reliable, volatile, keep all,
         as the shell publishes: ``BLOCK``).
@@ -191,7 +193,7 @@ class Ros2Face:
         self.distro = distro
         self.node = rz.Node(domain, session, 0, namespace, node_name)
         self.qos = rz.Qos(history=rz.KEEP_ALL) if qos is None else qos
-        self.build = Ros2Encoder()
+        self.build = Ros2Encoder(STORES[distro])
         self.stats = FaceStats()
         self._publishers: dict[str, _Publisher] = {}
         self._new_tokens: list[str] = [self.node.token()]

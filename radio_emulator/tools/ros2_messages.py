@@ -42,9 +42,13 @@ from rfloc_agent.estimator.ellipse import ellipse_axes
 UNOBSERVED_VAR = 1e6
 """Variance given to the axes a 2-D estimate does not observe (z, roll, pitch, yaw) [m², rad²]."""
 STORE = "ROS2_JAZZY"
-"""The type store. Humble, Jazzy and Kilted serialise the poses, transforms and diagnostics to
-the same bytes; ``visualization_msgs/msg/Marker`` gained texture and mesh fields in Iron, which
-a Humble store's Marker lacks (:meth:`Ros2Messages.ellipses` fills the fields its store has)."""
+"""The type store. Humble, Jazzy and Kilted serialise every type rfloc publishes to the same
+bytes: ``visualization_msgs/msg/Marker`` has its texture and mesh fields since Humble
+(ros2/common_interfaces #153; Jazzy adds only the constant ``ARROW_STRIP``). Foxy's and
+Galactic's Marker lacks them (:meth:`Ros2Messages.ellipses` fills the fields its store has)."""
+STORES = {"jazzy": "ROS2_JAZZY", "humble": "ROS2_HUMBLE"}
+"""The type store of each ROS 2 format (:data:`radio_emulator.tools.rmw_zenoh.DISTROS`): each
+format's messages are its own distro's definitions (the same bytes, :data:`STORE`)."""
 ELLIPSE_THICKNESS_M = 0.01
 """Height of an ellipse's cylinder [m]."""
 ELLIPSE_ALPHA = {1: 0.45, 2: 0.25, 3: 0.12}

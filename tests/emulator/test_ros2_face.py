@@ -107,12 +107,23 @@ def test_the_face_places_estimates_as_the_live_view_does(run):
     assert 0 < len(estimates)
 
 
-def test_the_humble_format_writes_no_type_hash(run):
+def test_the_humble_format_writes_no_type_hash_and_the_same_messages(run):
+    from radio_emulator.tools.ros2_messages import MARKER_ARRAY
+
     _, estimates = run
+    est = next(e for e in estimates if len(e.ids) >= 3)
     face = Ros2Face(SESSION, distro="humble")
-    pubs = face.on_estimate(estimates[0], 0)
+    pubs = face.on_estimate(est, 0)
     assert all(p.key.endswith("/TypeHashNotSupported") for p in pubs)
     assert all("/TypeHashNotSupported/" in t for t in face.take_new_tokens()[1:])
+    humble = next(p for p in pubs if p.typename == MARKER_ARRAY)
+    jazzy = next(p for p in Ros2Face(SESSION).on_estimate(est, 0) if p.typename == MARKER_ARRAY)
+    # Humble's Marker has Jazzy's fields (ros2/common_interfaces #153): the same bytes
+    assert humble.payload == jazzy.payload
+    markers = get_typestore(Stores.ROS2_HUMBLE).deserialize_cdr(humble.payload, MARKER_ARRAY)
+    drawn = [m for m in markers.markers if m.action == m.ADD]
+    assert len(drawn) == 3 * (len(est.ids) - 1)
+    assert all(m.header.frame_id == f"robot_{est.src}" for m in drawn)
 
 
 def test_the_diagnostics_say_who_is_live_and_what_went_missing(run):
