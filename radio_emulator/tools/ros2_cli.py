@@ -33,16 +33,15 @@ import threading
 import time
 
 from rfloc_agent.net.transport import (
-    RUN_INFO_EVERY_S,
     add_read_only_client_arguments,
     configure_logging,
+    follow_team,
     open_read_only_session,
     read_only_config_factory,
     undeclared_at_exit,
     watch_team,
 )
 from rfloc_agent.wire import protocol
-from rfloc_agent.wire.messages import MessageError
 
 log = logging.getLogger("rfloc.ros2")
 
@@ -207,7 +206,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc ros2") -> int:
         )
 
         ready_cpu_s, ready_wall_s = time.process_time(), time.monotonic()
-        _loop(shell, events, stop, args.exit_at_end, ask_run_info)
+        follow_team(shell, events, stop, ask_run_info, log, args.exit_at_end)
         cpu_s, wall_s = time.process_time() - ready_cpu_s, time.monotonic() - ready_wall_s
         log.info(
             "published %d samples on %d topics; %d messages of the team dropped unpublished; "
@@ -225,7 +224,9 @@ def main(argv: list[str] | None = None, prog: str = "rfloc ros2") -> int:
 
 
 class _Shell:
-    """Puts a face's samples on a Zenoh session: a publisher per key, the tokens declared."""
+    """Puts a face's samples on a Zenoh session (a publisher per key, the tokens declared),
+    fed by :func:`follow_team`: the team's messages, the diagnostics every
+    :data:`DIAGNOSTICS_EVERY_S`."""
 
     def __init__(self, face, session, keep) -> None:
         self.face = face
@@ -234,6 +235,9 @@ class _Shell:
         self.publishers: dict[str, object] = {}
         self.realtime = False
         self.last_slot: int | None = None
+        self.latest_t = 0.0
+        self.next_health = time.monotonic() + DIAGNOSTICS_EVERY_S
+        self.end_by: float | None = None
 
     def announce(self) -> None:
         tokens = self.face.take_new_tokens()
@@ -262,55 +266,39 @@ class _Shell:
         """The samples' source time: the run's time in lockstep, the wall clock in realtime."""
         return time.time_ns() if self.realtime else round(t * 1e9)
 
+    # ------------------------------------------------------------- TeamWatcher (follow_team)
+    def knows_run(self) -> bool:
+        return self.last_slot is not None
 
-def _loop(shell: _Shell, events: _Intake, stop, exit_at_end: bool, ask) -> None:
-    face = shell.face
-    asked = -1e18
-    next_health = time.monotonic() + DIAGNOSTICS_EVERY_S
-    end_by = None
-    latest_t = 0.0
-    while not stop.is_set():
-        now = time.monotonic()
-        if shell.last_slot is None and now - asked > RUN_INFO_EVERY_S:
-            asked = now
-            ask()
-        if now >= next_health:
-            next_health = now + DIAGNOSTICS_EVERY_S
-            stamp_ns = shell.now_ns(latest_t)
-            shell.put([face.diagnostics(stamp_ns)])
-        if exit_at_end and end_by is not None and now > end_by and events.empty():
-            return  # the run has ended and every message heard has been published
-        try:
-            event = events.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        if event is None:
-            break
-        kind, sample = event
-        payload = sample.payload.to_bytes()
-        try:
-            if kind == "truth":
-                truth = protocol.decode_truth(payload)
-                latest_t = truth.t
-                shell.put(face.on_truth(truth, shell.now_ns(truth.t)))
-                if shell.last_slot is not None and truth.slot >= shell.last_slot:
-                    end_by = time.monotonic() + END_GRACE_S
-            elif kind == "estimate":
-                est = protocol.decode_estimate(payload)
-                shell.put(face.on_estimate(est, shell.now_ns(est.t)))
-            else:
-                info = protocol.decode_run_info(payload)
-                team = tuple(r for r in info.config.get("team", []) if isinstance(r, int))
-                if team and shell.last_slot is None:
-                    face.on_team(team)
-                    shell.announce()
-                    log.info("%s: %d, for robots %s", ANNOUNCED, face.stats.topics, team)
-                shell.realtime = info.config.get("mode") == "realtime"
-                if shell.realtime:
-                    face.stamp_offset_s = time.time() - latest_t
-                shell.last_slot = round(info.duration_s / info.slot_s) - 1
-        except MessageError as exc:
-            log.debug("dropped a %s message: %s", kind, exc)
+    def on_truth(self, truth) -> None:
+        self.latest_t = truth.t
+        self.put(self.face.on_truth(truth, self.now_ns(truth.t)))
+        if self.last_slot is not None and truth.slot >= self.last_slot:
+            self.end_by = time.monotonic() + END_GRACE_S
+
+    def on_estimate(self, est) -> None:
+        self.put(self.face.on_estimate(est, self.now_ns(est.t)))
+
+    def on_run_info(self, info) -> None:
+        face = self.face
+        team = tuple(r for r in info.config.get("team", []) if isinstance(r, int))
+        if team and self.last_slot is None:
+            face.on_team(team)
+            self.announce()
+            log.info("%s: %d, for robots %s", ANNOUNCED, face.stats.topics, team)
+        self.realtime = info.config.get("mode") == "realtime"
+        if self.realtime:
+            face.stamp_offset_s = time.time() - self.latest_t
+        self.last_slot = round(info.duration_s / info.slot_s) - 1
+
+    def tick(self, now_s: float) -> None:
+        if now_s >= self.next_health:
+            self.next_health = now_s + DIAGNOSTICS_EVERY_S
+            self.put([self.face.diagnostics(self.now_ns(self.latest_t))])
+
+    def finished(self, now_s: float) -> bool:
+        """The run has ended (:data:`END_GRACE_S` after its last slot's truth)."""
+        return self.end_by is not None and now_s > self.end_by
 
 
 if __name__ == "__main__":

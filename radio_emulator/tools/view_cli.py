@@ -35,16 +35,15 @@ from collections import deque
 
 from rfloc_agent.estimator.ellipse import ellipse_axes
 from rfloc_agent.net.transport import (
-    RUN_INFO_EVERY_S,
     add_read_only_client_arguments,
     configure_logging,
+    follow_team,
     open_read_only_session,
     read_only_config_factory,
     undeclared_at_exit,
     watch_team,
 )
 from rfloc_agent.wire import protocol
-from rfloc_agent.wire.messages import MessageError
 
 log = logging.getLogger("rfloc.view")
 
@@ -320,49 +319,43 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-view") -> int:
         keep = undeclared_at_exit(done)
         ask_run_info = watch_team(session, keys, events.put, keep)
 
-        _loop(view, server, events, stop, args.exit_at_end, ask_run_info)
+        follow_team(_ViewWatcher(view, server), events, stop, ask_run_info, log, args.exit_at_end)
     return 0
 
 
-def _loop(
-    view: LiveView, server, events: queue.SimpleQueue, stop, exit_at_end: bool, ask_run_info
-) -> None:
-    """Handle events until stopped (or, with ``exit_at_end``, until every robot's estimate of
-    the run's last slot has been shown, or :data:`END_GRACE_S` after that slot's truth); ask
-    for the run's description every :data:`RUN_INFO_EVERY_S` until it is known (the emulator
-    may not be up yet)."""
-    asked = -math.inf
-    feed = SceneFeed(view)
-    end_by = None
-    while not stop.is_set():
-        now = time.monotonic()
-        if exit_at_end and end_by is not None and (set(feed.team) <= feed.done or now > end_by):
-            return
-        if feed.last is None and now - asked > RUN_INFO_EVERY_S:
-            asked = now
-            ask_run_info()
-        try:
-            event = events.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        if event is None:
-            break
-        kind, sample = event
-        payload = sample.payload.to_bytes()
-        try:
-            if kind == "truth":
-                truth = protocol.decode_truth(payload)
-                feed.on_truth(truth)
-                if not view.realtime:
-                    server.broadcast_time(round(truth.t * 1e9))
-                if feed.last is not None and truth.slot == feed.last:
-                    end_by = time.monotonic() + END_GRACE_S
-            elif kind == "estimate":
-                feed.on_estimate(protocol.decode_estimate(payload))
-            else:
-                feed.on_run_info(protocol.decode_run_info(payload))
-        except MessageError as exc:
-            log.debug("dropped a %s message: %s", kind, exc)
+class _ViewWatcher:
+    """Follows a team (:func:`follow_team`) into a :class:`SceneFeed` and the server's clock
+    (virtual time in lockstep); finished once every robot's estimate of the run's last slot
+    has been shown, or :data:`END_GRACE_S` after that slot's truth."""
+
+    def __init__(self, view: LiveView, server) -> None:
+        self.view = view
+        self.server = server
+        self.feed = SceneFeed(view)
+        self.end_by: float | None = None
+
+    def knows_run(self) -> bool:
+        return self.feed.last is not None
+
+    def on_truth(self, truth) -> None:
+        self.feed.on_truth(truth)
+        if not self.view.realtime:
+            self.server.broadcast_time(round(truth.t * 1e9))
+        if self.feed.last is not None and truth.slot == self.feed.last:
+            self.end_by = time.monotonic() + END_GRACE_S
+
+    def on_estimate(self, est) -> None:
+        self.feed.on_estimate(est)
+
+    def on_run_info(self, info) -> None:
+        self.feed.on_run_info(info)
+
+    def tick(self, now_s: float) -> None:
+        pass
+
+    def finished(self, now_s: float) -> bool:
+        feed = self.feed
+        return self.end_by is not None and (set(feed.team) <= feed.done or now_s > self.end_by)
 
 
 if __name__ == "__main__":

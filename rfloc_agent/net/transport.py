@@ -15,12 +15,13 @@ import contextlib
 import gc
 import json
 import logging
+import math
 import os
 import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Protocol, TypeVar
 
 T = TypeVar("T")
 
@@ -323,6 +324,81 @@ def watch_team(session, keys, put: Callable[[tuple[str, object]], None], keep):
         session.get(keys.run_info, on_reply, timeout=RUN_INFO_TIMEOUT_S)
 
     return ask_run_info
+
+
+class TeamWatcher(Protocol):
+    """What a read-only client does with a team's decoded messages (:func:`follow_team`)."""
+
+    def knows_run(self) -> bool:
+        """Whether the run's description has come (until then it is asked for)."""
+        ...
+
+    def on_truth(self, truth) -> None: ...
+
+    def on_estimate(self, est) -> None: ...
+
+    def on_run_info(self, info) -> None: ...
+
+    def tick(self, now_s: float) -> None:
+        """Called on every turn of the loop, at least every ``poll_s``, with the monotonic
+        clock [s]: the watcher's periodic work."""
+        ...
+
+    def finished(self, now_s: float) -> bool:
+        """Whether the run's end has been handled (asked with ``exit_at_end`` only)."""
+        ...
+
+
+def follow_team(
+    watcher: TeamWatcher,
+    events,
+    stop,
+    ask_run_info: Callable[[], None],
+    log: logging.Logger,
+    exit_at_end: bool = False,
+    poll_s: float = 0.1,
+) -> None:
+    """Hand a team's messages to ``watcher`` until ``stop`` is set, a None event comes, or
+    (with ``exit_at_end``) the watcher has finished and no event waits.
+
+    ``events`` holds the ``(kind, sample)`` pairs of :func:`watch_team` (a queue whose
+    ``get(timeout=)`` raises ``queue.Empty``, with ``empty()``); each is decoded and handed to
+    the watcher, a malformed one dropped (logged at debug). The run's description is asked
+    for every :data:`RUN_INFO_EVERY_S` until it is known (the emulator may not be up yet).
+    """
+    import queue
+
+    from rfloc_agent.wire import protocol
+    from rfloc_agent.wire.messages import MessageError
+
+    decode = {
+        "truth": (protocol.decode_truth, watcher.on_truth),
+        "estimate": (protocol.decode_estimate, watcher.on_estimate),
+        "run": (protocol.decode_run_info, watcher.on_run_info),
+    }
+    asked = -math.inf
+    while not stop.is_set():
+        now = time.monotonic()
+        if not watcher.knows_run() and now - asked > RUN_INFO_EVERY_S:
+            asked = now
+            ask_run_info()
+        watcher.tick(now)
+        if exit_at_end and watcher.finished(now) and events.empty():
+            return
+        try:
+            event = events.get(timeout=poll_s)
+        except queue.Empty:
+            continue
+        if event is None:
+            return
+        kind, sample = event
+        to_message, handle = decode[kind]
+        try:
+            message = to_message(sample.payload.to_bytes())
+        except MessageError as exc:
+            log.debug("dropped a %s message: %s", kind, exc)
+            continue
+        handle(message)
 
 
 def open_session(

@@ -111,3 +111,104 @@ def test_frozen_start_up_heap_is_not_scanned_and_new_garbage_is_still_collected(
         assert gc.get_freeze_count() == frozen  # a collection leaves the frozen heap alone
     finally:
         gc.unfreeze()
+
+
+class _Sample:
+    """What a Zenoh sample gives a read-only client: its payload's bytes."""
+
+    def __init__(self, payload: bytes) -> None:
+        self.payload = self
+
+        def to_bytes() -> bytes:
+            return payload
+
+        self.to_bytes = to_bytes
+
+
+class _Watcher:
+    """Records what :func:`transport.follow_team` hands it; finished after ``end_after``
+    truths."""
+
+    def __init__(self, end_after: int | None = None) -> None:
+        self.seen: list[tuple[str, object]] = []
+        self.run = None
+        self.ticks = 0
+        self.end_after = end_after
+
+    def knows_run(self) -> bool:
+        return self.run is not None
+
+    def on_truth(self, truth) -> None:
+        self.seen.append(("truth", truth.slot))
+
+    def on_estimate(self, est) -> None:
+        self.seen.append(("estimate", (est.src, est.slot)))
+
+    def on_run_info(self, info) -> None:
+        self.run = info
+        self.seen.append(("run", info.scenario))
+
+    def tick(self, now_s: float) -> None:
+        self.ticks += 1
+
+    def finished(self, now_s: float) -> bool:
+        truths = sum(kind == "truth" for kind, _ in self.seen)
+        return self.end_after is not None and truths >= self.end_after
+
+
+def _team_messages():
+    import numpy as np
+
+    from rfloc_agent.wire import protocol
+    from rfloc_agent.wire.messages import Estimate, RunInfo, Truth
+
+    info = RunInfo("paper", "run 1", 7, 10.0, 0.05, 1.0, {"team": [1, 2]})
+    truth = Truth(3, 0.15, (1, 2), np.array([[0.0, 0.0], [1.0, 2.0]]))
+    est = Estimate(2, 3, 0.15, (1, 2), np.zeros((2, 2)), np.zeros((2, 2, 2)), "improved")
+    return [
+        ("estimate", _Sample(protocol.encode(est))),
+        ("truth", _Sample(b"\xc1 not msgpack")),
+        ("run", _Sample(protocol.encode(info))),
+        ("truth", _Sample(protocol.encode(truth))),
+    ]
+
+
+def test_following_a_team_decodes_hands_on_and_drops_the_malformed():
+    import logging
+    import queue
+    import threading
+
+    events: queue.SimpleQueue = queue.SimpleQueue()
+    for event in _team_messages():
+        events.put(event)
+    events.put(None)  # a signal's stop
+    watcher, asked = _Watcher(), []
+    transport.follow_team(
+        watcher, events, threading.Event(), lambda: asked.append(1), logging.getLogger("t")
+    )
+    assert watcher.seen == [("estimate", (2, 3)), ("run", "paper"), ("truth", 3)]
+    assert asked == [1]  # asked once, before the description came; not again after it
+    assert watcher.ticks == 5
+
+
+def test_following_a_team_ends_once_finished_and_nothing_waits():
+    import logging
+    import queue
+    import threading
+
+    events: queue.SimpleQueue = queue.SimpleQueue()
+    for event in _team_messages():
+        events.put(event)
+    watcher = _Watcher(end_after=1)
+    stop = threading.Event()
+    runner = threading.Thread(
+        target=transport.follow_team,
+        args=(watcher, events, stop, lambda: None, logging.getLogger("t"), True, 0.01),
+    )
+    runner.start()
+    runner.join(timeout=10)
+    alive = runner.is_alive()
+    stop.set()
+    runner.join(timeout=10)
+    assert not alive  # it ended by itself: finished, with the queue empty
+    assert watcher.seen[-1] == ("truth", 3)
