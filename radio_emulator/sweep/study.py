@@ -326,12 +326,17 @@ def _arguments(path: Path, where: str, action, key: str, value, base: Path) -> l
 
 
 def _check(path: Path, cell: Cell, axes: dict) -> None:
-    """``rfloc sim``'s own checks of a cell's options (its parser, then what it builds)."""
+    """``rfloc sim``'s own checks of a cell's options (its parser, then what it builds), with
+    at most one run per arena: more runs differ only by their seed, and the workers build them
+    all again (with the paper's 9 runs of 300 s, 3 s a setting saved)."""
     from radio_emulator.evaluation.sim_cli import plan
+    from radio_emulator.world.scenarios import ARENA_NAMES
 
     parser = sim_parser()
     try:
         args = parser.parse_args(list(cell.argv))
+        if args.runs is None or args.runs > len(ARENA_NAMES):
+            args.runs = len(ARENA_NAMES)
         plan(args, parser)
     except ValueError as exc:  # with TrajectoryError and ArenaError
         named = re.search(r"argument (--[\w-]+)", str(exc))

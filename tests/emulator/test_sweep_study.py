@@ -148,3 +148,29 @@ def test_rfloc_sweep_exits_2_on_a_bad_study_naming_the_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"{path}: axes.mc_drawz: not an option of rfloc sim" in err
     assert not (tmp_path / "out").exists()  # nothing written for a study that cannot run
+
+
+@pytest.mark.parametrize("runs, checked", [(None, 3), (9, 3), (2, 2), (0, 0)])
+def test_a_setting_is_checked_on_one_run_per_arena_at_most(tmp_path, monkeypatch, runs, checked):
+    """rfloc sim's plan checks each setting on at most 3 runs (one per arena of the paper
+    scenario), and a count it would refuse is passed on unchanged."""
+    from radio_emulator.evaluation import sim_cli
+
+    seen = []
+    real = sim_cli.plan
+
+    def plan(args, parser):
+        seen.append(args.runs)
+        return real(args, parser)
+
+    monkeypatch.setattr(sim_cli, "plan", plan)
+    text = "[study]\nname = 'n'\n[settings]\nduration = 2\n" + (
+        "" if runs is None else f"runs = {runs}\n"
+    )
+    path = _write(tmp_path, text)
+    if runs == 0:
+        with pytest.raises(StudyError, match="runs must be >= 1"):
+            load_study(path)
+    else:
+        assert len(load_study(path).cells) == 1
+    assert seen == [checked]
