@@ -125,8 +125,7 @@ def _sweep(args: argparse.Namespace, prog: str) -> int:
         from radio_emulator.sweep.engines import LocalPool
 
         engine = LocalPool(min(args.jobs, len(study.cells)))
-    latest = {r["cell_key"]: r.get("status") for r in table.rows}
-    done = {k for k, status in latest.items() if status == "ok" or not args.retry_failed}
+    done = {k for k, r in table.latest.items() if r["status"] == "ok" or not args.retry_failed}
     todo = [c for c in study.cells if c.key not in done]
     if table.recovered_torn_row:
         log.warning("%s: dropped a last row cut short (the sweep stopped while writing it)", out)
@@ -147,8 +146,8 @@ def _sweep(args: argparse.Namespace, prog: str) -> int:
     except EngineError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    latest_rows = {r["cell_key"]: r for r in table.rows}
-    failed = [r for r in latest_rows.values() if r.get("status") != "ok"]
+    latest_rows = table.latest
+    failed = [r for r in latest_rows.values() if r["status"] != "ok"]
     _finish(study, table, out)
     if interrupted:
         left = len(study.cells) - len(latest_rows)
@@ -192,7 +191,7 @@ def _open_output(out: Path, study):
         shutil.copyfile(study.path, out / "study.toml")
     table = ResultsTable(out / RESULTS)
     known = {c.key for c in study.cells}
-    strays = [r["cell"] for r in table.rows if r.get("cell_key") not in known]
+    strays = [r["cell"] for key, r in table.latest.items() if key not in known]
     if strays:
         raise ValueError(f"{out / RESULTS}: rows of cells not in the study: {strays[:5]}")
     return table
@@ -236,7 +235,7 @@ def _finish(study, table, out: Path) -> None:
     from radio_emulator.sweep.figures import write_figures
     from radio_emulator.sweep.table import summarise, write_summary
 
-    summary = summarise(study, table.rows)
+    summary = summarise(study, table.iter_rows())
     write_summary(out / SUMMARY, summary)
     if any(line["seeds"] for line in summary):
         write_figures(study, summary, out / FIGURES)

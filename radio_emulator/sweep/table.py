@@ -86,66 +86,98 @@ def _field(value) -> str:
 
 
 class ResultsTable:
-    """``results.csv`` of a sweep's output folder: read, and appended a row at a time."""
+    """``results.csv`` of a sweep's output folder: appended a row at a time and read back
+    from disk, holding in memory only its columns and each cell's latest status (a study of
+    many thousand cells stays a few MB)."""
+
+    KEPT = ("cell", "cell_key", "status", "error", "command")
+    """The columns of each cell's latest row kept in memory (:attr:`latest`)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.columns: list[str] = []
         self.recovered_torn_row = False
         """Whether opening found a last row cut short (a crash mid-write) and dropped it."""
-        self._rows: list[dict] = self._read()
+        self.latest: dict[object, dict] = {}
+        """Per cell key, the :data:`KEPT` columns of its latest row."""
+        self._scan()
 
     @property
     def rows(self) -> list[dict]:
-        """Every row so far, values parsed (:func:`parse_value`), with every column (None
-        where a row has no value)."""
-        return [{c: r.get(c) for c in self.columns} for r in self._rows]
+        """Every row so far (read from disk), values parsed (:func:`parse_value`), with every
+        column (None where a row has no value)."""
+        return list(self.iter_rows())
+
+    def iter_rows(self):
+        """The rows of :attr:`rows`, one at a time from disk."""
+        if not self.path.exists():
+            return
+        with self.path.open(encoding="utf-8", newline="") as f:  # a field may hold a \r
+            for raw in csv.DictReader(f):
+                yield {c: parse_value(raw.get(c) or "") for c in self.columns}
 
     def append(self, row: dict) -> None:
         """Add a row, on disk before this returns."""
+        fields = {k: _field(v) for k, v in row.items()}
         new = [k for k in row if k not in self.columns]
-        self._rows.append({k: parse_value(_field(v)) for k, v in row.items()})
         if new or not self.path.exists():
             self.columns += new
-            self._rewrite()
-            return
-        with self.path.open("a", encoding="utf-8", newline="") as f:
-            csv.DictWriter(f, self.columns, restval="").writerow(
-                {k: _field(v) for k, v in row.items()}
-            )
-            f.flush()
-            os.fsync(f.fileno())
+            self._rewrite(extra=fields)
+        else:
+            with self.path.open("a", encoding="utf-8", newline="") as f:
+                csv.DictWriter(f, self.columns, restval="").writerow(fields)
+                f.flush()
+                os.fsync(f.fileno())
+        self._keep({k: parse_value(fields.get(k, "")) for k in self.KEPT})
 
-    def _rewrite(self) -> None:
+    def _keep(self, row: dict) -> None:
+        self.latest[row.get("cell_key")] = row
+
+    def _rewrite(self, extra: dict | None = None, text: str | None = None) -> None:
+        """The file again, under the header :attr:`columns`: its rows (or those of ``text``)
+        streamed across, then ``extra``."""
         tmp = self.path.with_suffix(".csv.tmp")
-        with tmp.open("w", encoding="utf-8", newline="") as f:
-            writer = csv.DictWriter(f, self.columns, restval="")
+        with tmp.open("w", encoding="utf-8", newline="") as out:
+            writer = csv.DictWriter(out, self.columns, restval="")
             writer.writeheader()
-            for row in self._rows:
-                writer.writerow({k: _field(v) for k, v in row.items()})
-            f.flush()
-            os.fsync(f.fileno())
+            if text is not None:
+                writer.writerows(csv.DictReader(io.StringIO(text, newline="")))
+            elif self.path.exists():
+                with self.path.open(encoding="utf-8", newline="") as f:
+                    writer.writerows(csv.DictReader(f))
+            if extra is not None:
+                writer.writerow(extra)
+            out.flush()
+            os.fsync(out.fileno())
         os.replace(tmp, self.path)
 
-    def _read(self) -> list[dict]:
+    def _scan(self) -> None:
+        """Read the columns and each cell's latest row, checking every row's width; a last
+        row cut short is dropped (the file rewritten without it)."""
         if not self.path.exists():
-            return []
-        with self.path.open(encoding="utf-8", newline="") as f:  # a field may hold a \r
-            text = f.read()
-        if text and not text.endswith("\n"):  # the last row was being written
+            return
+        with self.path.open("rb") as f:
+            torn = f.seek(0, os.SEEK_END) > 0 and f.seek(-1, os.SEEK_END) >= 0
+            torn = torn and f.read(1) != b"\n"
+        text = None
+        if torn:  # the last row was being written
+            with self.path.open(encoding="utf-8", newline="") as f:
+                text = f.read()
             text = text[: text.rfind("\n") + 1]
             self.recovered_torn_row = True
-        reader = csv.DictReader(io.StringIO(text, newline=""))
-        self.columns = list(reader.fieldnames or [])
-        rows = []
-        for line, raw in enumerate(reader, start=2):
-            if None in raw or any(v is None for v in raw.values()):
-                raise ValueError(f"{self.path}:{line}: a row of another width than the header")
-            rows.append({k: parse_value(v) for k, v in raw.items()})
-        if self.recovered_torn_row:
-            self._rows = rows
-            self._rewrite()
-        return rows
+        with (
+            io.StringIO(text, newline="")
+            if text is not None
+            else self.path.open(encoding="utf-8", newline="")
+        ) as f:
+            reader = csv.DictReader(f)
+            self.columns = list(reader.fieldnames or [])
+            for line, raw in enumerate(reader, start=2):
+                if None in raw or any(v is None for v in raw.values()):
+                    raise ValueError(f"{self.path}:{line}: a row of another width than the header")
+                self._keep({k: parse_value(raw.get(k) or "") for k in self.KEPT})
+        if torn:
+            self._rewrite(text=text)
 
 
 def t_interval(values: Sequence[float]) -> tuple[float, float, float]:
@@ -166,7 +198,8 @@ def t_interval(values: Sequence[float]) -> tuple[float, float, float]:
 def summarise(study: Study, rows: Iterable[dict]) -> list[dict]:
     """One row per setting of ``study`` (in the study's order): its axes' values, seeds
     finished and failed, and each figure's mean and 95 % interval across the finished seeds."""
-    latest = {r["cell_key"]: r for r in rows}
+    wanted = ("status", *study.figures)
+    latest = {r["cell_key"]: {k: r.get(k) for k in wanted} for r in rows}
     groups: dict[tuple, list[dict]] = {}
     failed: dict[tuple, int] = {}
     for cell in study.cells:

@@ -145,3 +145,28 @@ def test_the_summary_groups_the_seeds_of_each_setting(tmp_path):
     assert first["mean_error_m.ci95_high"] == pytest.approx(2.0 + T_975_2 / math.sqrt(3))
     assert second["seeds"] == 2 and second["failed"] == 1
     assert second["mean_error_m.mean"] == 15.0
+
+
+TABLE_BYTES_PER_ROW = 2_000
+"""What the table may hold in memory per row appended [bytes]: each cell's status line, not
+its row (a report's row of 200 fields takes about 20 KB as a dict)."""
+
+
+def test_the_table_keeps_each_cells_status_not_its_row(tmp_path):
+    import tracemalloc
+
+    rows = 300
+    wide = {f"per_run.{k}.mean_error_m": 0.5 + k / 7 for k in range(200)}
+    tracemalloc.start()
+    try:
+        table = ResultsTable(tmp_path / "results.csv")
+        before = tracemalloc.get_traced_memory()[0]
+        for cell in range(rows):
+            table.append({"cell": cell, "cell_key": f"k{cell}", "status": "ok", **wide})
+        held = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert held < TABLE_BYTES_PER_ROW * rows
+    assert len(table.latest) == rows and table.latest["k7"]["status"] == "ok"
+    assert len(table.rows) == rows  # read back from disk
+    assert table.rows[7]["per_run.3.mean_error_m"] == wide["per_run.3.mean_error_m"]
