@@ -18,7 +18,6 @@ import sys
 import threading
 from pathlib import Path
 
-from rfloc_agent.estimator.profiles import DEFAULT_PROFILE, AgentConfig, profile_ranging
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -28,65 +27,12 @@ from rfloc_agent.net.transport import (
     use_lean_runtime,
     zenoh_config,
 )
-from rfloc_agent.options import add_estimator_arguments
+from rfloc_agent.options import add_estimator_arguments, estimator_config
 from rfloc_agent.runtime import CLAIM_WAIT_S, AgentRuntime
 from rfloc_agent.session.slots import EARLY_QUERY_WAIT_S
 from rfloc_agent.wire import protocol
 
 log = logging.getLogger("rfloc.agent")
-
-
-def load_agent_config(
-    path: Path | None,
-    profile: str | None,
-    mc_draws: int | None,
-    ranging_schedule: str | None = None,
-    tof_bias_m: float | None = None,
-    range_offsets: Path | None = None,
-) -> AgentConfig:
-    """An :class:`AgentConfig` from an optional TOML file (``[agent]`` and ``[ranging]``
-    tables), with command-line overrides (``range_offsets``: a file of
-    :mod:`rfloc_agent.calibration`). Errors name the file and the field."""
-    import dataclasses
-    import tomllib
-
-    from rfloc_agent.estimator.ranging import RangingConfig
-
-    agent_fields: dict = {}
-    ranging_fields: dict = {}
-    if path is not None:
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"{path}: {exc}") from None
-        unknown = set(data) - {"agent", "ranging"}
-        if unknown:
-            raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}")
-        for table, cls, out in (
-            ("agent", AgentConfig, agent_fields),
-            ("ranging", RangingConfig, ranging_fields),
-        ):
-            names = {f.name for f in dataclasses.fields(cls)} - {"ranging"}
-            for k, v in data.get(table, {}).items():
-                if k not in names:
-                    raise ValueError(f"{path}: [{table}] unknown field {k!r}")
-                out[k] = tuple(v) if isinstance(v, list) else v
-    agent_fields["profile"] = profile or agent_fields.get("profile", DEFAULT_PROFILE)
-    if mc_draws is not None:
-        agent_fields["mc_draws"] = mc_draws
-    if ranging_schedule is not None:
-        agent_fields["ranging_schedule"] = ranging_schedule
-    if tof_bias_m is not None:
-        ranging_fields["tof_bias_m"] = tof_bias_m
-    if range_offsets is not None:
-        from rfloc_agent.calibration import read_range_offsets
-
-        agent_fields["range_offsets_m"] = read_range_offsets(range_offsets)
-    try:
-        ranging = profile_ranging(agent_fields["profile"], **ranging_fields)
-        return AgentConfig(ranging=ranging, **agent_fields)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path or 'options'}: {exc}") from None
 
 
 def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
@@ -146,14 +92,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-agent") -> int:
         return config
 
     try:
-        config = load_agent_config(
-            args.config,
-            args.profile,
-            args.mc_draws,
-            args.ranging_schedule,
-            args.tof_bias,
-            args.range_offsets,
-        )
+        config = estimator_config(args, config_file=args.config)
         keys = protocol.Keys.for_team(args.team, args.prefix)
         # validates the Zenoh options now, so that mistakes exit with status 2
         make_config()

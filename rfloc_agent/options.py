@@ -3,7 +3,8 @@ parsers themselves.
 
 * :func:`add_estimator_arguments`: ``--profile``, ``--mc-draws``, ``--ranging-schedule``,
   ``--tof-bias`` and ``--range-offsets``, as ``rfloc agent``, ``rfloc sim`` and ``rfloc launch``
-  take them; :func:`estimator_config` makes the agents' configuration from them.
+  take them; :func:`estimator_config` makes the agents' configuration from them (over an
+  agent's TOML file, for ``rfloc agent --config``).
 * :func:`to_argv`: the command line that a parser parses back to given values, each option
   spelled as the parser spells it. The team harness writes the emulator's and the agents'
   command lines with it, so a renamed flag needs no change there and a value for an option
@@ -83,41 +84,77 @@ def add_estimator_arguments(
     )
 
 
-def estimator_config(args: argparse.Namespace, measured_ranges: bool = False) -> AgentConfig:
-    """The agents' configuration from :func:`add_estimator_arguments`' options.
+def estimator_config(
+    args: argparse.Namespace, measured_ranges: bool = False, config_file: Path | None = None
+) -> AgentConfig:
+    """The agents' configuration from :func:`add_estimator_arguments`' options, over an
+    optional TOML file's.
 
     Parameters
     ----------
     args : Namespace
-        Parsed options.
+        Parsed options; each one given overrides the file.
     measured_ranges : bool
         The run plays a real radio's recorded ranges: the profile is then
         :data:`~rfloc_agent.estimator.profiles.MEASURED_RANGES_PROFILE` unless ``--profile``
-        is given, and the ToF bias 0 unless ``--tof-bias`` is (the emulated radio's
-        calibration is not that radio's).
+        (or the file) names one, and the ToF bias 0 unless ``--tof-bias`` (or the file) gives
+        it (the emulated radio's calibration is not that radio's).
+    config_file : Path, optional
+        A TOML file with an ``[agent]`` table (:class:`AgentConfig`'s fields) and a
+        ``[ranging]`` table (:class:`~rfloc_agent.estimator.ranging.RangingConfig`'s).
 
     Raises
     ------
     ValueError
-        For a bad value or offsets file (the message names the file, line and field).
+        For a bad value, file or offsets file (the message names the file, line and field).
     """
     from rfloc_agent.calibration import read_range_offsets
 
-    profile = args.profile or (MEASURED_RANGES_PROFILE if measured_ranges else DEFAULT_PROFILE)
-    ranging = {}
+    agent, ranging = _config_file_fields(config_file) if config_file else ({}, {})
+    default = MEASURED_RANGES_PROFILE if measured_ranges else DEFAULT_PROFILE
+    from_file = agent.pop("profile", None)
+    profile = args.profile or from_file or default
     if args.tof_bias is not None:
         ranging["tof_bias_m"] = args.tof_bias
     elif measured_ranges:
-        ranging["tof_bias_m"] = 0.0
-    offsets = () if args.range_offsets is None else read_range_offsets(args.range_offsets)
-    fields = {"mc_draws": args.mc_draws} if args.mc_draws is not None else {}
-    return AgentConfig(
-        profile=profile,
-        ranging=profile_ranging(profile, **ranging),
-        ranging_schedule=args.ranging_schedule,
-        range_offsets_m=offsets,
-        **fields,
-    )
+        ranging.setdefault("tof_bias_m", 0.0)
+    if args.mc_draws is not None:
+        agent["mc_draws"] = args.mc_draws
+    if args.ranging_schedule is not None:
+        agent["ranging_schedule"] = args.ranging_schedule
+    if args.range_offsets is not None:
+        agent["range_offsets_m"] = read_range_offsets(args.range_offsets)
+    try:
+        return AgentConfig(profile=profile, ranging=profile_ranging(profile, **ranging), **agent)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{config_file or 'options'}: {exc}") from None
+
+
+def _config_file_fields(path: Path) -> tuple[dict, dict]:
+    """The ``[agent]`` and ``[ranging]`` fields of a TOML file (lists as tuples); ValueError
+    naming the file and the table or field."""
+    import dataclasses
+    import tomllib
+
+    from rfloc_agent.estimator.ranging import RangingConfig
+
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    unknown = set(data) - {"agent", "ranging"}
+    if unknown:
+        raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}")
+    out: tuple[dict, dict] = ({}, {})
+    for (table, cls), fields in zip(
+        (("agent", AgentConfig), ("ranging", RangingConfig)), out, strict=True
+    ):
+        names = {f.name for f in dataclasses.fields(cls)} - {"ranging"}
+        for k, v in data.get(table, {}).items():
+            if k not in names:
+                raise ValueError(f"{path}: [{table}] unknown field {k!r}")
+            fields[k] = tuple(v) if isinstance(v, list) else v
+    return out
 
 
 def to_argv(parser: argparse.ArgumentParser, **values: Any) -> list[str]:

@@ -92,18 +92,28 @@ def test_profile_defaults_and_overrides():
 
 
 def test_an_agent_config_file_names_the_schedule_and_the_command_line_overrides_it(tmp_path):
-    from rfloc_agent.cli import load_agent_config
+    from rfloc_agent.cli import build_parser
+    from rfloc_agent.options import estimator_config
+
+    def config(*argv: str):
+        args = build_parser().parse_args(["--robot-id", "1", *argv])
+        return estimator_config(args, config_file=args.config)
 
     path = tmp_path / "agent.toml"
     path.write_text('[agent]\nprofile = "paper"\nranging_schedule = "neediest"\n')
-    config = load_agent_config(path, None, None)
-    assert (config.profile, config.ranging_schedule) == ("paper", "neediest")
-    assert load_agent_config(path, None, None, "round-robin").ranging_schedule == "round-robin"
-    assert load_agent_config(None, "improved", None).ranging_schedule == "auto"
-    assert load_agent_config(None, "paper", None).ranging_schedule == "round-robin"
+    chosen = config("--config", str(path))
+    assert (chosen.profile, chosen.ranging_schedule) == ("paper", "neediest")
+    overridden = config("--config", str(path), "--ranging-schedule", "round-robin")
+    assert overridden.ranging_schedule == "round-robin"
+    assert config("--config", str(path), "--profile", "improved").profile == "improved"
+    assert config("--profile", "improved").ranging_schedule == "auto"
+    assert config("--profile", "paper").ranging_schedule == "round-robin"
     path.write_text('[agent]\nranging_schedule = "random"\n')
     with pytest.raises(ValueError, match=f"{path}: ranging_schedule must be one of"):
-        load_agent_config(path, None, None)
+        config("--config", str(path))
+    path.write_text("[ranging]\nrssi_sd = 1.0\n")
+    with pytest.raises(ValueError, match=r"\[ranging\] unknown field 'rssi_sd'"):
+        config("--config", str(path))
 
 
 def test_old_rows_age_at_the_links_rms_rate_with_their_uncertainty_counted_up_to_a_cap():
