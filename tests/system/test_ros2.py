@@ -11,7 +11,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,7 @@ import pytest
 import zenoh
 from helpers import ros2_msg_definitions
 from reference import ROBOTS, assert_same_estimates, in_process
-from teams import PROCESS_TIMEOUT_S, WAIT_S, running_team, wait_for
+from teams import PROCESS_TIMEOUT_S, WAIT_S, running_team, unique_prefix, wait_for
 
 from radio_emulator.tools import rmw_zenoh as rz
 from radio_emulator.tools.harness import EmulatorOptions, free_port
@@ -32,6 +32,8 @@ from radio_emulator.tools.ros2_messages import (
     TF_MESSAGE,
     TYPES,
 )
+from rfloc_agent.net import security
+from rfloc_agent.wire import protocol
 from rfloc_agent.wire.tdma import SLOT_S
 
 sdk = pytest.importorskip("zenoh_ros2_sdk")  # in the test extra: always there in CI
@@ -172,6 +174,54 @@ def test_an_independent_ros2_implementation_sees_the_team(tmp_path):
     assert stamps and all(b - a >= every for a, b in itertools.pairwise(stamps))
     assert len(stamps) >= len(received["/robot_1/estimate"]) // every
     # the lockstep run with the ROS 2 face attached is the simulator's
+    assert_same_estimates(heard.estimates, in_process(duration, seed), slots)
+
+
+def test_under_mtls_the_face_hears_with_its_own_certificate_and_puts_only_on_the_ros2_side(
+    tmp_path,
+):
+    """A team under mutual TLS and access control: the face, with the ``ros2`` certificate
+    made by ``rfloc certs``, hears the team and puts every sample on the ROS 2 side's router
+    (plain TCP on loopback here); the team's router denies it nothing, since it put nothing
+    there, and the run is the simulator's."""
+    certs = tmp_path / "certs"
+    keys = protocol.Keys(unique_prefix())
+    security.create_team_certificates(certs, ROBOTS, ["127.0.0.1"], keys)
+    duration, seed = 6.0, 4
+    slots = round(duration / SLOT_S)
+    emulator = EmulatorOptions(scenario="paper", duration_s=duration, seed=seed, tls_dir=certs)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    counts: Counter = Counter()
+    lock = threading.Lock()
+
+    def on_sample(sample) -> None:
+        topic = str(sample.key_expr).split("/")[1:-2]  # <domain>/<topic>/<type>/<hash>
+        with lock:
+            counts["/" + "/".join(topic)] += 1
+
+    ros2_router = zenoh.open(router_config(endpoint))
+    sub = ros2_router.declare_subscriber(f"{DOMAIN}/**", on_sample)
+    try:
+        with running_team(
+            tmp_path / "run", emulator, ROBOTS, prefix=keys.prefix, start_agents=False
+        ) as (team, heard):
+            assert team.endpoint.startswith("tls/")
+            team.start_ros2(endpoint, DOMAIN)  # with the emulator's tls_dir: its certificate
+            team.start_agents()
+            done = team.wait(PROCESS_TIMEOUT_S)
+        time.sleep(0.5)  # the last samples reach the subscriber
+    finally:
+        sub.undeclare()
+        ros2_router.close()
+    assert set(done.exit_codes.values()) == {0}, done.exit_codes
+    assert "ros2" in done.exit_codes
+    assert counts["/truth"] == slots
+    placed = [e for e in heard.estimates.values() if len(e.ids) >= 2]
+    for rid in ROBOTS:
+        assert counts[f"/robot_{rid}/estimate"] == sum(e.src == rid for e in placed), rid
+    assert counts["/tf"] > 0 and counts["/robot_1/ellipses"] > 0
+    denials = done.emulator_stats["acl_denials"]
+    assert not [d for d in denials if d.startswith("ros2")], denials
     assert_same_estimates(heard.estimates, in_process(duration, seed), slots)
 
 
