@@ -77,6 +77,19 @@ def parse_value(text: str):
         return text
 
 
+TEXT_COLUMNS = frozenset({"cell_key", "status", "error", "command", "worker"})
+"""Columns the sweep writes as text (with ``version.<package>``): read back as written, whatever
+they look like (a cell key of hex digits such as ``12e4…`` would read as a number)."""
+
+
+def read_value(column: str, text: str):
+    """The field ``text`` of ``column`` as the value it was written from: a text column's as it
+    is (empty is None), any other's by :func:`parse_value`."""
+    if column in TEXT_COLUMNS or column.startswith("version."):
+        return text or None
+    return parse_value(text)
+
+
 def _field(value) -> str:
     if value is None:
         return ""
@@ -104,7 +117,7 @@ class ResultsTable:
 
     @property
     def rows(self) -> list[dict]:
-        """Every row so far (read from disk), values parsed (:func:`parse_value`), with every
+        """Every row so far (read from disk), values parsed (:func:`read_value`), with every
         column (None where a row has no value)."""
         return list(self.iter_rows())
 
@@ -114,7 +127,7 @@ class ResultsTable:
             return
         with self.path.open(encoding="utf-8", newline="") as f:  # a field may hold a \r
             for raw in csv.DictReader(f):
-                yield {c: parse_value(raw.get(c) or "") for c in self.columns}
+                yield {c: read_value(c, raw.get(c) or "") for c in self.columns}
 
     def append(self, row: dict) -> None:
         """Add a row, on disk before this returns."""
@@ -128,7 +141,7 @@ class ResultsTable:
                 csv.DictWriter(f, self.columns, restval="").writerow(fields)
                 f.flush()
                 os.fsync(f.fileno())
-        self._keep({k: parse_value(fields.get(k, "")) for k in self.KEPT})
+        self._keep({k: read_value(k, fields.get(k, "")) for k in self.KEPT})
 
     def _keep(self, row: dict) -> None:
         self.latest[row.get("cell_key")] = row
@@ -175,7 +188,7 @@ class ResultsTable:
             for line, raw in enumerate(reader, start=2):
                 if None in raw or any(v is None for v in raw.values()):
                     raise ValueError(f"{self.path}:{line}: a row of another width than the header")
-                self._keep({k: parse_value(raw.get(k) or "") for k in self.KEPT})
+                self._keep({k: read_value(k, raw.get(k) or "") for k in self.KEPT})
         if torn:
             self._rewrite(text=text)
 

@@ -170,3 +170,19 @@ def test_the_table_keeps_each_cells_status_not_its_row(tmp_path):
     assert len(table.latest) == rows and table.latest["k7"]["status"] == "ok"
     assert len(table.rows) == rows  # read back from disk
     assert table.rows[7]["per_run.3.mean_error_m"] == wide["per_run.3.mean_error_m"]
+
+
+def test_the_sweeps_text_columns_read_back_as_text(tmp_path):
+    """A cell key of hex digits can look like a number (``12e4…`` like a float): read back as
+    written, a re-run still knows the cell."""
+    path = tmp_path / "results.csv"
+    table = ResultsTable(path)
+    keys = ["1234567890123456", "12e4567890123456"]
+    for cell, key in enumerate(keys):
+        table.append(
+            {"cell": cell, "cell_key": key, "status": "ok", "version.numba": "0.68", "x": 1.5}
+        )
+    again = ResultsTable(path)
+    assert list(again.latest) == keys
+    assert [r["cell_key"] for r in again.rows] == keys
+    assert again.rows[0]["version.numba"] == "0.68" and again.rows[0]["x"] == 1.5
