@@ -181,7 +181,6 @@ class Ros2Messages:
             T["geometry_msgs/msg/Pose"],
         )
         self._origin = self.pose(0.0, 0.0)
-        self._last_header: tuple = (None, None)
         # the parts every marker shares, built once
         self._marker_fields = set(T["visualization_msgs/msg/Marker"].__dataclass_fields__)
         self._zero3 = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
@@ -203,14 +202,9 @@ class Ros2Messages:
     # ------------------------------------------------------------------------------ parts
     def header(self, sec: int, nanosec: int, frame: str):
         """``std_msgs/msg/Header`` stamped ``sec`` s + ``nanosec`` ns in ``frame``."""
-        key = (sec, nanosec, frame)
-        if self._last_header[0] == key:  # the messages of one estimate share it
-            return self._last_header[1]
         T = self._T
         stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
-        header = T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
-        self._last_header = (key, header)
-        return header
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
 
     def pose(self, x: float, y: float, qz: float = 0.0, qw: float = 1.0):
         """``geometry_msgs/msg/Pose`` at ``(x, y, 0)`` [m], turned about z by the unit
