@@ -30,14 +30,30 @@ online offsets, without its noise fitted to the innovations, without the links' 
 variance), and the profiles on the static test 1 online-only (a team that never moves: what the
 offsets and the shape absorb there never shows).
 
-Usage: ``python benchmarks/bench_real_ranges.py [--markdown [FILE]]``
+``--variants`` runs instead the held-out variants (:mod:`radio_emulator.world.variants`): from
+test 3 and test 1, every subset of 3, 4 and 5 of the 7 robots, each at the raw rate and as
+1-s per-pair means at 1 Hz, split into halves by a rule fixed before any setting was chosen
+(the subset's ids summed: even, tuning; odd, held-out). Per variant the default profile on
+measured ranges, online only, beside the naive estimator (its window the rate's: 0.5 s raw,
+1 s for the 1-Hz means). The table shows both halves by test, team size and rate; the targets
+hold on the held-out half: pooled coverage (every sample counts once) within 5 points of the
+ideal at 1-3 sigma and pooled mean NEES in [1.6, 2.6]; no variant below 90 % at 3 sigma or
+above NEES 4; every variant's mean error at most 1.05x the naive estimator's, and the variants
+of 5 robots at most 0.8x it (their mean errors averaged). ``--profiles uwb,improved`` adds
+other profiles' tables, not counted; ``--workers N`` (default: the cores).
+
+Usage: ``python benchmarks/bench_real_ranges.py [--variants] [--markdown [FILE]]``
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 import to_markdown
@@ -48,6 +64,7 @@ from radio_emulator.evaluation.simulation import run
 from radio_emulator.tools.calibrate import calibrate, range_errors
 from radio_emulator.world.scenarios import build_runs, tiers4
 from radio_emulator.world.spec import RunSpec
+from radio_emulator.world.variants import HALVES, WINDOW_S, Variant, variants
 from rfloc_agent.estimator.mds import classical_mds
 from rfloc_agent.estimator.profiles import (
     DEFAULT_PROFILE,
@@ -68,8 +85,9 @@ SEEDS = (1, 2, 3, 4)
 """Seeds run beside seed 0 for the default profile's range."""
 
 
-def naive(spec: RunSpec, subtract_m: float = 0.0) -> dict:
-    """The naive estimator's scores (module docstring)."""
+def naive(spec: RunSpec, subtract_m: float = 0.0, window_s: float = NAIVE_WINDOW_S) -> dict:
+    """The naive estimator's scores (module docstring): per pair the median of the last
+    ``window_s`` [s] of exchanges."""
     assert spec.ranges is not None
     truth = spec.trajectory
     ids = truth.ids
@@ -84,7 +102,7 @@ def naive(spec: RunSpec, subtract_m: float = 0.0) -> dict:
         G = np.zeros((n, n))
         complete = True
         for (i, j), pair in spec.ranges.pairs.items():
-            recent = (pair.t_s > t - NAIVE_WINDOW_S) & (pair.t_s <= t)
+            recent = (pair.t_s > t - window_s) & (pair.t_s <= t)
             if not recent.any():
                 complete = False
                 break
@@ -161,9 +179,185 @@ def misses(row: dict, naive_mean: float) -> list[str]:
     return out
 
 
+VARIANT_NEES_MAX = 4.0
+VARIANT_COVERAGE3_MIN = 0.90
+VARIANT_RATIO_MAX = 1.05
+LARGE_TEAM = 5
+LARGE_RATIO_MAX = 0.8
+
+
+@dataclass
+class Scored:
+    """One variant's scores: its mean error and the counts that pool."""
+
+    variant: Variant
+    mean_m: float
+    naive_m: float
+    samples: int
+    inside: tuple[int, int, int]
+    """Samples within 1, 2 and 3 sigma."""
+    nees_sum: float
+
+    @property
+    def coverage3(self) -> float:
+        return self.inside[2] / self.samples
+
+    @property
+    def nees(self) -> float:
+        return self.nees_sum / self.samples
+
+
+_SESSIONS: dict[int, tuple] = {}
+
+
+def score_variant(job: tuple[Variant, str]) -> Scored:
+    """A variant's scores with profile ``name`` (online only) and the naive estimator's."""
+    v, name = job
+    if v.test not in _SESSIONS:
+        _SESSIONS[v.test] = tiers4(v.test)
+    truth, ranges = v.build(*_SESSIONS[v.test])
+    spec = RunSpec(truth, 0, truth.duration_s, v.label, ranges=ranges)
+    config = AgentConfig(profile=name, ranging=profile_ranging(name, tof_bias_m=0.0))
+    s = run(spec, config).samples
+    s = s.select(s.t_s >= WARMUP_S)
+    m2 = np.where(np.isfinite(s.mahalanobis2), s.mahalanobis2, np.inf)
+    window = NAIVE_WINDOW_S if v.rate == "raw" else WINDOW_S
+    return Scored(
+        v,
+        float(np.mean(s.error_m)),
+        naive(spec, window_s=window)["mean_error_m"],
+        len(m2),
+        tuple(int(np.count_nonzero(m2 <= k * k)) for k in (1, 2, 3)),
+        float(np.sum(np.minimum(m2, 1e6))),
+    )
+
+
+def pooled(rows: list[Scored]) -> dict:
+    """Pooled figures of some variants: coverage and NEES over their samples, mean errors
+    averaged over the variants, and the worst variant of each kind."""
+    n = sum(r.samples for r in rows)
+    return {
+        "variants": len(rows),
+        "mean": float(np.mean([r.mean_m for r in rows])),
+        "naive": float(np.mean([r.naive_m for r in rows])),
+        "coverage": [sum(r.inside[k] for r in rows) / n for k in range(3)],
+        "nees": sum(r.nees_sum for r in rows) / n,
+        "worst_cov3": min(rows, key=lambda r: r.coverage3),
+        "worst_nees": max(rows, key=lambda r: r.nees),
+        "worst_ratio": max(rows, key=lambda r: r.mean_m / r.naive_m),
+    }
+
+
+def print_variant_table(rows: list[Scored]) -> None:
+    """Both halves, by test, team size and rate, each half pooled."""
+    head = (
+        f"{'half':<9}{'test':>5}{'size':>5}{'rate':>5}{'vars':>5}{'mean':>7}{'naive':>7}"
+        f"{'ratio':>6}{'1 sig':>7}{'2 sig':>7}{'3 sig':>7}{'NEES':>6}{'min 3s':>8}{'max NEES':>9}"
+        f"{'max ratio':>10}"
+    )
+    print(head)
+    print("-" * len(head))
+    for h in HALVES:
+        mine = [r for r in rows if r.variant.half == h]
+        groups: dict[tuple, list[Scored]] = defaultdict(list)
+        for r in mine:
+            groups[(r.variant.test, len(r.variant.robots), r.variant.rate)].append(r)
+        for key in sorted(groups, key=lambda k: (-k[0], k[1], k[2] != "raw")):
+            print_pooled(h, *key, pooled(groups[key]))
+        print_pooled(h, "all", "", "", pooled(mine))
+        print()
+    ideal = ideal_coverage()
+    print(
+        f"{'ideal':<9}{'':>43}"
+        + "".join(f"{100 * ideal[k]:6.1f}%" for k in ("1", "2", "3"))
+        + f"{2.0:6.2f}"
+    )
+
+
+def print_pooled(half: str, test, size, rate, p: dict) -> None:
+    cov = "".join(f"{100 * c:6.1f}%" for c in p["coverage"])
+    worst_ratio = p["worst_ratio"].mean_m / p["worst_ratio"].naive_m
+    print(
+        f"{half:<9}{test!s:>5}{size!s:>5}{rate:>5}{p['variants']:>5}{p['mean']:7.3f}"
+        f"{p['naive']:7.3f}{p['mean'] / p['naive']:6.2f}{cov}{p['nees']:6.2f}"
+        f"{100 * p['worst_cov3'].coverage3:7.1f}%{p['worst_nees'].nees:9.2f}{worst_ratio:10.2f}"
+    )
+
+
+def variant_misses(rows: list[Scored]) -> list[str]:
+    """The held-out half's missed targets (module docstring)."""
+    held = [r for r in rows if r.variant.half == "held-out"]
+    p = pooled(held)
+    ideal = ideal_coverage()
+    out = []
+    for k, c in zip(("1", "2", "3"), p["coverage"], strict=True):
+        if abs(c - ideal[k]) > COVERAGE_TOLERANCE:
+            out.append(f"pooled coverage {k} sigma {100 * c:.1f} %")
+    if not NEES_RANGE[0] <= p["nees"] <= NEES_RANGE[1]:
+        out.append(f"pooled mean NEES {p['nees']:.2f}")
+    for r in held:
+        if r.coverage3 < VARIANT_COVERAGE3_MIN:
+            out.append(f"{r.variant.label}: 3 sigma {100 * r.coverage3:.1f} %")
+        if r.nees > VARIANT_NEES_MAX:
+            out.append(f"{r.variant.label}: NEES {r.nees:.2f}")
+        if r.mean_m > VARIANT_RATIO_MAX * r.naive_m:
+            out.append(f"{r.variant.label}: mean {r.mean_m / r.naive_m:.2f} x naive")
+    large = [r for r in held if len(r.variant.robots) >= LARGE_TEAM]
+    if large:
+        ratio = np.mean([r.mean_m for r in large]) / np.mean([r.naive_m for r in large])
+        if ratio > LARGE_RATIO_MAX:
+            out.append(f"variants of {LARGE_TEAM} robots: mean {ratio:.2f} x naive")
+    return out
+
+
+def main_variants(profiles: list[str], workers: int) -> int:
+    """The held-out variants (module docstring)."""
+    every = variants()
+    status = 0
+    for name in profiles:
+        with ProcessPoolExecutor(workers) as pool:
+            rows = list(pool.map(score_variant, [(v, name) for v in every], chunksize=2))
+        counted = name == MEASURED_RANGES_PROFILE
+        print(
+            f"profile {name}{'' if counted else ' (not counted)'}, online only: "
+            f"{len(every)} variants of TIERS case 4 (tests 3 and 1; 3, 4 and 5 of 7 robots; raw "
+            f"and 1-s means at 1 Hz); LS frame, warm-up {WARMUP_S:g} s"
+        )
+        print()
+        print_variant_table(rows)
+        if not counted:
+            print()
+            continue
+        missed = variant_misses(rows)
+        print()
+        print(
+            f"targets on the held-out half: pooled coverage within "
+            f"{100 * COVERAGE_TOLERANCE:.0f} points at 1-3 sigma, pooled mean NEES in "
+            f"[{NEES_RANGE[0]}, {NEES_RANGE[1]}]; every variant >= "
+            f"{100 * VARIANT_COVERAGE3_MIN:.0f} % at 3 sigma, NEES <= {VARIANT_NEES_MAX:g}, "
+            f"mean <= {VARIANT_RATIO_MAX} x naive; {LARGE_TEAM} robots: mean <= "
+            f"{LARGE_RATIO_MAX} x naive"
+        )
+        print("  all met" if not missed else "  missed: " + "; ".join(missed))
+        status = 1 if missed else status
+        print()
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.parse_args(argv)
+    parser.add_argument("--variants", action="store_true", help="the held-out variants instead")
+    parser.add_argument(
+        "--profiles",
+        default=MEASURED_RANGES_PROFILE,
+        help="with --variants: comma-separated profiles (default %(default)s; only it counts)",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="with --variants: processes"
+    )
+    args = parser.parse_args(argv)
+    if args.variants:
+        return main_variants(args.profiles.split(","), max(1, args.workers))
     spec = build_runs("tiers4")[0]
     static_truth, static_ranges = tiers4(1)
     offsets = tuple(calibrate(static_truth, static_ranges).offsets_m.items())
@@ -249,4 +443,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(to_markdown.main(main))
+    section = "bench_real_ranges --variants" if "--variants" in sys.argv else None
+    sys.exit(to_markdown.main(main, name=section))

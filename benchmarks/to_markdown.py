@@ -132,7 +132,9 @@ def main(
 ) -> int:
     """Run ``benchmark`` with ``argv`` (default ``sys.argv[1:]``) less ``--markdown [FILE]``;
     with that option, write its output as its section of ``FILE`` (default
-    ``docs/benchmarks.md``). Returns the benchmark's exit status."""
+    ``docs/benchmarks.md``), ``## name`` (default the script's name; a script with a second
+    table names its section after the script and the option, ``bench_real_ranges
+    --variants``). Returns the benchmark's exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
     target: Path | None = None
     if "--markdown" in args:
@@ -149,7 +151,8 @@ def main(
     finally:
         sys.stdout = saved
     name = name or Path(sys.argv[0]).stem
-    command = " ".join(["python", f"benchmarks/{name}.py", *args])
+    script = name.split()[0]
+    command = " ".join(["python", f"benchmarks/{script}.py", *args])
     write_section(target, name, command, status, tee.copy.getvalue())
     print(f"(written to {target}, section '{name}')")
     return status

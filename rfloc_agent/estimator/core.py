@@ -283,7 +283,7 @@ class AgentCore:
             G_s, W_s = G[np.ix_(idx, idx)], W[np.ix_(idx, idx)]
             reference, voters = tracker.positions[idx], voters[idx]
         voters[self_sub] = False
-        measured, Q = self.profile.measure(G_s, W_s, reference, voters, self_sub, slot)
+        measured, Q = self.profile.measure(G_s, W_s, reference, voters, self_sub, slot, idx)
         if idx is None:
             return measured, Q
         full = np.zeros((self.n, 2))

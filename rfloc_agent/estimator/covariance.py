@@ -255,3 +255,77 @@ def fisher_traces(
     out = np.empty((X.shape[0], X.shape[1] - 1))
     _fisher_traces_kernel(X, W, int(self_index), out)
     return out
+
+
+def correlated_link_covariance(
+    X: NDArray[np.float64],
+    W: NDArray[np.float64],
+    self_index: int,
+    prior_var_m2: float,
+    links: tuple[NDArray[np.intp], NDArray[np.intp]],
+    link_cov_m2: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """What errors shared between links add to :func:`fisher_covariance` (docs/design.md §4.10).
+
+    The weighted-least-squares positions move with the distances as ``dx = K dz``,
+    ``K = Pr C A' W^-1``: ``A`` (L, 2 (m - 1)) the distances' Jacobian (rows as in
+    :func:`fisher_covariance`), ``C`` the covariance :func:`fisher_covariance` inverts before
+    the rotation ``Pr`` is projected out. Errors of covariance ``S`` on the distances that the
+    link variances ``W`` do not describe -- such as the unknown part of the robots' range
+    offsets, ``S = B M B'``, which every link of a robot shares -- add ``K S K'``.
+
+    Parameters
+    ----------
+    X : ndarray of shape (m, 2)
+        Positions [m].
+    W : ndarray of shape (m, m)
+        Link variances [m^2] (``+inf``: no link), as the estimate weighed them.
+    self_index : int
+        Row of the robot at the origin.
+    prior_var_m2 : float
+        The weak position prior of :func:`fisher_covariance` [m^2] (> 0): the same as the
+        estimate's, so that ``K`` is its sensitivity.
+    links : tuple of two int arrays of shape (L,)
+        The links ``(i, j)`` that ``link_cov_m2`` is over.
+    link_cov_m2 : ndarray of shape (L, L)
+        Covariance ``S`` of the links' shared errors [m^2].
+
+    Returns
+    -------
+    ndarray of shape (2 (m - 1), 2 (m - 1))
+        ``K S K'`` [m^2], stacked as the robots other than self.
+    """
+    m = X.shape[0]
+    i, j = links
+    if X.shape != (m, 2) or W.shape != (m, m) or link_cov_m2.shape != (i.size, i.size):
+        raise ValueError(
+            f"need X (m, 2), W (m, m) and link_cov_m2 (L, L); got {X.shape}, {W.shape}, "
+            f"{link_cov_m2.shape} for {i.size} links"
+        )
+    if not prior_var_m2 > 0:
+        raise ValueError(f"prior_var_m2 must be > 0, got {prior_var_m2}")
+    d = 2 * (m - 1)
+    block = np.cumsum(np.arange(m) != self_index) * 2 - 2  # the block of each robot but self
+    u = X[i] - X[j]
+    norm = np.hypot(u[:, 0], u[:, 1])
+    v = W[i, j]
+    ok = np.isfinite(v) & (v > 0) & (norm > 0)
+    w = np.divide(1.0, v, out=np.zeros_like(v), where=ok)
+    u = u / np.where(norm > 0, norm, 1.0)[:, None]
+    A = np.zeros((i.size, d))
+    k = np.flatnonzero(ok)
+    for ends, sign in ((i, 1.0), (j, -1.0)):
+        mine = k[ends[k] != self_index]
+        for axis in range(2):
+            A[mine, block[ends[mine]] + axis] = sign * u[mine, axis]
+    Aw = A * w[:, None]
+    C = np.linalg.inv(A.T @ Aw + np.eye(d) / prior_var_m2)
+    r = np.zeros(d)
+    others = np.flatnonzero(np.arange(m) != self_index)
+    rel = X[others] - X[self_index]
+    r[0::2], r[1::2] = -rel[:, 1], rel[:, 0]
+    norm_r = float(np.sqrt(r @ r))
+    if norm_r > 0:
+        r /= norm_r
+    K = (C - np.outer(r, r @ C)) @ Aw.T
+    return K @ link_cov_m2 @ K.T

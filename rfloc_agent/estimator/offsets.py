@@ -3,7 +3,7 @@
 
 A real two-way-ranging radio reads long by an offset of its own (antenna delay, body and mount
 of the robot): the range of robots ``i`` and ``j`` is ``z_ij = d_ij + o_i + o_j + v`` with
-offsets of tens of centimetres that drift slowly (the TIERS data: +0.1 to +0.6 m per robot).
+offsets of tens of centimetres that drift slowly (the TIERS data: +0.07 to +0.6 m per robot).
 A team of ``n`` robots measures ``n (n - 1) / 2`` links but has only ``2 n - 3`` degrees of
 freedom of shape: what the shape cannot explain is evidence about the offsets. Per update, with
 the positions ``X`` fitted to the corrected distances ``z - o_i - o_j``:
@@ -17,21 +17,29 @@ the positions ``X`` fitted to the corrected distances ``z - o_i - o_j``:
   ``B' Pi r``: the offsets' part that the shape absorbs stays at its prior until the geometry
   changes and reveals it.
 
-The offsets are applied in proportion to the evidence that the radio has them: with
-``chi2 = o' P^-1 o`` the offsets' distance from zero, the distances are corrected by ``w o``
-and their variances grown by ``w var``, ``w = max(0, 1 - c / chi2)`` (a positive-part
-Stein shrinkage whose threshold ``c`` is the ``evidence`` quantile of the chi-square with ``n``
-degrees of freedom). A radio without offsets (the emulated one, whose bias the ranging filter
-knows) then leaves the distances as they are -- learning zero offsets from noisy links only
-added their noise and their prior variance -- while a real radio's offsets of tens of
-centimetres are soon far beyond ``c`` and applied whole.
+What the data cannot tell stays in the ellipses (``docs/design.md`` §4.10): the offsets start
+from a prior (each robot's own part and a part common to the team, :class:`OffsetConfig`),
+never zero, and three robots -- as many links as degrees of freedom of shape -- keep it. Their
+Kalman covariance ``P`` counts a link's persistent error again at every update; the error
+covariance ``P_e`` (:attr:`RangeOffsets.error_P_m2`) takes an update's information only as far
+as the geometry changed since the last, so a static team learns its offsets' error once.
 
-The same residuals measure what the links' own variances miss: an error constant on a link
-(the part of a pair's error that the two robots' offsets do not explain) never shows in the
-ranging filter's innovations, but it does in the shape's residuals. Their mean square per
-degree of freedom, ``|Pi r|^2 / (L - (2 n - 3))``, beyond the links' mean variance, is the
-links' excess variance; its running mean (time constant ``excess_time_s``) is added to every
-link's variance (``excess_var_m2``).
+The offsets are applied in proportion to the evidence that the radio has them: with
+``chi2 = o' P_e^-1 o`` the offsets' distance from zero, the distances are corrected by ``w o``,
+``w = max(0, 1 - c / chi2)`` (a positive-part Stein shrinkage whose threshold ``c`` is the
+``evidence`` quantile of the chi-square with ``n`` degrees of freedom). What is left of them,
+of mean square ``M = P_e + (1 - w)^2 o o'``, every link of a robot shares: the profile hands
+its covariance on the links, ``B M B'`` (:meth:`RangeOffsets.link_cov_m2`), to the positions'
+covariance (:func:`rfloc_agent.estimator.covariance.correlated_link_covariance`).
+
+The same residuals measure what the links' own variances miss: an error that persists on a
+link (the part of a pair's error that the two robots' offsets do not explain) never shows in
+the ranging filter's innovations, but it does in the residuals that neither a change of shape
+nor any offsets explain (``r - [J B][J B]^+ r``, over its ``L - rank [J B]`` degrees of
+freedom: none below 7 robots). Their mean square beyond the links' mean variance, combined
+with a prior (``excess_prior_m2`` worth ``excess_prior_dof`` degrees of freedom) and forgotten
+over ``excess_time_s``, is the links' excess variance, added to every link's variance
+(``excess_var_m2``).
 
 Each update reuses the links' current estimates, which change only as new exchanges come in: the
 offsets are updated once per ``L`` slots (``L = n (n - 1) / 2`` links, one exchange per slot:
@@ -43,6 +51,7 @@ again (on the emulated radio the offsets then wandered and cost accuracy).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +63,10 @@ class OffsetConfig:
     """Tuning of the online range offsets (:class:`RangeOffsets`)."""
 
     prior_var_m2: float = 0.25
-    """Prior variance of each robot's offset [m^2] (0.5 m standard deviation)."""
+    """Prior variance of each robot's own part of its offset [m^2]."""
+    prior_common_var_m2: float = 0.0
+    """Prior variance of a part common to every robot's offset [m^2]: radios of one make
+    share most of their antenna delay, so that their offsets vary together."""
     walk_m2_s: float = 1e-4
     """Random-walk spectral density of each offset [m^2/s]: how fast it may drift."""
     model_var_m2: float = 0.02
@@ -68,27 +80,36 @@ class OffsetConfig:
     """Time between updates [s]; None: ``L`` slots, ``L = n (n - 1) / 2`` the team's links."""
     excess_time_s: float | None = None
     """Time constant of the links' excess variance [s] (module docstring); None: none added."""
-    excess_dof_share: float = 0.5
-    """The share of the residuals' ``L - (2 n - 3)`` degrees of freedom that the offsets leave
-    to the links' errors. The shape of one update takes ``2 n - 3`` of them; the offsets,
-    learnt over many updates in changing shapes, take some more, between none (offsets not
-    learnt) and ``n`` (learnt on this very shape: the share is then ``(L - 3 n + 3) / (L - 2 n +
-    3)``, 0.3 for 7 robots). 0.5, measured on the TIERS data (``docs/design.md`` §10)."""
+    excess_prior_m2: float = 0.0
+    """The links' excess variance before any residual shows it [m^2]: what a link errs by that
+    its innovations cannot show, as the radio is known to (``docs/design.md`` §4.10). It is
+    all there is for a team whose residuals cannot show it (fewer than 7 robots)."""
+    excess_prior_dof: float = 0.0
+    """How many of the residuals' degrees of freedom :attr:`excess_prior_m2` weighs as, against
+    the residuals' own summed over about ``excess_time_s`` (forgotten; the prior is not); 0: no
+    prior (the excess is the residuals' alone, 0 until they show it)."""
+    error_length_m: float = 0.5
+    """How far the links must change [m RMS] for their persistent errors to be new ones
+    (:attr:`RangeOffsets.error_P_m2`): a static team learns its offsets' error once."""
 
     def __post_init__(self) -> None:
         if not self.prior_var_m2 > 0:
             raise ValueError(f"OffsetConfig.prior_var_m2 must be > 0, got {self.prior_var_m2}")
-        if not 0.0 < self.excess_dof_share <= 1.0:
-            raise ValueError(
-                f"OffsetConfig.excess_dof_share must be in (0, 1], got {self.excess_dof_share}"
-            )
         if self.evidence is not None and not 0.0 < self.evidence < 1.0:
             raise ValueError(
                 f"OffsetConfig.evidence must be in (0, 1) or None, got {self.evidence}"
             )
+        if not self.error_length_m > 0:
+            raise ValueError(f"OffsetConfig.error_length_m must be > 0, got {self.error_length_m}")
         if self.period_s is not None and not self.period_s > 0:
             raise ValueError(f"OffsetConfig.period_s must be > 0 or None, got {self.period_s}")
-        for name in ("walk_m2_s", "model_var_m2"):
+        for name in (
+            "walk_m2_s",
+            "model_var_m2",
+            "excess_prior_m2",
+            "excess_prior_dof",
+            "prior_common_var_m2",
+        ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"OffsetConfig.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -118,6 +139,12 @@ class RangeOffsets:
         The links' excess variance [m^2] (module docstring).
     threshold : float
         ``c``, the chi-square threshold of the evidence (0: always applied).
+    error_P_m2 : ndarray of shape (n, n)
+        ``P_e``: what :attr:`o_m` errs by [m^2], counting a link's persistent error once
+        (module docstring).
+    error_cov_m2 : ndarray of shape (n, n)
+        ``M = P_e + (1 - w)^2 o o'``: the mean-square error of the offsets that the latest
+        :meth:`correct` left in the distances [m^2].
     """
 
     def __init__(self, n: int, config: OffsetConfig, slot_s: float) -> None:
@@ -128,10 +155,25 @@ class RangeOffsets:
         )
         """Time between updates [s]."""
         self.o_m = np.zeros(n)
-        self.P_m2 = np.eye(n) * config.prior_var_m2
+        self.P_m2 = np.eye(n) * config.prior_var_m2 + config.prior_common_var_m2
         self.updates = 0
         self.weight = 0.0
-        self.excess_var_m2 = 0.0
+        prior = config.excess_prior_m2 if config.excess_prior_dof > 0 else 0.0
+        self.excess_var_m2 = prior if config.excess_time_s is not None else 0.0
+        self._excess_sum = 0.0
+        """Residual degrees of freedom times their excess, summed with forgetting [m^2]."""
+        self._excess_dof = 0.0
+        """Residual degrees of freedom, summed with the same forgetting."""
+        self.error_P_m2 = self.P_m2.copy()
+        """The offsets' covariance [m^2] as far as the links' persistent errors let them be
+        known (:meth:`update`): what :attr:`o_m` errs by, where :attr:`P_m2` is the Kalman
+        filter's own, which counts a persistent error again at every update."""
+        self.error_cov_m2 = self.P_m2.copy()
+        """``M``: the mean-square error (n, n) [m^2] of the offsets left in the distances by the
+        latest :meth:`correct`, ``P_e + (1 - w)^2 o o'``."""
+        self._z_last: NDArray[np.float64] | None = None
+        """The links' uncorrected distances at the last update [m]: how far the geometry has
+        changed since (:meth:`update`)."""
         self._added = np.zeros((n, n))
         """What :meth:`correct` last added to each link's variance [m^2]."""
         self.threshold = 0.0 if config.evidence is None else chi2_quantile(n, config.evidence)
@@ -144,30 +186,61 @@ class RangeOffsets:
 
     def correct(self, G: NDArray[np.float64], W: NDArray[np.float64]) -> None:
         """Remove the offsets from the team's link matrices, in place, as far as the evidence
-        goes: ``G_ij -= w (o_i + o_j)`` and ``W_ij += w var(o_i + o_j)`` for every link
-        (unknown links stay unknown; ``w = 0`` leaves both untouched)."""
+        goes: ``G_ij -= w (o_i + o_j)`` for every link (unknown links stay unknown; ``w = 0``
+        leaves ``G`` untouched), and add the links' excess variance to ``W``.
+
+        What is left of the offsets in the distances is not dropped: its mean-square error
+        :attr:`error_cov_m2` (the offsets' covariance, plus the share not applied) is shared
+        by every link of a robot, and :meth:`link_cov_m2` hands it to the positions'
+        covariance (``docs/design.md`` §4.10)."""
         self.weight = self._evidence_weight()
         off = ~np.eye(self.n, dtype=bool)
         if self.excess_var_m2 > 0.0:
             W[off] += self.excess_var_m2
+        self._added[off] = self.excess_var_m2
+        rest = (1.0 - self.weight) * self.o_m
+        self.error_cov_m2 = self.error_P_m2 + np.outer(rest, rest)
         if self.weight == 0.0:
-            self._added[off] = self.excess_var_m2
             return
-        o, P = self.o_m * self.weight, self.P_m2 * self.weight
+        o = self.o_m * self.weight
         pair = o[:, None] + o[None, :]
-        d = np.diag(P)
-        pair_var = d[:, None] + d[None, :] + 2.0 * P
         G[off] -= pair[off]
         np.maximum(G, 0.0, out=G)
-        W[off] += pair_var[off]
-        self._added[off] = pair_var[off] + self.excess_var_m2
+
+    def shared_link_errors(
+        self, members: NDArray[np.intp] | None = None
+    ) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], NDArray[np.float64]]:
+        """The links' errors that the offsets left in the distances, shared by every link of a
+        robot (:attr:`error_cov_m2` ``M``).
+
+        Parameters
+        ----------
+        members : ndarray of int, optional
+            The team indices of a sub-team, ascending; None: the whole team.
+
+        Returns
+        -------
+        links : tuple of two int arrays of shape (L,)
+            The (sub-)team's links ``(i, j)``, ``i < j``, in its own indices.
+        cov : ndarray of shape (L, L)
+            ``B M B'`` [m^2]: ``cov(z_ij, z_kl) = M_ik + M_il + M_jk + M_jl``.
+        """
+        if members is None:
+            return self._iu, self._B @ self.error_cov_m2 @ self._B.T
+        m = members.size
+        links = np.triu_indices(m, 1)
+        B = np.zeros((links[0].size, self.n))
+        rows = np.arange(links[0].size)
+        B[rows, members[links[0]]] = 1.0
+        B[rows, members[links[1]]] = 1.0
+        return links, B @ self.error_cov_m2 @ B.T
 
     def _evidence_weight(self) -> float:
         if self.threshold == 0.0:
             return 1.0
         if not self.o_m.any():
             return 0.0
-        chi2 = float(self.o_m @ np.linalg.solve(self.P_m2, self.o_m))
+        chi2 = float(self.o_m @ np.linalg.solve(self.error_P_m2, self.o_m))
         return max(0.0, 1.0 - self.threshold / chi2) if chi2 > 0 else 0.0
 
     def due(self, t_s: float) -> bool:
@@ -202,6 +275,14 @@ class RangeOffsets:
         u = X[i] - X[j]
         d = np.hypot(u[:, 0], u[:, 1])
         ok = np.isfinite(W[i, j]) & (d > 1e-6)
+        # how far the geometry changed since the last update: on the distances as measured,
+        # before this filter's own correction (a change of the offsets is no new geometry)
+        z = np.where(np.isfinite(W[i, j]), G[i, j] + self.weight * (self.o_m[i] + self.o_m[j]), 0.0)
+        novelty = 1.0
+        if self._z_last is not None:
+            change = float(np.sqrt(np.mean((z - self._z_last) ** 2)))
+            novelty = min(1.0, change / c.error_length_m)
+        self._z_last = z
         perp = np.zeros(d.size)
         if cov_m2 is not None:
             # var_perp = v' (C_ii + C_jj - C_ij - C_ji) v, v the link's direction turned by 90°
@@ -210,8 +291,10 @@ class RangeOffsets:
             v = np.stack([-u[:, 1], u[:, 0]], axis=1) / np.maximum(d, 1e-6)[:, None]
             perp = np.maximum(np.einsum("ki,kij,kj->k", v, rel, v), 0.0)
             ok &= perp < (d / 3.0) ** 2  # where the second-order correction holds
+        walk = np.eye(self.n) * (c.walk_m2_s * dt)
+        Ph = self.error_P_m2 + walk
         if np.count_nonzero(ok) <= 2 * self.n - 3:
-            self.P_m2 = P
+            self.P_m2, self.error_P_m2 = P, Ph
             return
         u = u[ok] / d[ok, None]
         rows = np.flatnonzero(ok)
@@ -232,16 +315,33 @@ class RangeOffsets:
         rp = r - J @ np.linalg.lstsq(J, r, rcond=None)[0]
         info = Bw.T @ Bp
         grad = Bw.T @ rp
-        dof = rows.size - (2 * self.n - 3)
-        if c.excess_time_s is not None and dof > 0:
-            mean_square = float(rp @ rp) / (s[0] ** 2 * c.excess_dof_share * dof)
-            own = float(np.mean(W[a, b] - self._added[a, b]))
-            beta = min(dt / c.excess_time_s, 1.0) if self.updates else 1.0
-            excess = max(mean_square - own, 0.0)
-            self.excess_var_m2 += beta * (excess - self.excess_var_m2)
+        R = exchange_var_m2 + c.model_var_m2
+        rho = R / (R + self.excess_var_m2)
+        Ph_post = np.linalg.inv(np.linalg.inv(Ph) + info * (novelty * rho))
+        if c.excess_time_s is not None:
+            # what neither a change of shape nor any offsets explain: the links' own errors,
+            # whatever the offsets learnt so far (docs/design.md §4.10)
+            both = np.hstack([J, Bw])
+            fit, _, rank, _ = np.linalg.lstsq(both, r, rcond=None)
+            dof = rows.size - int(rank)
+            if dof > 0:
+                rr = r - both @ fit
+                mean_square = float(rr @ rr) / (s[0] ** 2 * dof)
+                own = float(np.mean(W[a, b] - self._added[a, b]))
+                keep = math.exp(-dt / c.excess_time_s)
+                self._excess_sum = keep * self._excess_sum + dof * max(mean_square - own, 0.0)
+                self._excess_dof = keep * self._excess_dof + dof
+                nu = c.excess_prior_dof
+                self.excess_var_m2 = (nu * c.excess_prior_m2 + self._excess_sum) / (
+                    nu + self._excess_dof
+                )
         Pn = np.linalg.inv(np.linalg.inv(P) + info)
         self.o_m = self.o_m + Pn @ grad
         self.P_m2 = 0.5 * (Pn + Pn.T)
+        # what the estimate errs by: the links' errors persist while the geometry stays, so
+        # an update teaches as much as the geometry changed since the last, each residual
+        # with the links' excess variance too (docs/design.md §4.10)
+        self.error_P_m2 = 0.5 * (Ph_post + Ph_post.T)
         self.updates += 1
 
 

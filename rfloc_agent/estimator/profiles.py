@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rfloc_agent.estimator import keyed_random
+from rfloc_agent.estimator.covariance import correlated_link_covariance
 from rfloc_agent.estimator.measurement import improved_measurement_kernel, paper_measurement_kernel
 from rfloc_agent.estimator.offsets import OffsetConfig, RangeOffsets
 from rfloc_agent.estimator.ranging import LinkFilters, RangingConfig
@@ -139,6 +140,7 @@ class Profile:
         voters: NDArray[np.bool_],
         self_index: int,
         slot: int,
+        members: NDArray[np.intp] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The aligned positions of a connected sub-team and their covariance.
 
@@ -153,6 +155,8 @@ class Profile:
         self_index : int
             Self's row in the sub-team.
         slot : int
+        members : ndarray of int, optional
+            The sub-team's indices in the team, ascending; None: the whole team.
 
         Returns
         -------
@@ -188,7 +192,7 @@ class PaperProfile(Profile):
         # Eq. 13-15
         paper_process_variance_kernel(tracker.positions, tracker.known, W, self.n, out)
 
-    def measure(self, G, W, reference, voters, self_index, slot):
+    def measure(self, G, W, reference, voters, self_index, slot, members=None):
         # Eq. 5-9 and the q Monte-Carlo runs of Eq. 16-17, keyed by (seed, robot, slot)
         m = G.shape[0]
         q = self.config.mc_draws
@@ -256,7 +260,7 @@ class ImprovedProfile(Profile):
         self._unmeasured += 1
         motion_variance(self._unmeasured, self._speed_m_s * self.slot_s, out)
 
-    def measure(self, G, W, reference, voters, self_index, slot):
+    def measure(self, G, W, reference, voters, self_index, slot, members=None):
         c = self.config
         measured, Q, _ = improved_measurement_kernel(
             G,
@@ -270,14 +274,22 @@ class ImprovedProfile(Profile):
             c.fold_prior,
         )
         t = slot * self.slot_s
-        if self.offsets is not None and G.shape[0] == self.n and self.offsets.due(t):
-            # the whole team: its links' residuals
+        if self.offsets is None:
+            return measured, Q
+        # what is left of the offsets, shared by every link of a robot, widens the positions'
+        # covariance (docs/design.md §4.10)
+        links, S = self.offsets.shared_link_errors(members)
+        prior_var = c.prior_sd_fraction**2 * float(np.mean(G[links] ** 2))
+        shared = correlated_link_covariance(measured, W, self_index, prior_var, links, S)
+        if G.shape[0] == self.n and self.offsets.due(t):
+            # the links' residuals teach the offsets; the links' own errors across them
+            # lengthen the fitted distances (the offsets' errors are along them)
             cov = np.zeros((2 * self.n, 2 * self.n))
             others = np.ones(2 * self.n, dtype=bool)
             others[2 * self_index : 2 * self_index + 2] = False
             cov[np.ix_(others, others)] = Q
             self.offsets.update(G, W, measured, t, self._exchange_var_m2, cov)
-        return measured, Q
+        return measured, Q + shared
 
     def track(self, tracker, measured, Q, selected) -> None:
         # successive measurements share their ranging errors: the measurement is the state
@@ -311,7 +323,7 @@ class UwbProfile(ImprovedProfile):
     """``improved`` for a real two-way-ranging radio (``docs/design.md`` §4.10 and §10).
 
     Measured on the TIERS UWB data (``tiers4``), a real radio's ranges read long by an offset
-    per robot (+0.1 to +0.6 m) and spread far less than the emulated radio's (0.09 m against
+    per robot (+0.07 to +0.6 m) and spread far less than the emulated radio's (0.09 m against
     0.63 m): the profile learns every robot's offset online from the residuals of the team's
     fitted shape (:mod:`rfloc_agent.estimator.offsets`), and scales the ranging filters'
     noise to their own ToF innovations (:attr:`RangingConfig.noise_scale_window`). On the
@@ -329,8 +341,20 @@ class UwbProfile(ImprovedProfile):
     configured (the ToF variance then no less than 0.01 m^2: a real radio's error constant
     on a link, which innovations cannot show, is about 0.1 m after the offsets)."""
     learns_offsets: ClassVar[bool] = True
-    offset_defaults: ClassVar[Mapping[str, Any]] = {"excess_time_s": 10.0}
-    """Add the links' excess variance that the shape's residuals show, over 10 s."""
+    offset_defaults: ClassVar[Mapping[str, Any]] = {
+        "excess_time_s": 10.0,
+        "prior_var_m2": 0.04,
+        "prior_common_var_m2": 0.05,
+        "excess_prior_m2": 0.02,
+        "excess_prior_dof": 100.0,
+    }
+    """Add the links' excess variance that the shape's residuals show, over 10 s. The priors of
+    a two-way-ranging UWB radio, for what a team cannot tell (``docs/design.md`` §4.10):
+    each robot's offset 0.2 m of its own and 0.22 m common to the team, the links' persistent
+    error 0.14 m worth 100 residual degrees of freedom (against about 30 in a 7-robot team's
+    10 s of residuals, which forget and the prior does not: a static team's residuals show
+    only part of its links' errors); chosen on the tuning half of the held-out variants
+    (``benchmarks/bench_real_ranges.py --variants``)."""
 
 
 PROFILES: tuple[str, ...] = tuple(_REGISTRY)

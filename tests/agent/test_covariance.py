@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from rfloc_agent.estimator.alignment import align_least_squares, rotation_matrix
 from rfloc_agent.estimator.covariance import (
+    correlated_link_covariance,
     fisher_covariance,
     fisher_traces,
     perturbed_distances,
@@ -128,3 +129,53 @@ def test_independent_noise_gives_a_larger_covariance_than_one_scalar(rng):
         aligned = align_least_squares(classical_mds(batch), p, 0).positions
         trace.append(np.trace(sample_covariance(aligned, 0)))
     assert trace[0] > 3 * trace[1]
+
+
+# ------------------------------------------------------------ errors shared between links
+TINY_PRIOR_M2 = 1e6
+"""A position prior so weak that it changes nothing the links see [m^2] (a tiny weight)."""
+
+
+@given(st.integers(0, 2**31), st.integers(3, 7), st.integers(0, 6))
+def test_independent_link_errors_propagate_to_the_fisher_covariance(seed, n, s):
+    """``K S K'`` with ``S`` the links' own variances is the Fisher covariance less what the
+    prior adds: with ``C = (A' W^-1 A + I/p)^-1``, ``K W K' = Pr C (C^-1 - I/p) C Pr =
+    F - F F / p`` (``F = Pr C Pr``; the rotation is an eigenvector of ``C``)."""
+    rng = np.random.default_rng(seed)
+    s = s % n
+    X = random_points(rng, n)
+    W = rng.uniform(0.05, 1.0, (n, n))
+    W = np.triu(W, 1) + np.triu(W, 1).T
+    iu = np.triu_indices(n, 1)
+    prior = 50.0
+    shared = correlated_link_covariance(X, W, s, prior, iu, np.diag(W[iu]))
+    F = fisher_covariance(X, W, s, prior)
+    np.testing.assert_allclose(shared, F - F @ F / prior, atol=1e-9, rtol=1e-7)
+
+
+@given(st.integers(0, 2**31), st.integers(4, 6), st.integers(0, 5))
+def test_k_is_the_least_squares_positions_sensitivity_to_the_distances(seed, n, s):
+    """Known answer by finite differences: distances moved by ``eps dz``, the weighted-SMACOF
+    positions aligned about self onto the unmoved ones move by ``eps K dz``; with ``S = dz dz'``,
+    ``K S K'`` is the outer product of that move."""
+    from rfloc_agent.estimator.smacof import weighted_smacof
+
+    rng = np.random.default_rng(seed)
+    s = s % n
+    X = random_points(rng, n)
+    X = X - X[s]
+    W = rng.uniform(0.05, 1.0, (n, n))
+    W = np.triu(W, 1) + np.triu(W, 1).T
+    np.fill_diagonal(W, 1.0)
+    iu = np.triu_indices(n, 1)
+    dz = rng.normal(0.0, 1.0, iu[0].size)
+    eps = 1e-5
+    G = distance_matrix(X)
+    G[iu] += eps * dz
+    G.T[iu] += eps * dz
+    moved, _ = weighted_smacof(G, W, X, max_iterations=5000, tolerance=1e-15)
+    aligned = align_least_squares(moved, X, s, allow_mirror=False).positions
+    others = np.arange(n) != s
+    move = ((aligned - X)[others] / eps).ravel()
+    shared = correlated_link_covariance(X, W, s, TINY_PRIOR_M2, iu, np.outer(dz, dz))
+    np.testing.assert_allclose(shared, np.outer(move, move), atol=1e-3 * np.abs(move).max() ** 2)
