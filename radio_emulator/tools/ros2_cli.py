@@ -40,6 +40,7 @@ from rfloc_agent.net.transport import (
     read_only_config_factory,
     undeclared_at_exit,
     watch_team,
+    zenoh_endpoint,
 )
 from rfloc_agent.wire import protocol
 
@@ -114,6 +115,7 @@ def build_parser(prog: str = "rfloc ros2") -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--ros2-connect",
+        type=zenoh_endpoint,
         metavar="ENDPOINT",
         help="publish on a session of its own to this ROS 2 side router (e.g. rmw_zenohd's "
         "tcp/127.0.0.1:7447); default: on the team's session",

@@ -123,6 +123,46 @@ def direct(callback):
     return Callback(callback, indirect=False)
 
 
+ENDPOINT_PROTOCOLS = (
+    "tcp",
+    "udp",
+    "tls",
+    "quic",
+    "ws",
+    "unixsock-stream",
+    "unixpipe",
+    "serial",
+    "vsock",
+)
+"""Zenoh's link protocols an endpoint may name (``<protocol>/<address>``)."""
+_HOST_PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def zenoh_endpoint(text: str) -> str:
+    """An endpoint option's value checked as Zenoh's ``<protocol>/<address>[?…][#…]``, with a
+    ``host:port`` address for the IP protocols (``[v6]:port`` for IPv6); raises
+    ``argparse.ArgumentTypeError`` naming what is wrong, so that a bad endpoint is one line and
+    exit status 2 before any work (under systemd, a restart loop otherwise)."""
+    example = "e.g. tcp/192.168.1.10:7447"
+    protocol, slash, address = text.partition("/")
+    if not slash or protocol not in ENDPOINT_PROTOCOLS:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a Zenoh endpoint: expected <protocol>/<address> with a protocol "
+            f"of {', '.join(ENDPOINT_PROTOCOLS)}, {example}"
+        )
+    address = address.split("?", 1)[0].split("#", 1)[0]
+    if protocol in _HOST_PORT_PROTOCOLS:
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or not port.isdigit() or not int(port) < 65536:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a Zenoh endpoint: {protocol}/ takes <host>:<port> with a port "
+                f"of 0 to 65535 (0: any free one), {example}"
+            )
+    elif not address:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh endpoint: no address")
+    return text
+
+
 def add_zenoh_arguments(
     parser: argparse.ArgumentParser, *, default_mode: str, mode_flag: str = "--mode"
 ) -> None:
@@ -146,6 +186,7 @@ def add_zenoh_arguments(
         "--connect",
         action="append",
         default=[],
+        type=zenoh_endpoint,
         metavar="ENDPOINT",
         help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
     )
@@ -153,6 +194,7 @@ def add_zenoh_arguments(
         "--listen",
         action="append",
         default=[],
+        type=zenoh_endpoint,
         metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
     )

@@ -5,6 +5,7 @@ import argparse
 import gc
 import json
 import os
+import sys
 import weakref
 from pathlib import Path
 
@@ -72,6 +73,49 @@ def test_options_override_and_bad_lease_is_refused():
         transport.zenoh_config(
             _args("--lease-s", "0"), default_mode="client", default_listen=[], default_connect=[]
         )
+
+
+@pytest.mark.parametrize(
+    "endpoint",
+    ["tcp/192.168.1.10:7447", "tls/robot-3.local:7447", "tcp/[::1]:7447", "udp/127.0.0.1:0",
+     "tcp/127.0.0.1:7447?prio=1#iface=lo", "unixsock-stream//tmp/rfloc.sock"],
+)  # fmt: skip
+def test_a_zenoh_endpoint_is_taken_as_given(endpoint):
+    assert transport.zenoh_endpoint(endpoint) == endpoint
+    assert _args("--connect", endpoint, "--listen", endpoint).connect == [endpoint]
+
+
+@pytest.mark.parametrize(
+    ("endpoint", "says"),
+    [("192.168.1.10:7447", "<protocol>/<address>"), ("tpc/127.0.0.1:7447", "protocol of"),
+     ("tcp/127.0.0.1", "<host>:<port>"), ("tcp/:7447", "<host>:<port>"),
+     ("tcp/127.0.0.1:70000", "0 to 65535"), ("tcp/127.0.0.1:x", "<host>:<port>"),
+     ("unixsock-stream/", "no address")],
+)  # fmt: skip
+def test_a_bad_endpoint_is_one_line_and_exit_2_before_any_work(endpoint, says, capsys):
+    with pytest.raises(argparse.ArgumentTypeError, match=says):
+        transport.zenoh_endpoint(endpoint)
+    for option in ("--connect", "--listen"):
+        with pytest.raises(SystemExit) as exit_:
+            _args(option, endpoint)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith(f"{Path(sys.argv[0]).name}: error: argument {option}: ")
+        assert says in err[-1] and "Traceback" not in "".join(err)
+
+
+@pytest.mark.parametrize(
+    "verb", [["agent"], ["emulator"], ["view"], ["ros2"], ["recording", "record", "out.mcap"]]
+)
+def test_every_verb_with_an_endpoint_refuses_a_bad_one_with_exit_2(verb, capsys):
+    from radio_emulator.command import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main([*verb, "--connect", "192.168.1.10:7447"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"rfloc {' '.join(verb[:2] if len(verb) > 2 else verb)}: error:")
+    assert "is not a Zenoh endpoint" in err[-1]
 
 
 def test_lean_runtime_is_the_default_and_the_users_choice_wins(monkeypatch):
