@@ -155,10 +155,10 @@ def test_independent_link_errors_propagate_to_the_fisher_covariance(seed, n, s):
 
 @given(st.integers(0, 2**31), st.integers(4, 6), st.integers(0, 5))
 def test_k_is_the_least_squares_positions_sensitivity_to_the_distances(seed, n, s):
-    """Known answer by finite differences: distances moved by ``eps dz``, the weighted-SMACOF
-    positions aligned about self onto the unmoved ones move by ``eps K dz``; with ``S = dz dz'``,
-    ``K S K'`` is the outer product of that move."""
-    from rfloc_agent.estimator.smacof import weighted_smacof
+    """Known answer by finite differences: distances moved by ``±eps dz``, the weighted-least-
+    squares positions aligned about self onto the unmoved ones move by ``±eps K dz``; with
+    ``S = dz dz'``, ``K S K'`` is the outer product of that move."""
+    from scipy.optimize import least_squares
 
     rng = np.random.default_rng(seed)
     s = s % n
@@ -170,12 +170,22 @@ def test_k_is_the_least_squares_positions_sensitivity_to_the_distances(seed, n, 
     iu = np.triu_indices(n, 1)
     dz = rng.normal(0.0, 1.0, iu[0].size)
     eps = 1e-5
-    G = distance_matrix(X)
-    G[iu] += eps * dz
-    G.T[iu] += eps * dz
-    moved, _ = weighted_smacof(G, W, X, max_iterations=5000, tolerance=1e-15)
-    aligned = align_least_squares(moved, X, s, allow_mirror=False).positions
+
+    def aligned(step: float) -> np.ndarray:
+        # the weighted-least-squares optimum to the last digit (SMACOF creeps along a nearly
+        # collinear team's soft direction), aligned about self onto the unmoved positions
+        z = distance_matrix(X)[iu] + step * dz
+        scale = 1.0 / np.sqrt(W[iu])
+
+        def residuals(flat: np.ndarray) -> np.ndarray:
+            P = flat.reshape(n, 2)
+            return (np.hypot(*(P[iu[0]] - P[iu[1]]).T) - z) * scale
+
+        fit = least_squares(residuals, X.ravel(), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        return align_least_squares(fit.x.reshape(n, 2), X, s, allow_mirror=False).positions
+
+    # a central difference: its error is third order, which a nearly collinear team needs
     others = np.arange(n) != s
-    move = ((aligned - X)[others] / eps).ravel()
+    move = ((aligned(eps) - aligned(-eps))[others] / (2 * eps)).ravel()
     shared = correlated_link_covariance(X, W, s, TINY_PRIOR_M2, iu, np.outer(dz, dz))
     np.testing.assert_allclose(shared, np.outer(move, move), atol=1e-3 * np.abs(move).max() ** 2)
