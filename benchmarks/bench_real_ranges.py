@@ -123,17 +123,22 @@ def naive(spec: RunSpec, subtract_m: float = 0.0, window_s: float = NAIVE_WINDOW
     return summarise(recorder.result(spec.slots, 0.0).samples, WARMUP_S)
 
 
-def profile(
+def profile_samples(
     spec: RunSpec, name: str, calibration: tuple = (), ranging: dict | None = None, **fields
-) -> dict:
-    """A profile's scores through the simulator, uncalibrated radio (ToF bias 0)."""
+):
+    """A profile's samples through the simulator, uncalibrated radio (ToF bias 0)."""
     config = AgentConfig(
         profile=name,
         ranging=profile_ranging(name, tof_bias_m=0.0, **(ranging or {})),
         range_offsets_m=calibration,
         **fields,
     )
-    return summarise(run(spec, config).samples, WARMUP_S)
+    return run(spec, config).samples
+
+
+def profile(spec: RunSpec, name: str, *args, **kwargs) -> dict:
+    """A profile's scores (:func:`profile_samples`)."""
+    return summarise(profile_samples(spec, name, *args, **kwargs), WARMUP_S)
 
 
 def ablation(spec: RunSpec) -> dict[str, dict]:
@@ -217,8 +222,7 @@ def score_variant(job: tuple[Variant, str]) -> Scored:
         _SESSIONS[v.test] = tiers4(v.test)
     truth, ranges = v.build(*_SESSIONS[v.test])
     spec = RunSpec(truth, 0, truth.duration_s, v.label, ranges=ranges)
-    config = AgentConfig(profile=name, ranging=profile_ranging(name, tof_bias_m=0.0))
-    s = run(spec, config).samples
+    s = profile_samples(spec, name)
     s = s.select(s.t_s >= WARMUP_S)
     m2 = np.where(np.isfinite(s.mahalanobis2), s.mahalanobis2, np.inf)
     window = NAIVE_WINDOW_S if v.rate == "raw" else WINDOW_S

@@ -29,7 +29,7 @@ The offsets are applied in proportion to the evidence that the radio has them: w
 ``w = max(0, 1 - c / chi2)`` (a positive-part Stein shrinkage whose threshold ``c`` is the
 ``evidence`` quantile of the chi-square with ``n`` degrees of freedom). What is left of them,
 of mean square ``M = P_e + (1 - w)^2 o o'``, every link of a robot shares: the profile hands
-its covariance on the links, ``B M B'`` (:meth:`RangeOffsets.link_cov_m2`), to the positions'
+its covariance on the links, ``B M B'`` (:meth:`RangeOffsets.shared_link_errors`), to the positions'
 covariance (:func:`rfloc_agent.estimator.covariance.correlated_link_covariance`).
 
 The same residuals measure what the links' own variances miss: an error that persists on a
@@ -191,7 +191,7 @@ class RangeOffsets:
 
         What is left of the offsets in the distances is not dropped: its mean-square error
         :attr:`error_cov_m2` (the offsets' covariance, plus the share not applied) is shared
-        by every link of a robot, and :meth:`link_cov_m2` hands it to the positions'
+        by every link of a robot, and :meth:`shared_link_errors` hands it to the positions'
         covariance (``docs/design.md`` §4.10)."""
         self.weight = self._evidence_weight()
         off = ~np.eye(self.n, dtype=bool)
@@ -270,7 +270,8 @@ class RangeOffsets:
         c = self.config
         dt = 0.0 if self._t_last is None else t_s - self._t_last
         self._t_last = t_s
-        P = self.P_m2 + np.eye(self.n) * (c.walk_m2_s * dt)
+        walk = np.eye(self.n) * (c.walk_m2_s * dt)
+        P = self.P_m2 + walk
         i, j = self._iu
         u = X[i] - X[j]
         d = np.hypot(u[:, 0], u[:, 1])
@@ -291,7 +292,6 @@ class RangeOffsets:
             v = np.stack([-u[:, 1], u[:, 0]], axis=1) / np.maximum(d, 1e-6)[:, None]
             perp = np.maximum(np.einsum("ki,kij,kj->k", v, rel, v), 0.0)
             ok &= perp < (d / 3.0) ** 2  # where the second-order correction holds
-        walk = np.eye(self.n) * (c.walk_m2_s * dt)
         Ph = self.error_P_m2 + walk
         if np.count_nonzero(ok) <= 2 * self.n - 3:
             self.P_m2, self.error_P_m2 = P, Ph
