@@ -23,7 +23,14 @@ Estimation in Mobile Ad-Hoc Networks with Confidence Regions".
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Any
+
+# One BLAS thread unless the user chose otherwise, set before numpy loads (docs/design.md §10):
+# the estimator's linear algebra is small (the window of §4.11: matrices of a few hundred
+# rows), and BLAS threads on a robot's few cores only contend with the other agents and Zenoh
+# (a window's solve took twice as long with two threads on two busy cores).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 _LAZY = {
     "AgentConfig": "rfloc_agent.estimator.profiles",

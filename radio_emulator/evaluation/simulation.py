@@ -108,6 +108,7 @@ def run(
     keep_estimates: bool = False,
     progress: Callable[[int], None] | None = None,
     snapshot_s: float | None = None,
+    on_row: Callable[[Row], None] | None = None,
 ) -> RunResult:
     """Simulate one run and score every estimate.
 
@@ -122,6 +123,9 @@ def run(
         Called with the number of slots done since the last call.
     snapshot_s : float, optional
         Time of the snapshot estimate kept for plots (default: the middle of the run).
+    on_row : callable, optional
+        Called with the row broadcast in each slot (its exchange included): what an
+        estimator beside the team's would hear of the air.
 
     Returns
     -------
@@ -138,6 +142,8 @@ def run(
         for est in sim.step(slot):  # of slot - 1
             recorder.add(est)
         recorder.add_row(sim.row)
+        if on_row is not None and sim.row is not None and sim.row.slot == slot:
+            on_row(sim.row)
         recorder.forget(slot - 1)
         if progress is not None and (slot % 200 == 199 or slot == slots - 1):
             progress(200 if slot % 200 == 199 else slot % 200 + 1)

@@ -85,6 +85,12 @@ class AgentCore:
         own = self.config.ranging.tof_bias_m + offsets.get(self.robot_id, 0.0)
         bias = np.array([own + offsets.get(r, 0.0) for r in self._mates])
         self.links = LinkFilters(self.n - 1, self.config.ranging, bias)
+        robot_offsets = np.array([offsets.get(r, 0.0) for r in self.team])
+        self._bias_m = self.config.ranging.tof_bias_m + robot_offsets[:, None] + robot_offsets
+        """Every link's ToF bias [m] (n, n): what the exchanges in rows have removed."""
+        self.slot_s = float(slot_s)
+        self._exchange: tuple[int, float] | None = None
+        """This slot's own exchange, ``(dst, tof_m)``, for its row."""
         self.ranging_schedule = resolve_schedule(self.config.ranging_schedule, self.n)
         """``round-robin`` or ``neediest``: the configured schedule for this team's size."""
         # Row table (Eq. 1-2): row i is what robot i last broadcast, with its slot.
@@ -138,6 +144,7 @@ class AgentCore:
         self.slot = int(slot)
         self.t = float(t)
         self._finished = False
+        self._exchange = None
         self.links.predict(self.t)
 
     def on_range(self, dst: int, tof_m: float, rssi_dbm: float | None) -> None:
@@ -149,6 +156,11 @@ class AgentCore:
         self.links.update_tof(link, float(tof_m))
         if rssi_dbm is not None:
             self.links.update_rssi(link, float(rssi_dbm))
+        self._exchange = (int(dst), float(tof_m))
+        i, j = self.self_index, self.index[int(dst)]
+        # stamped at the slot's time, as the mates stamp it from the row
+        t_slot = self._current_slot() * self.slot_s
+        self.profile.exchange(t_slot, i, j, float(tof_m) - self._bias_m[i, j])
 
     def on_row(self, row: Row, rssi_dbm: float | None) -> None:
         """A received broadcast: store the sender's row and apply the frame's RSSI [dBm] (None:
@@ -174,6 +186,11 @@ class AgentCore:
                     self.D[i, j], self.V[i, j] = dist, v
         self.D[i, i] = self.V[i, i] = 0.0
         self.row_slot[i] = row.slot
+        if row.exchange is not None:  # the sender's exchange of the slot: every link's data
+            dst, tof_m = row.exchange
+            j = self.index.get(dst)
+            if j is not None and j != i:
+                self.profile.exchange(row.slot * self.slot_s, i, j, tof_m - self._bias_m[i, j])
         if rssi_dbm is not None:
             self.links.update_rssi(self._link_of[row.src], float(rssi_dbm))
 
@@ -181,7 +198,14 @@ class AgentCore:
         """This robot's current row of ``D`` and ``V``, to broadcast in its slot."""
         self._refresh_own_row()
         i = self.self_index
-        return Row(self.robot_id, self._current_slot(), self.team, self.D[i], self.V[i])
+        return Row(
+            self.robot_id,
+            self._current_slot(),
+            self.team,
+            self.D[i],
+            self.V[i],
+            exchange=self._exchange,
+        )
 
     def finish_slot(self, measure: bool = True) -> Estimate | None:
         """Estimate the team's positions from the slot's data (docs/design.md §4).

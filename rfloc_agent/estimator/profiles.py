@@ -42,6 +42,7 @@ from rfloc_agent.estimator.tracker import (
     motion_variance,
     paper_process_variance_kernel,
 )
+from rfloc_agent.estimator.window import TrajectoryWindow, WindowConfig
 from rfloc_agent.wire.tdma import RANGING_SCHEDULES
 
 _REGISTRY: dict[str, type[Profile]] = {}
@@ -75,6 +76,11 @@ class Profile:
     offset_defaults: ClassVar[Mapping[str, Any]] = {}
     """:class:`rfloc_agent.estimator.offsets.OffsetConfig` fields that differ from its
     defaults, for :attr:`AgentConfig.offsets`."""
+    fits_window: ClassVar[bool] = False
+    """The default :attr:`AgentConfig.positions_window`."""
+    window_defaults: ClassVar[Mapping[str, Any]] = {}
+    """:class:`rfloc_agent.estimator.window.WindowConfig` fields that differ from its defaults,
+    for :attr:`AgentConfig.window`."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -124,6 +130,10 @@ class Profile:
             Outputs [m], [m^2]; ``W = +inf`` for an unknown link.
         """
         raise NotImplementedError
+
+    def exchange(self, t_s: float, a: int, b: int, range_m: float) -> None:
+        """A ranging exchange of robots ``a`` and ``b`` (team indices) at ``t_s`` [s], its ToF
+        bias removed [m]: the robot's own, or one that a row carried. Ignored by default."""
 
     def process_variance(
         self, tracker: PositionTracker, W: NDArray[np.float64], out: NDArray[np.float64]
@@ -241,8 +251,30 @@ class ImprovedProfile(Profile):
         """Slots since each robot last entered a measurement."""
         c = self.config
         self.offsets = RangeOffsets(self.n, c.offsets, self.slot_s) if c.online_offsets else None
-        self._exchange_var_m2 = c.ranging.tof_var_m2
         """The team's range offsets, learned online (``docs/design.md`` §4.10), or None."""
+        self._exchange_var_m2 = c.ranging.tof_var_m2
+        fits = c.positions_window and self.n >= c.window.min_robots
+        self.window = self._make_window() if fits else None
+        self._relative: NDArray[np.float64] | None = None
+        """The windowed positions stage (``docs/design.md`` §4.11), or None."""
+
+    def _make_window(self) -> TrajectoryWindow:
+        c = self.config
+        step = c.window.step_s or self.n * self.slot_s
+        own, common = c.offsets.prior_var_m2, c.offsets.prior_common_var_m2
+        capacity = math.ceil((c.window.window_s + 2 * step) / self.slot_s) + 2
+        return TrajectoryWindow(
+            self.n,
+            c.window,
+            step,
+            np.eye(self.n) * own + common,
+            max(c.offsets.excess_prior_m2, 1e-6),
+            capacity,
+        )
+
+    def exchange(self, t_s: float, a: int, b: int, range_m: float) -> None:
+        if self.window is not None:
+            self.window.add(t_s, a, b, range_m)
 
     def link_matrices(self, D, V, row_slot, slot, links, G, W) -> None:
         # both directions fused by inverse variance, a row of age a grown by (v a)^2
@@ -250,10 +282,10 @@ class ImprovedProfile(Profile):
         np.multiply(slot - row_slot, self._speed_m_s * self.slot_s, out=self._age_var)
         np.square(self._age_var, out=self._age_var)
         fuse_kernel(D, V, self._age_var, G, W)
+        # what one exchange weighs: the ToF variance the filters use
+        self._exchange_var_m2 = links.config.tof_var_m2 * links.noise_scale
         if self.offsets is not None:
             self.offsets.correct(G, W)
-            # what one exchange weighs: the ToF variance the filters use
-            self._exchange_var_m2 = links.config.tof_var_m2 * links.noise_scale
 
     def process_variance(self, tracker, W, out) -> None:
         # robots not measured for a slots have moved up to a v slot_s since
@@ -261,6 +293,75 @@ class ImprovedProfile(Profile):
         motion_variance(self._unmeasured, self._speed_m_s * self.slot_s, out)
 
     def measure(self, G, W, reference, voters, self_index, slot, members=None):
+        window, t = self.window, slot * self.slot_s
+        if window is not None and members is None and window.initialised:
+            fitted = None
+            if not window.stale(t):  # after a gap, start again from the shape
+                fitted = self._window_measure(t, self_index)
+            if fitted is not None:
+                measured, Q = fitted
+                offsets = self.offsets
+                if offsets is not None and G.shape[0] == self.n and offsets.due(t):
+                    # kept learning for the slots that fall back to the shape (a sub-team)
+                    cov = np.zeros((2 * self.n, 2 * self.n))
+                    others = np.ones(2 * self.n, dtype=bool)
+                    others[2 * self_index : 2 * self_index + 2] = False
+                    cov[np.ix_(others, others)] = Q
+                    offsets.update(G, W, measured, t, self._exchange_var_m2, cov)
+                return measured, Q
+            window.restart()
+        measured, Q = self._shape_measure(G, W, reference, voters, self_index, slot, members)
+        if (
+            window is not None
+            and members is None
+            and window.held(t - window.config.window_s) >= window.L
+        ):
+            # the slot's shape starts the window once it holds a link's worth of exchanges
+            # (docs/design.md §4.11)
+            prior_var = self.config.prior_sd_fraction**2 * float(np.mean(G**2))
+            window.initialise(t, measured, prior_var)
+        return measured, Q
+
+    def _window_measure(
+        self, t: float, self_index: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The windowed stage's positions at ``t`` [s], self at the origin, and their
+        covariance with the rotation about self projected out (the gauge of
+        :func:`rfloc_agent.estimator.covariance.fisher_covariance`); None when the solve
+        failed (a singular system, numbers that are not finite)."""
+        assert self.window is not None
+        sd = self.config.window.exchange_sd_m
+        try:
+            X, C = self.window.solve(t, self._exchange_var_m2 if sd is None else sd * sd)
+        except np.linalg.LinAlgError:
+            return None
+        if not (np.isfinite(X).all() and np.isfinite(C).all()):
+            return None
+        n = self.n
+        others = np.flatnonzero(np.arange(n) != self_index)
+        measured = X - X[self_index]
+        T = self._relative_to_self(self_index)
+        r = np.empty(2 * (n - 1))
+        r[0::2], r[1::2] = -measured[others, 1], measured[others, 0]
+        r /= max(float(np.sqrt(r @ r)), 1e-12)
+        Pr = np.eye(2 * (n - 1)) - np.outer(r, r)
+        return measured, Pr @ T @ C @ T.T @ Pr
+
+    def _relative_to_self(self, self_index: int) -> NDArray[np.float64]:
+        """``T`` (2 (n - 1), 2 n): stacked positions to ``x_j - x_self`` for every ``j`` but
+        self (made once)."""
+        if self._relative is None:
+            n = self.n
+            T = np.zeros((2 * (n - 1), 2 * n))
+            for e, j in enumerate(np.flatnonzero(np.arange(n) != self_index)):
+                T[2 * e : 2 * e + 2, 2 * j : 2 * j + 2] = np.eye(2)
+                T[2 * e : 2 * e + 2, 2 * self_index : 2 * self_index + 2] = -np.eye(2)
+            self._relative = T
+        return self._relative
+
+    def _shape_measure(self, G, W, reference, voters, self_index, slot, members):
+        """The slot's own shape: weighted SMACOF, the Fisher covariance with folds, and what
+        the offsets' error shares between links (``docs/design.md`` §4.7, §4.10)."""
         c = self.config
         measured, Q, _ = improved_measurement_kernel(
             G,
@@ -355,6 +456,12 @@ class UwbProfile(ImprovedProfile):
     10 s of residuals, which forget and the prior does not: a static team's residuals show
     only part of its links' errors); chosen on the tuning half of the held-out variants
     (``benchmarks/bench_real_ranges.py --variants``)."""
+    fits_window: ClassVar[bool] = True
+    window_defaults: ClassVar[Mapping[str, Any]] = {"exchange_sd_m": 0.25}
+    """Fit the window to every exchange of the team (``docs/design.md`` §4.11), each weighed as
+    if its error were 0.25 m: a real radio's errors persist from one exchange of a link to the
+    next beyond the links' constant part, and weighed by the white noise alone (0.05-0.1 m)
+    the trajectory follows them; chosen on the tuning half of the held-out variants (§10)."""
 
 
 PROFILES: tuple[str, ...] = tuple(_REGISTRY)
@@ -432,6 +539,14 @@ class AgentConfig:
         default the profile's (``uwb`` only).
     offsets : OffsetConfig, optional
         Their tuning; default the profile's (``offset_defaults``).
+    positions_window : bool, optional
+        ``improved`` and ``uwb``: fit the team's trajectory over the last seconds to every
+        exchange the robot holds, its own and those its mates' rows carry, instead of each
+        slot's shape alone (:mod:`rfloc_agent.estimator.window`, ``docs/design.md`` §4.11);
+        default the profile's (``uwb`` only). Its offsets' and links' priors are
+        ``offsets``'s (``prior_var_m2``, ``prior_common_var_m2``, ``excess_prior_m2``).
+    window : WindowConfig, optional
+        Its tuning; default the profile's (``window_defaults``).
     range_offsets_m : tuple of (int, float)
         Calibrated ``(robot, offset [m])`` pairs (``rfloc calibrate``,
         :mod:`rfloc_agent.calibration`): link ``i -> j``'s ToF bias is
@@ -452,6 +567,8 @@ class AgentConfig:
     fold_prior: float = 0.1
     online_offsets: bool = None  # type: ignore[assignment]  # set in __post_init__
     offsets: OffsetConfig = None  # type: ignore[assignment]  # set in __post_init__
+    positions_window: bool = None  # type: ignore[assignment]  # set in __post_init__
+    window: WindowConfig = None  # type: ignore[assignment]  # set in __post_init__
     range_offsets_m: tuple[tuple[int, float], ...] = ()
 
     def __post_init__(self) -> None:
@@ -489,9 +606,29 @@ class AgentConfig:
             object.__setattr__(self, "online_offsets", learns)
         defaults = profile_class(self.profile).offset_defaults
         if self.offsets is None or isinstance(self.offsets, Mapping):  # a TOML table
-            fields = {**defaults, **(self.offsets or {})}
+            fields = {**defaults, **_table("offsets", OffsetConfig, self.offsets)}
             object.__setattr__(self, "offsets", OffsetConfig(**fields))
+        if self.positions_window is None:
+            object.__setattr__(self, "positions_window", profile_class(self.profile).fits_window)
+        if self.window is None or isinstance(self.window, Mapping):  # a TOML table
+            fields = {
+                **profile_class(self.profile).window_defaults,
+                **_table("window", WindowConfig, self.window),
+            }
+            object.__setattr__(self, "window", WindowConfig(**fields))
         pairs = tuple((int(r), float(o)) for r, o in self.range_offsets_m)
         if len({r for r, _ in pairs}) != len(pairs):
             raise ValueError(f"range_offsets_m names a robot twice: {pairs}")
         object.__setattr__(self, "range_offsets_m", pairs)
+
+
+def _table(name: str, cls: type, fields: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A configuration table's fields for ``cls`` (a dataclass); ValueError naming the table
+    and an unknown field."""
+    import dataclasses
+
+    known = {f.name for f in dataclasses.fields(cls)}
+    for key in fields or {}:
+        if key not in known:
+            raise ValueError(f"[agent.{name}] unknown field {key!r}")
+    return dict(fields or {})

@@ -22,6 +22,7 @@ well-formed message that the receiver's state does not admit, and
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,6 +100,11 @@ class Row:
         Distance estimates [m]; 0 for self.
     var_m2 : ndarray of shape (len(ids),)
         Their variances [m^2]; 0 for self, ``+inf`` for links never measured.
+    exchange : tuple of (int, float), optional
+        The slot's own ranging exchange, ``(dst, tof_m)``: the robot ranged and the ToF
+        distance measured [m] as the radio gave it (bias not removed); None when the slot's
+        exchange was lost. Team mates fit their windowed positions to every exchange of the
+        team (``docs/design.md`` §4.11).
     """
 
     src: int
@@ -107,11 +113,17 @@ class Row:
     d_m: NDArray[np.float64]
     var_m2: NDArray[np.float64]
     run: int = field(default=0, kw_only=True)
+    exchange: tuple[int, float] | None = field(default=None, kw_only=True)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "d_m", frozen_array(self.d_m))
         object.__setattr__(self, "var_m2", frozen_array(self.var_m2))
         object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
+        if self.exchange is not None:
+            dst, tof = int(self.exchange[0]), float(self.exchange[1])
+            if dst == self.src or not math.isfinite(tof):
+                raise ValueError(f"a row's exchange names a mate and a finite ToF, got {dst, tof}")
+            object.__setattr__(self, "exchange", (dst, tof))
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,6 +12,10 @@ variances its measurement used, from which a scorer computes the Cramér-Rao bou
 (an addition to the original contract, docs/design.md §10). It is optional: decoders that do
 not know it ignore it, and estimates without it are scored without the bound.
 
+A row may carry its slot's own ranging exchange, ``tof_dst`` and ``tof_m`` (both or neither;
+``tof_dst`` a team mate in ``ids``), to which team mates fit their windowed positions
+(docs/design.md §4.11); decoders that do not know them ignore them.
+
 This module is an adapter: the estimation core never imports it.
 """
 
@@ -170,7 +174,7 @@ class RxFrameEncoder:
 
 
 def _row_body(row: Row, run: int) -> dict[str, Any]:
-    return {
+    body = {
         "v": SCHEMA_VERSION,
         "type": "row",
         "run": run,
@@ -180,6 +184,9 @@ def _row_body(row: Row, run: int) -> dict[str, Any]:
         "d_m": _floats(row.d_m),
         "var_m2": _floats(row.var_m2),
     }
+    if row.exchange is not None:
+        body["tof_dst"], body["tof_m"] = row.exchange
+    return body
 
 
 # ------------------------------------------------------------------------------------ decode
@@ -370,7 +377,13 @@ def _decode_row(body: dict, key_src: int | None) -> Row:
     )
     if src not in ids:
         raise ProtocolError(f"row of robot {src} does not list it in 'ids'")
-    return Row(src, slot, ids, d, var, run=_run(body))
+    exchange = None
+    if "tof_dst" in body or "tof_m" in body:
+        dst = _int(body, "tof_dst", 0, MAX_ID)
+        if dst == src or dst not in ids:
+            raise ProtocolError(f"row of robot {src}: tof_dst {dst} is not a team mate in 'ids'")
+        exchange = (dst, _float(body, "tof_m", -MAX_DISTANCE_M, MAX_DISTANCE_M))
+    return Row(src, slot, ids, d, var, run=_run(body), exchange=exchange)
 
 
 def decode_clock(payload: bytes) -> Clock:

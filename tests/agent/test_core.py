@@ -150,3 +150,71 @@ def test_auto_ranges_round_robin_in_small_teams_and_the_neediest_link_from_10(n,
 def test_an_unknown_ranging_schedule_is_rejected():
     with pytest.raises(ValueError, match="ranging_schedule must be one of round-robin, neediest"):
         AgentConfig(ranging_schedule="random")
+
+
+# ------------------------------------------------------------------- exchanges in the rows
+def test_the_own_row_carries_the_slots_exchange_and_only_that_slots():
+    core = AgentCore(2, (1, 2, 3))
+    core.start_slot(1, SLOT_S)
+    assert core.own_row().exchange is None  # nothing ranged yet (or the exchange was lost)
+    core.on_range(3, 4.25, None)
+    assert core.own_row().exchange == (3, 4.25)  # as the radio gave it, bias included
+    core.finish_slot()
+    core.start_slot(4, 4 * SLOT_S)
+    assert core.own_row().exchange is None
+
+
+class Exchanges(list):
+    """A profile's ``exchange`` calls, recorded."""
+
+    def __call__(self, t_s, a, b, range_m):
+        self.append((t_s, a, b, range_m))
+
+
+def test_exchanges_reach_the_profile_with_their_time_and_bias_removed():
+    """Own exchanges at the slot's time, mates' from their rows at the row's slot; every link's
+    ToF bias (the radio's and both ends' calibrated offsets) removed; an exchange naming a robot
+    outside the team is ignored."""
+    config = AgentConfig(profile="uwb", range_offsets_m=((2, 0.1), (3, 0.2)))
+    core = AgentCore(1, (1, 2, 3), config)
+    seen = Exchanges()
+    core.profile.exchange = seen
+    b = config.ranging.tof_bias_m
+    core.start_slot(3, 3 * SLOT_S)
+    core.on_range(2, 5.0, None)
+    core.on_row(Row(2, 2, (1, 2, 3), [3.0, 0.0, 5.0], [0.4, 0.0, 0.4], exchange=(3, 6.0)), None)
+    core.on_row(Row(3, 1, (1, 3, 9), [3.0, 0.0, 5.0], [0.4, 0.0, 0.4], exchange=(9, 6.0)), None)
+    assert seen == [
+        (3 * SLOT_S, 0, 1, pytest.approx(5.0 - b - 0.1)),
+        (2 * SLOT_S, 1, 2, pytest.approx(6.0 - b - 0.3)),
+    ]
+
+
+def test_uwb_fits_its_window_once_it_holds_a_links_worth_of_exchanges():
+    """The windowed positions (docs/design.md §4.11) start from the slot's shape once the window
+    holds one exchange per link, and from then on give the estimate: a static square whose
+    exchanges all reach robot 1 comes out as that square. Three robots keep the slot's shape."""
+    assert AgentCore(1, (1, 2, 3), AgentConfig(profile="uwb")).profile.window is None
+    team = (1, 2, 3, 4)
+    X = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
+    D = distance_matrix(X)
+    core = AgentCore(1, team, AgentConfig(profile="uwb"))
+    bias = core.config.ranging.tof_bias_m
+    window = core.profile.window
+    assert window is not None and not window.initialised
+    for slot in range(80):
+        owner = core.schedule.owner(slot)
+        target = core.schedule.ranging_target(slot)
+        z = D[owner - 1, target - 1] + bias
+        core.start_slot(slot, slot * SLOT_S)
+        if owner == 1:
+            core.on_range(target, z, None)
+            core.own_row()
+        else:
+            var = np.where(D[owner - 1] > 0, 0.01, 0.0)
+            row = Row(owner, slot, team, D[owner - 1], var, exchange=(target, z))
+            core.on_row(row, None)
+        est = core.finish_slot()
+    assert window.initialised and window.count == 80
+    assert est is not None
+    np.testing.assert_allclose(distance_matrix(est.pos_m), D, atol=0.05)

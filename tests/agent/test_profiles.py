@@ -136,3 +136,18 @@ def test_old_rows_age_at_the_links_rms_rate_with_their_uncertainty_counted_up_to
     assert fixed.profile._stale_speed(links) == 0.7
     with pytest.raises(ValueError, match="stale_rate_var_cap_m2_s2 must be >= 0"):
         AgentConfig(stale_rate_var_cap_m2_s2=-1.0)
+
+
+def test_an_agent_config_file_tunes_the_window_and_names_a_bad_field(tmp_path):
+    from rfloc_agent.cli import build_parser
+    from rfloc_agent.options import estimator_config
+
+    path = tmp_path / "agent.toml"
+    path.write_text('[agent]\nprofile = "uwb"\n[agent.window]\nwindow_s = 6.0\n')
+    args = build_parser().parse_args(["--robot-id", "1", "--config", str(path)])
+    chosen = estimator_config(args, config_file=args.config)
+    assert chosen.positions_window and chosen.window.window_s == 6.0
+    assert chosen.window.exchange_sd_m == 0.25  # the profile's default kept
+    path.write_text('[agent]\nprofile = "uwb"\n[agent.window]\nlag_s = 6.0\n')
+    with pytest.raises(ValueError, match=r"agent.toml: \[agent.window\] unknown field 'lag_s'"):
+        estimator_config(args, config_file=args.config)

@@ -34,7 +34,10 @@ def rows(draw):
     d = draw(st.lists(finite, min_size=n, max_size=n))
     var = draw(st.lists(st.one_of(finite, st.just(math.inf)), min_size=n, max_size=n))
     slot = draw(st.integers(0, 2**40))
-    return Row(ids[0], slot, tuple(ids), np.array(d), np.array(var), run=draw(runs))
+    exchange = draw(st.none() | st.tuples(st.sampled_from(ids[1:]), st.floats(-1e4, 1e4)))
+    return Row(
+        ids[0], slot, tuple(ids), np.array(d), np.array(var), run=draw(runs), exchange=exchange
+    )
 
 
 @st.composite
@@ -68,6 +71,7 @@ def estimates(draw):
 def test_row_round_trip(row):
     back = p.decode_row(p.encode(row), row.src)
     assert (back.src, back.slot, back.ids, back.run) == (row.src, row.slot, row.ids, row.run)
+    assert back.exchange == row.exchange
     np.testing.assert_array_equal(back.d_m, row.d_m)
     np.testing.assert_array_equal(back.var_m2, row.var_m2)
 
@@ -80,6 +84,7 @@ RSSI = st.none() | st.floats(-97, -35)
 def test_rx_frame_round_trip(row, rssi):
     back = p.decode_rx_frame(p.encode(RxFrame(row, rssi, run=row.run)))
     assert back.rssi_dbm == rssi and back.row.ids == row.ids
+    assert back.row.exchange == row.exchange
     assert back.run == back.row.run == row.run
     np.testing.assert_array_equal(back.row.var_m2, row.var_m2)
 
@@ -437,3 +442,30 @@ def test_large_and_small_arrays_are_checked_alike(n):
     cov[-1, 1, 1] = -1.0
     with pytest.raises(p.ProtocolError, match="negative variances"):
         p.decode_estimate(msgpack.packb(dict(body, cov_m2=_wire(cov))), 1)
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"tof_dst": 1}, "tof_dst 1 is not a team mate"),  # the sender itself
+        ({"tof_dst": 99, "tof_m": 3.0}, "tof_dst 99 is not a team mate"),
+        ({"tof_dst": 2}, "missing field 'tof_m'"),
+        ({"tof_m": 3.0}, "missing field 'tof_dst'"),
+        ({"tof_dst": 2, "tof_m": math.inf}, "field 'tof_m' must be a finite number"),
+        ({"tof_dst": 2, "tof_m": "3"}, "field 'tof_m' must be a finite number"),
+        ({"tof_dst": 2, "tof_m": 1e9}, "field 'tof_m' must be a finite number"),
+        ({"tof_dst": None, "tof_m": 3.0}, "field 'tof_dst' must be an integer"),
+        ({"tof_dst": True, "tof_m": 3.0}, "field 'tof_dst' must be an integer"),
+    ],
+)
+def test_row_exchange_is_validated(fields, message):
+    """A row's exchange names a team mate of the sender and a finite ToF, or is absent."""
+    body = msgpack.unpackb(p.encode(Row(1, 5, (1, 2, 3), [0.0, 3.0, 4.0], [0.0, 0.1, 0.1])))
+    with pytest.raises(p.ProtocolError, match=message):
+        p.decode_row(msgpack.packb({**body, **fields}, use_bin_type=True), 1)
+
+
+@pytest.mark.parametrize("exchange", [(1, 3.0), (2, math.nan), (2, math.inf)])
+def test_a_row_is_made_with_a_mates_finite_exchange_only(exchange):
+    with pytest.raises(ValueError, match="exchange names a mate and a finite ToF"):
+        Row(1, 5, (1, 2, 3), [0.0, 3.0, 4.0], [0.0, 0.1, 0.1], exchange=exchange)
