@@ -15,9 +15,17 @@ excluded, rows:
   calibrate`` fits on the static test 1 (``--range-offsets``).
 * ``naive - truth bias``: the naive estimator with the median of ``range - true distance``
   over the run subtracted from every range: a reference that uses the truth.
+* ``factor-graph peer``: the estimator a user would otherwise write
+  (:mod:`radio_emulator.evaluation.factor_graph`: a fixed-lag smoother, 10-s lag, Huber range
+  factors, random-walk motion, one offset per robot), on the exchanges the team's TDMA took
+  (one per slot, those the default profile's rows carried), its one setting ``q`` chosen on the
+  tuning half of the variants (``--tune-peer``); and, not counted, the same on every exchange
+  of the recording (about 7 per pair per second, 7x the TDMA's: a radio that ranges every
+  pair on its own schedule).
 
 Targets, for the default profile on measured ranges (``uwb``) online-only: mean error at most
-0.6x the naive estimator's, coverage within 5 points of the ideal at 1, 2 and 3 sigma, mean NEES
+0.19 m and at most the peer's on the same exchanges (issue 39), at most 0.6x the naive
+estimator's, coverage within 5 points of the ideal at 1, 2 and 3 sigma, mean NEES
 in [1.6, 2.6]; exit status 1 when one is missed. ``improved`` (the default on the emulated
 radio) is checked against the same targets and reported, not counted.
 
@@ -39,17 +47,26 @@ measured ranges, online only, beside the naive estimator (its window the rate's:
 hold on the held-out half: pooled coverage (every sample counts once) within 5 points of the
 ideal at 1-3 sigma and pooled mean NEES in [1.6, 2.6]; no variant below 90 % at 3 sigma or
 above NEES 4; every variant's mean error at most 1.05x the naive estimator's, and the variants
-of 5 robots at most 0.8x it (their mean errors averaged). ``--profiles uwb,improved`` adds
-other profiles' tables, not counted; ``--workers N`` (default: the cores).
+of 5 robots at most 0.8x it (their mean errors averaged); from 4 robots, every variant's mean
+error at most the factor-graph peer's on the same exchanges and their average at most 0.9x the
+peer's; three 3-robot variants no worse than 1.05x their figures at 63f8ee9 (issue 39).
+``--profiles uwb,improved`` adds other profiles' tables, not counted; ``--workers N``
+(default: the cores).
 
-Usage: ``python benchmarks/bench_real_ranges.py [--variants] [--markdown [FILE]]``
+``--tune-peer [EVERY]`` prints the peer's mean error on the tuning half (every EVERY-th
+variant) for each ``q`` of :data:`PEER_GRID`.
+
+Usage: ``python benchmarks/bench_real_ranges.py [--variants | --tune-peer] [--markdown [FILE]]``
 """
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: one BLAS thread per process
+
 import argparse
 import math
-import os
 import sys
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
@@ -58,6 +75,7 @@ from dataclasses import dataclass
 import numpy as np
 import to_markdown
 
+from radio_emulator.evaluation.factor_graph import PeerConfig, smooth
 from radio_emulator.evaluation.runs import RunRecorder
 from radio_emulator.evaluation.scoring import ideal_coverage, summarise
 from radio_emulator.evaluation.simulation import run
@@ -81,6 +99,8 @@ NAIVE_WINDOW_S = 0.5
 ERROR_RATIO_TARGET = 0.6
 COVERAGE_TOLERANCE = 0.05
 NEES_RANGE = (1.6, 2.6)
+ALL_SEVEN_MAX_M = 0.19
+"""Test 3, all 7 robots, raw: the default profile's mean error at most this [m] (issue 39)."""
 SEEDS = (1, 2, 3, 4)
 """Seeds run beside seed 0 for the default profile's range."""
 
@@ -124,16 +144,57 @@ def naive(spec: RunSpec, subtract_m: float = 0.0, window_s: float = NAIVE_WINDOW
 
 
 def profile_samples(
-    spec: RunSpec, name: str, calibration: tuple = (), ranging: dict | None = None, **fields
+    spec: RunSpec,
+    name: str,
+    calibration: tuple = (),
+    ranging: dict | None = None,
+    exchanges: list | None = None,
+    **fields,
 ):
-    """A profile's samples through the simulator, uncalibrated radio (ToF bias 0)."""
+    """A profile's samples through the simulator, uncalibrated radio (ToF bias 0); the
+    exchanges the team's rows carried appended to ``exchanges`` as ``(t, i, j, range_m)``."""
     config = AgentConfig(
         profile=name,
         ranging=profile_ranging(name, tof_bias_m=0.0, **(ranging or {})),
         range_offsets_m=calibration,
         **fields,
     )
-    return run(spec, config).samples
+
+    def heard(row) -> None:
+        if exchanges is not None and row.exchange is not None:
+            exchanges.append((row.slot * spec.slot_s, row.src, *row.exchange))
+
+    return run(spec, config, on_row=heard).samples
+
+
+PEER = PeerConfig(q_m2_s=30.0)
+"""The factor-graph peer's one setting, chosen on the tuning half (``--tune-peer 4``: every 4th
+variant, the lowest mean error of :data:`PEER_GRID`; 0.812, 0.731, 0.601, 0.511, 0.447 and
+0.432 m from 0.1 to 30 m^2/s): a motion prior so loose it is nearly none -- stiffer, the
+smoother locked into folded shapes it never left."""
+
+
+def peer_samples(spec: RunSpec, exchanges: list, config: PeerConfig = PEER):
+    """The factor-graph peer's samples (:mod:`radio_emulator.evaluation.factor_graph`) on the
+    exchanges the team took, every slot, each robot's view: the others relative to it, with
+    the covariance of the differences."""
+    ids = spec.trajectory.ids
+    n = len(ids)
+    if not exchanges:
+        raise ValueError(f"{spec.label}: the team took no exchange for the peer")
+    t, i, j, z = (np.array(c) for c in zip(*sorted(exchanges), strict=True))
+    recorder = RunRecorder(spec, spec.trajectory.at_slots(spec.slots, spec.slot_s))
+    out_t = np.arange(spec.slots) * spec.slot_s
+    for t_out, X, C in smooth(ids, t, i, j, z, out_t, config):
+        slot = round(t_out / spec.slot_s)
+        blocks = C.reshape(n, 2, n, 2).transpose(0, 2, 1, 3)  # (n, n, 2, 2)
+        diag = blocks[np.arange(n), np.arange(n)]
+        for k, rid in enumerate(ids):
+            cov = diag + diag[k] - blocks[:, k] - blocks[k, :]
+            cov[k] = 0.0
+            recorder.add(Estimate(rid, slot, t_out, ids, X - X[k], cov, "peer"))
+        recorder.forget(slot)
+    return recorder.result(spec.slots, 0.0).samples
 
 
 def profile(spec: RunSpec, name: str, *args, **kwargs) -> dict:
@@ -153,6 +214,7 @@ def ablation(spec: RunSpec) -> dict[str, dict]:
         "  without excess variance": profile(
             spec, "uwb", offsets=OffsetConfig(**{**vars(base.offsets), "excess_time_s": None})
         ),
+        "  without the window": profile(spec, "uwb", positions_window=False),
     }
 
 
@@ -189,11 +251,23 @@ VARIANT_COVERAGE3_MIN = 0.90
 VARIANT_RATIO_MAX = 1.05
 LARGE_TEAM = 5
 LARGE_RATIO_MAX = 0.8
+PEER_TEAM = 4
+"""From this many robots each held-out variant's mean error is at most the peer's ..."""
+PEER_POOLED_MAX = 0.9
+"""... and their mean errors, averaged, at most this times the peer's (issue 39)."""
+BASELINE_MAX = 1.05
+BASELINE_63F8EE9 = {
+    "test3 r3,5,7 raw": 0.374,
+    "test3 r3,4,5 1hz": 0.936,
+    "test3 r5,6,7 1hz": 0.419,
+}
+"""Three-robot variants' mean errors [m] at 63f8ee9 (issue 39's table): no worse than
+:data:`BASELINE_MAX` times them, in either half (a bound to keep, not evidence)."""
 
 
 @dataclass
 class Scored:
-    """One variant's scores: its mean error and the counts that pool."""
+    """One variant's scores: its mean error and the counts that pool, rfloc's and the peer's."""
 
     variant: Variant
     mean_m: float
@@ -202,6 +276,10 @@ class Scored:
     inside: tuple[int, int, int]
     """Samples within 1, 2 and 3 sigma."""
     nees_sum: float
+    peer_m: float = math.nan
+    peer_samples: int = 0
+    peer_inside: tuple[int, int, int] = (0, 0, 0)
+    peer_nees_sum: float = 0.0
 
     @property
     def coverage3(self) -> float:
@@ -215,25 +293,63 @@ class Scored:
 _SESSIONS: dict[int, tuple] = {}
 
 
-def score_variant(job: tuple[Variant, str]) -> Scored:
-    """A variant's scores with profile ``name`` (online only) and the naive estimator's."""
-    v, name = job
+def variant_spec(v: Variant) -> RunSpec:
+    """A variant's run: its robots' truth and recorded ranges (sessions read once a process)."""
     if v.test not in _SESSIONS:
         _SESSIONS[v.test] = tiers4(v.test)
     truth, ranges = v.build(*_SESSIONS[v.test])
-    spec = RunSpec(truth, 0, truth.duration_s, v.label, ranges=ranges)
-    s = profile_samples(spec, name)
-    s = s.select(s.t_s >= WARMUP_S)
+    return RunSpec(truth, 0, truth.duration_s, v.label, ranges=ranges)
+
+
+def counts(samples) -> tuple[float, int, tuple[int, int, int], float]:
+    """Mean error, samples, samples within 1-3 sigma and the NEES sum, after the warm-up
+    (a non-finite Mahalanobis distance counts outside every ellipse, 10^6 in the sum)."""
+    s = samples.select(samples.t_s >= WARMUP_S)
     m2 = np.where(np.isfinite(s.mahalanobis2), s.mahalanobis2, np.inf)
+    inside = tuple(int(np.count_nonzero(m2 <= k * k)) for k in (1, 2, 3))
+    return float(np.mean(s.error_m)), len(m2), inside, float(np.sum(np.minimum(m2, 1e6)))
+
+
+def score_variant(job: tuple[Variant, str]) -> Scored:
+    """A variant's scores with profile ``name`` (online only), the factor-graph peer's on the
+    exchanges the team took, and the naive estimator's."""
+    v, name = job
+    spec = variant_spec(v)
+    exchanges: list = []
+    mean, samples, inside, nees = counts(profile_samples(spec, name, exchanges=exchanges))
+    peer = counts(peer_samples(spec, exchanges))
     window = NAIVE_WINDOW_S if v.rate == "raw" else WINDOW_S
-    return Scored(
-        v,
-        float(np.mean(s.error_m)),
-        naive(spec, window_s=window)["mean_error_m"],
-        len(m2),
-        tuple(int(np.count_nonzero(m2 <= k * k)) for k in (1, 2, 3)),
-        float(np.sum(np.minimum(m2, 1e6))),
-    )
+    naive_m = naive(spec, window_s=window)["mean_error_m"]
+    return Scored(v, mean, naive_m, samples, inside, nees, *peer)
+
+
+PEER_GRID = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0)
+"""The peer's random-walk intensities tried on the tuning half [m^2/s]."""
+
+
+def tune_peer_variant(v: Variant) -> list[float]:
+    """The peer's mean error on a variant for each of :data:`PEER_GRID` (the exchanges from a
+    run of ``improved``, whose round-robin schedule takes the same ones as every profile's)."""
+    spec = variant_spec(v)
+    exchanges: list = []
+    profile_samples(spec, "improved", exchanges=exchanges)
+    return [counts(peer_samples(spec, exchanges, PeerConfig(q_m2_s=q)))[0] for q in PEER_GRID]
+
+
+def main_tune_peer(workers: int, every: int = 1) -> int:
+    """The peer's setting on the tuning half (every ``every``-th variant of it): its mean
+    error over the variants, averaged."""
+    tuning = [v for v in variants() if v.half == "tuning"][::every]
+    with ProcessPoolExecutor(workers) as pool:
+        errors = np.array(list(pool.map(tune_peer_variant, tuning, chunksize=2)))
+    print(f"factor-graph peer on the tuning half ({len(tuning)} variants), mean error [m]")
+    print(f"{'q [m^2/s]':>10}{'mean':>8}{'4+ robots':>11}")
+    large = np.array([len(v.robots) >= 4 for v in tuning])
+    for k, q in enumerate(PEER_GRID):
+        print(f"{q:>10g}{errors[:, k].mean():8.3f}{errors[large, k].mean():11.3f}")
+    best = PEER_GRID[int(np.argmin(errors.mean(axis=0)))]
+    print(f"chosen: q = {best:g} m^2/s (the lowest mean over the tuning half)")
+    return 0
 
 
 def pooled(rows: list[Scored]) -> dict:
@@ -244,6 +360,8 @@ def pooled(rows: list[Scored]) -> dict:
         "variants": len(rows),
         "mean": float(np.mean([r.mean_m for r in rows])),
         "naive": float(np.mean([r.naive_m for r in rows])),
+        "peer": float(np.mean([r.peer_m for r in rows])),
+        "worst_peer": max(rows, key=lambda r: r.mean_m / r.peer_m),
         "coverage": [sum(r.inside[k] for r in rows) / n for k in range(3)],
         "nees": sum(r.nees_sum for r in rows) / n,
         "worst_cov3": min(rows, key=lambda r: r.coverage3),
@@ -256,8 +374,8 @@ def print_variant_table(rows: list[Scored]) -> None:
     """Both halves, by test, team size and rate, each half pooled."""
     head = (
         f"{'half':<9}{'test':>5}{'size':>5}{'rate':>5}{'vars':>5}{'mean':>7}{'naive':>7}"
-        f"{'ratio':>6}{'1 sig':>7}{'2 sig':>7}{'3 sig':>7}{'NEES':>6}{'min 3s':>8}{'max NEES':>9}"
-        f"{'max ratio':>10}"
+        f"{'ratio':>6}{'peer':>7}{'/peer':>6}{'max/peer':>9}{'1 sig':>7}{'2 sig':>7}"
+        f"{'3 sig':>7}{'NEES':>6}{'min 3s':>8}{'max NEES':>9}{'max ratio':>10}"
     )
     print(head)
     print("-" * len(head))
@@ -272,7 +390,7 @@ def print_variant_table(rows: list[Scored]) -> None:
         print()
     ideal = ideal_coverage()
     print(
-        f"{'ideal':<9}{'':>43}"
+        f"{'ideal':<9}{'':>65}"
         + "".join(f"{100 * ideal[k]:6.1f}%" for k in ("1", "2", "3"))
         + f"{2.0:6.2f}"
     )
@@ -281,9 +399,11 @@ def print_variant_table(rows: list[Scored]) -> None:
 def print_pooled(half: str, test, size, rate, p: dict) -> None:
     cov = "".join(f"{100 * c:6.1f}%" for c in p["coverage"])
     worst_ratio = p["worst_ratio"].mean_m / p["worst_ratio"].naive_m
+    worst_peer = p["worst_peer"].mean_m / p["worst_peer"].peer_m
     print(
         f"{half:<9}{test!s:>5}{size!s:>5}{rate:>5}{p['variants']:>5}{p['mean']:7.3f}"
-        f"{p['naive']:7.3f}{p['mean'] / p['naive']:6.2f}{cov}{p['nees']:6.2f}"
+        f"{p['naive']:7.3f}{p['mean'] / p['naive']:6.2f}{p['peer']:7.3f}"
+        f"{p['mean'] / p['peer']:6.2f}{worst_peer:9.2f}{cov}{p['nees']:6.2f}"
         f"{100 * p['worst_cov3'].coverage3:7.1f}%{p['worst_nees'].nees:9.2f}{worst_ratio:10.2f}"
     )
 
@@ -306,6 +426,18 @@ def variant_misses(rows: list[Scored]) -> list[str]:
             out.append(f"{r.variant.label}: NEES {r.nees:.2f}")
         if r.mean_m > VARIANT_RATIO_MAX * r.naive_m:
             out.append(f"{r.variant.label}: mean {r.mean_m / r.naive_m:.2f} x naive")
+    four = [r for r in held if len(r.variant.robots) >= PEER_TEAM]
+    for r in four:
+        if r.mean_m > r.peer_m:
+            out.append(f"{r.variant.label}: mean {r.mean_m / r.peer_m:.2f} x the peer")
+    if four:
+        ratio = np.mean([r.mean_m for r in four]) / np.mean([r.peer_m for r in four])
+        if ratio > PEER_POOLED_MAX:
+            out.append(f"variants of {PEER_TEAM}+ robots: mean {ratio:.2f} x the peer")
+    for r in rows:
+        base = BASELINE_63F8EE9.get(r.variant.label)
+        if base is not None and r.mean_m > BASELINE_MAX * base:
+            out.append(f"{r.variant.label}: mean {r.mean_m:.3f} m > {BASELINE_MAX} x {base} m")
     large = [r for r in held if len(r.variant.robots) >= LARGE_TEAM]
     if large:
         ratio = np.mean([r.mean_m for r in large]) / np.mean([r.naive_m for r in large])
@@ -359,7 +491,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--workers", type=int, default=os.cpu_count() or 1, help="with --variants: processes"
     )
+    parser.add_argument(
+        "--tune-peer",
+        type=int,
+        nargs="?",
+        const=1,
+        metavar="EVERY",
+        help="choose the peer's setting on the tuning half (every EVERY-th variant of it)",
+    )
     args = parser.parse_args(argv)
+    if args.tune_peer is not None and args.tune_peer < 1:
+        parser.error(f"--tune-peer takes every EVERY-th variant, EVERY >= 1; got {args.tune_peer}")
+    if args.tune_peer:
+        return main_tune_peer(max(1, args.workers), args.tune_peer)
     if args.variants:
         return main_variants(args.profiles.split(","), max(1, args.workers))
     spec = build_runs("tiers4")[0]
@@ -367,8 +511,12 @@ def main(argv: list[str] | None = None) -> int:
     offsets = tuple(calibrate(static_truth, static_ranges).offsets_m.items())
     bias = float(np.median(range_errors(spec.trajectory, spec.ranges)[2]))
     rows = {"naive": naive(spec)}
+    exchanges: list = []
     for name in ("paper", "improved", "uwb"):
-        rows[name] = profile(spec, name)
+        heard = exchanges if name == MEASURED_RANGES_PROFILE else None
+        rows[name] = summarise(profile_samples(spec, name, exchanges=heard), WARMUP_S)
+    rows["factor-graph peer"] = summarise(peer_samples(spec, exchanges), WARMUP_S)
+    rows["  on every exchange"] = summarise(peer_samples(spec, recorded(spec)), WARMUP_S)
     for name in ("improved", "uwb"):
         rows[f"{name} + cal"] = profile(spec, name, offsets)
     rows[f"naive - truth bias ({bias:.2f} m)"] = naive(spec, bias)
@@ -409,6 +557,19 @@ def main(argv: list[str] | None = None) -> int:
         f"[{NEES_RANGE[0]}, {NEES_RANGE[1]}]"
     )
     status = 0
+    default = rows[MEASURED_RANGES_PROFILE]["mean_error_m"]
+    peer = rows["factor-graph peer"]["mean_error_m"]
+    window_missed = []
+    if default > ALL_SEVEN_MAX_M:
+        window_missed.append(f"mean {default:.3f} m > {ALL_SEVEN_MAX_M} m")
+    if default > peer:
+        window_missed.append(f"mean {default / peer:.2f} x the peer")
+    print(
+        f"  {MEASURED_RANGES_PROFILE}: mean <= {ALL_SEVEN_MAX_M} m and <= the factor-graph peer "
+        f"on the same exchanges: "
+        + ("all met" if not window_missed else "missed: " + "; ".join(window_missed))
+    )
+    status = 1 if window_missed else 0
     for name in (MEASURED_RANGES_PROFILE, DEFAULT_PROFILE):
         missed = misses(rows[name], naive_mean)
         verdict = "all met" if not missed else "missed: " + "; ".join(missed)
@@ -444,6 +605,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     finite = all(math.isfinite(r["mean_error_m"]) for r in rows.values())
     return status if finite else 1
+
+
+def recorded(spec: RunSpec) -> list:
+    """Every exchange of the recording within the run, ``(t, i, j, range_m)``, ``t`` on the
+    run's time (the truth's first time is 0): what a radio ranging every pair at its own rate
+    gives, beside the one exchange per slot that the TDMA takes."""
+    assert spec.ranges is not None
+    t0 = spec.trajectory.t_s[0]
+    out = []
+    for (i, j), pair in spec.ranges.pairs.items():
+        t = pair.t_s - t0
+        keep = (t >= 0) & (t < spec.slots * spec.slot_s)
+        kept = zip(t[keep], pair.range_m[keep], strict=True)
+        out.extend((float(tk), i, j, float(z)) for tk, z in kept)
+    return out
 
 
 if __name__ == "__main__":
