@@ -514,7 +514,7 @@ def main(argv: list[str] | None = None) -> int:
     exchanges: list = []
     for name in ("paper", "improved", "uwb"):
         heard = exchanges if name == MEASURED_RANGES_PROFILE else None
-        rows[name] = summarise(profile_samples(spec, name, exchanges=heard), WARMUP_S)
+        rows[name] = profile(spec, name, exchanges=heard)
     rows["factor-graph peer"] = summarise(peer_samples(spec, exchanges), WARMUP_S)
     rows["  on every exchange"] = summarise(peer_samples(spec, recorded(spec)), WARMUP_S)
     for name in ("improved", "uwb"):

@@ -82,12 +82,12 @@ class AgentCore:
         self._link_of = {rid: k for k, rid in enumerate(self._mates)}
         # each link's ToF bias: the radio's, plus both ends' calibrated offsets
         offsets = dict(self.config.range_offsets_m)
-        own = self.config.ranging.tof_bias_m + offsets.get(self.robot_id, 0.0)
-        bias = np.array([own + offsets.get(r, 0.0) for r in self._mates])
-        self.links = LinkFilters(self.n - 1, self.config.ranging, bias)
         robot_offsets = np.array([offsets.get(r, 0.0) for r in self.team])
         self._bias_m = self.config.ranging.tof_bias_m + robot_offsets[:, None] + robot_offsets
-        """Every link's ToF bias [m] (n, n): what the exchanges in rows have removed."""
+        """Every link's ToF bias [m] (n, n): what the filters and the exchanges in rows
+        remove."""
+        own = self._bias_m[self.self_index, [self.index[r] for r in self._mates]]
+        self.links = LinkFilters(self.n - 1, self.config.ranging, own)
         self.slot_s = float(slot_s)
         self._exchange: tuple[int, float] | None = None
         """This slot's own exchange, ``(dst, tof_m)``, for its row."""

@@ -320,12 +320,31 @@ def correlated_link_covariance(
             A[mine, block[ends[mine]] + axis] = sign * u[mine, axis]
     Aw = A * w[:, None]
     C = np.linalg.inv(A.T @ Aw + np.eye(d) / prior_var_m2)
-    r = np.zeros(d)
-    others = np.flatnonzero(np.arange(m) != self_index)
-    rel = X[others] - X[self_index]
-    r[0::2], r[1::2] = -rel[:, 1], rel[:, 0]
-    norm_r = float(np.sqrt(r @ r))
-    if norm_r > 0:
-        r /= norm_r
+    r = rotation_about_self(X, self_index)
     K = (C - np.outer(r, r @ C)) @ Aw.T
     return K @ link_cov_m2 @ K.T
+
+
+def rotation_about_self(X: NDArray[np.float64], self_index: int) -> NDArray[np.float64]:
+    """The unit direction of a rotation about self, ``r_j = (-y_j, x_j)`` relative to self for
+    every robot but self, stacked: what no distance sees, and what the gauge of
+    :func:`fisher_covariance` projects out.
+
+    Parameters
+    ----------
+    X : ndarray of shape (m, 2)
+        Positions [m].
+    self_index : int
+        Row of the robot at the origin.
+
+    Returns
+    -------
+    ndarray of shape (2 (m - 1),)
+        Unit norm (zero if every robot sits on self).
+    """
+    m = X.shape[0]
+    rel = X[np.arange(m) != self_index] - X[self_index]
+    r = np.empty(2 * (m - 1))
+    r[0::2], r[1::2] = -rel[:, 1], rel[:, 0]
+    norm = float(np.sqrt(r @ r))
+    return r / norm if norm > 0 else r

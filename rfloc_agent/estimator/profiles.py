@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rfloc_agent.estimator import keyed_random
-from rfloc_agent.estimator.covariance import correlated_link_covariance
+from rfloc_agent.estimator.covariance import correlated_link_covariance, rotation_about_self
 from rfloc_agent.estimator.measurement import improved_measurement_kernel, paper_measurement_kernel
 from rfloc_agent.estimator.offsets import OffsetConfig, RangeOffsets
 from rfloc_agent.estimator.ranging import LinkFilters, RangingConfig
@@ -255,8 +255,9 @@ class ImprovedProfile(Profile):
         self._exchange_var_m2 = c.ranging.tof_var_m2
         fits = c.positions_window and self.n >= c.window.min_robots
         self.window = self._make_window() if fits else None
-        self._relative: NDArray[np.float64] | None = None
         """The windowed positions stage (``docs/design.md`` §4.11), or None."""
+        self._relative = self._relative_to_self() if fits else None
+        """``T`` (2 (n - 1), 2 n): the window's stacked positions to ``x_j - x_self``."""
 
     def _make_window(self) -> TrajectoryWindow:
         c = self.config
@@ -299,16 +300,9 @@ class ImprovedProfile(Profile):
             if not window.stale(t):  # after a gap, start again from the shape
                 fitted = self._window_measure(t, self_index)
             if fitted is not None:
-                measured, Q = fitted
-                offsets = self.offsets
-                if offsets is not None and G.shape[0] == self.n and offsets.due(t):
-                    # kept learning for the slots that fall back to the shape (a sub-team)
-                    cov = np.zeros((2 * self.n, 2 * self.n))
-                    others = np.ones(2 * self.n, dtype=bool)
-                    others[2 * self_index : 2 * self_index + 2] = False
-                    cov[np.ix_(others, others)] = Q
-                    offsets.update(G, W, measured, t, self._exchange_var_m2, cov)
-                return measured, Q
+                # the offsets keep learning for the slots that fall back to the shape
+                self._teach_offsets(G, W, *fitted, self_index, t)
+                return fitted
             window.restart()
         measured, Q = self._shape_measure(G, W, reference, voters, self_index, slot, members)
         if (
@@ -337,27 +331,35 @@ class ImprovedProfile(Profile):
             return None
         if not (np.isfinite(X).all() and np.isfinite(C).all()):
             return None
-        n = self.n
-        others = np.flatnonzero(np.arange(n) != self_index)
         measured = X - X[self_index]
-        T = self._relative_to_self(self_index)
-        r = np.empty(2 * (n - 1))
-        r[0::2], r[1::2] = -measured[others, 1], measured[others, 0]
-        r /= max(float(np.sqrt(r @ r)), 1e-12)
-        Pr = np.eye(2 * (n - 1)) - np.outer(r, r)
+        r = rotation_about_self(measured, self_index)
+        Pr = np.eye(r.size) - np.outer(r, r)
+        T = self._relative
+        assert T is not None
         return measured, Pr @ T @ C @ T.T @ Pr
 
-    def _relative_to_self(self, self_index: int) -> NDArray[np.float64]:
+    def _relative_to_self(self) -> NDArray[np.float64]:
         """``T`` (2 (n - 1), 2 n): stacked positions to ``x_j - x_self`` for every ``j`` but
-        self (made once)."""
-        if self._relative is None:
-            n = self.n
-            T = np.zeros((2 * (n - 1), 2 * n))
-            for e, j in enumerate(np.flatnonzero(np.arange(n) != self_index)):
-                T[2 * e : 2 * e + 2, 2 * j : 2 * j + 2] = np.eye(2)
-                T[2 * e : 2 * e + 2, 2 * self_index : 2 * self_index + 2] = -np.eye(2)
-            self._relative = T
-        return self._relative
+        self."""
+        n, i = self.n, self.self_index
+        T = np.zeros((2 * (n - 1), 2 * n))
+        for e, j in enumerate(np.flatnonzero(np.arange(n) != i)):
+            T[2 * e : 2 * e + 2, 2 * j : 2 * j + 2] = np.eye(2)
+            T[2 * e : 2 * e + 2, 2 * i : 2 * i + 2] = -np.eye(2)
+        return T
+
+    def _teach_offsets(self, G, W, measured, Q, self_index: int, t: float) -> None:
+        """An update of the online offsets from the whole team's links, when one is due
+        (``docs/design.md`` §4.10): ``Q`` (the positions' covariance but self's) spread to
+        the team's ``2 n`` coordinates, for the links' errors across them."""
+        offsets = self.offsets
+        if offsets is None or G.shape[0] != self.n or not offsets.due(t):
+            return
+        cov = np.zeros((2 * self.n, 2 * self.n))
+        others = np.ones(2 * self.n, dtype=bool)
+        others[2 * self_index : 2 * self_index + 2] = False
+        cov[np.ix_(others, others)] = Q
+        offsets.update(G, W, measured, t, self._exchange_var_m2, cov)
 
     def _shape_measure(self, G, W, reference, voters, self_index, slot, members):
         """The slot's own shape: weighted SMACOF, the Fisher covariance with folds, and what
@@ -382,14 +384,9 @@ class ImprovedProfile(Profile):
         links, S = self.offsets.shared_link_errors(members)
         prior_var = c.prior_sd_fraction**2 * float(np.mean(G[links] ** 2))
         shared = correlated_link_covariance(measured, W, self_index, prior_var, links, S)
-        if G.shape[0] == self.n and self.offsets.due(t):
-            # the links' residuals teach the offsets; the links' own errors across them
-            # lengthen the fitted distances (the offsets' errors are along them)
-            cov = np.zeros((2 * self.n, 2 * self.n))
-            others = np.ones(2 * self.n, dtype=bool)
-            others[2 * self_index : 2 * self_index + 2] = False
-            cov[np.ix_(others, others)] = Q
-            self.offsets.update(G, W, measured, t, self._exchange_var_m2, cov)
+        # the links' residuals teach the offsets; the links' own errors across them lengthen
+        # the fitted distances (the offsets' errors are along them)
+        self._teach_offsets(G, W, measured, Q, self_index, t)
         return measured, Q + shared
 
     def track(self, tracker, measured, Q, selected) -> None:

@@ -192,9 +192,7 @@ class TrajectoryWindow:
         self._anchor = np.zeros((n, 2))
         self._gauge_information = 0.0
         size = 4 * n  # the trailing block of A's factor in its banded storage
-        rows, cols = np.tril_indices(size)
-        keep = rows - cols <= self.bandwidth
-        rows, cols = rows[keep], cols[keep]
+        rows, cols = np.tril_indices(size)  # all within the band: size - 1 < bandwidth
         self._trailing_index = (rows, cols, rows - cols, cols + self.Np - size)
         self._constant_information(np.asarray(offset_prior_m2, float), link_prior_m2)
 
