@@ -331,6 +331,8 @@ class ImprovedProfile(Profile):
             return None
         if not (np.isfinite(X).all() and np.isfinite(C).all()):
             return None
+        if self.window.misfit > self.config.window.misfit_max:
+            return None  # folded: start again from the slot's shape
         measured = X - X[self_index]
         r = rotation_about_self(measured, self_index)
         Pr = np.eye(r.size) - np.outer(r, r)

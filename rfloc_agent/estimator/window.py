@@ -43,11 +43,26 @@ factor, ``Y`` the trailing rows of ``A^-1 E`` (what the offsets' and links' erro
 positions at ``t`` are interpolated
 between them, with their covariance.
 
-The window counts every exchange once and carries nothing from one window to the next but the
-warm start and the gauge prior's anchor (the oldest keyframe's estimate, held with a standard
-deviation of metres: a frame, not data): each slot's estimate uses the last ``window_s`` of
-data and the priors (a fixed-lag smoother that marginalised the dropped keyframes would keep
-more, at the price of a linearisation frozen into its prior).
+Between windows, the offsets' posterior is handed over. Every ``handover_every_s`` the
+offsets' and links' posterior is kept: their mean and the Schur complement ``S`` (the
+information the window's exchanges and priors give them, the positions marginalised out). Once
+the window has moved past the time it was kept at, and so holds none of the exchanges it was
+fitted to, the newest such posterior becomes the offsets' prior, its covariance grown by a
+random walk of ``offset_walk_m2_s`` per second since; the links' errors start again from their
+configured prior unless ``link_walk_m2_s`` is set. No exchange counts twice (a window's prior
+comes only from exchanges before its start): the chain of priors is a filter over the offsets
+with a lag of ``window_s`` to ``window_s + handover_every_s``, and what the offsets trade with
+the shape within one window (a direction the ranges barely see while the team barely moves) is
+held by what the earlier windows saw. The positions carry nothing from one window to the next
+but the warm start and the gauge prior's anchor (the oldest keyframe's estimate, held with a
+standard deviation of metres: a frame, not data): dropped keyframes are not marginalised into a
+prior as a fixed-lag smoother would, so no position is frozen at an old linearisation.
+
+:attr:`TrajectoryWindow.misfit` is the median absolute residual of the exchanges of the last
+``misfit_s``, before the slot's step, in standard deviations of one exchange: near 1 for a fit
+that follows the team, far above it for one that folded (a robot mirrored across the line of two
+others, a minimum the ranges of the next slots do not pull it out of) or a robot carried away;
+above ``misfit_max`` the profile starts the window again from the slot's shape.
 """
 
 from __future__ import annotations
@@ -90,6 +105,24 @@ class WindowConfig:
     """Gauss-Newton steps per slot (warm-started; the window moves one slot at a time)."""
     tolerance_m: float = 1e-4
     """Stop iterating when no position moves more than this [m]."""
+    misfit_s: float = 1.0
+    """The newest exchanges whose fit is checked [s] (:attr:`TrajectoryWindow.misfit`)."""
+    misfit_max: float = 2.0
+    """Largest median absolute residual of those exchanges, in standard deviations of one
+    exchange, before the fit is taken for a fold and the profile restarts the window (a
+    guard: no tuning variant reaches it, ``docs/design.md`` §10)."""
+    handover_every_s: float | None = 2.5
+    """How often the offsets' and links' posterior is kept [s], to become the prior of a later
+    window once that window holds none of the exchanges it was fitted to; None: every window
+    starts from the configured priors."""
+    offset_walk_m2_s: float = 1e-4
+    """Random walk of each robot's offset between a kept posterior and the window it is
+    handed to [m^2/s]; chosen on the tuning half of the held-out variants
+    (``docs/design.md`` §10)."""
+    link_walk_m2_s: float | None = None
+    """Random walk of each link's persistent error between a kept posterior and the window it
+    is handed to [m^2/s]; None: the links' errors are not handed over (each window starts
+    them from their prior)."""
 
     def __post_init__(self) -> None:
         if not self.window_s > 0:
@@ -112,6 +145,22 @@ class WindowConfig:
             raise ValueError(f"WindowConfig.max_iterations must be >= 1, got {self.max_iterations}")
         if not self.tolerance_m >= 0:
             raise ValueError(f"WindowConfig.tolerance_m must be >= 0, got {self.tolerance_m}")
+        if not self.misfit_s > 0:
+            raise ValueError(f"WindowConfig.misfit_s must be > 0, got {self.misfit_s}")
+        if not self.misfit_max > 0:
+            raise ValueError(f"WindowConfig.misfit_max must be > 0, got {self.misfit_max}")
+        if self.handover_every_s is not None and not self.handover_every_s > 0:
+            raise ValueError(
+                f"WindowConfig.handover_every_s must be > 0 or None, got {self.handover_every_s}"
+            )
+        if not self.offset_walk_m2_s >= 0:
+            raise ValueError(
+                f"WindowConfig.offset_walk_m2_s must be >= 0, got {self.offset_walk_m2_s}"
+            )
+        if self.link_walk_m2_s is not None and not self.link_walk_m2_s >= 0:
+            raise ValueError(
+                f"WindowConfig.link_walk_m2_s must be >= 0 or None, got {self.link_walk_m2_s}"
+            )
 
 
 class TrajectoryWindow:
@@ -124,8 +173,8 @@ class TrajectoryWindow:
         Team size.
     config : WindowConfig
         Its tuning (``window_s``, ``accel_psd_m2_s3``, ``speed_sd_m_s``, ``huber_k``,
-        ``max_iterations``, ``tolerance_m``; ``step_s``, ``exchange_sd_m`` and ``min_robots``
-        are the profile's to apply).
+        ``max_iterations``, ``tolerance_m``, ``misfit_s``, the hand-over's; ``step_s``,
+        ``exchange_sd_m``, ``min_robots`` and ``misfit_max`` are the profile's to apply).
     step_s : float
         Time between keyframes [s].
     offset_prior_m2 : ndarray of shape (n, n)
@@ -143,6 +192,8 @@ class TrajectoryWindow:
         Each robot's range offset [m].
     link_errors_m : ndarray of shape (L,)
         Each link's persistent error [m], in ``numpy.triu_indices(n, 1)`` order.
+    misfit : float
+        The last solve's misfit (module docstring), in standard deviations of one exchange.
     """
 
     def __init__(
@@ -195,6 +246,14 @@ class TrajectoryWindow:
         rows, cols = np.tril_indices(size)  # all within the band: size - 1 < bandwidth
         self._trailing_index = (rows, cols, rows - cols, cols + self.Np - size)
         self._constant_information(np.asarray(offset_prior_m2, float), link_prior_m2)
+        self._F_prior = self._F0.copy()
+        """The configured priors' information over the offsets and links."""
+        self._prior_mean = np.zeros(self.border)
+        """The offsets' and links' prior mean [m]: zero, or a handed-over posterior's."""
+        self._kept: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = []
+        """Kept posteriors of the offsets and links: (time [s], mean, information)."""
+        self._prior_t = -math.inf
+        self.misfit = 0.0
 
     # ------------------------------------------------------------------------------ the data
     def add(self, t_s: float, a: int, b: int, range_m: float) -> None:
@@ -231,6 +290,10 @@ class TrajectoryWindow:
         self.link_errors_m[:] = 0.0
         self._anchor = self.X[0].copy()
         self._set_gauge(float(position_prior_var_m2))
+        self._F0 = self._F_prior.copy()
+        self._prior_mean[:] = 0.0
+        self._kept.clear()
+        self._prior_t = -math.inf
         self.initialised = True
 
     # ----------------------------------------------------------------------------- the solve
@@ -259,9 +322,11 @@ class TrajectoryWindow:
         if t_s < self._t_solved:
             raise ValueError(f"solve times must not go back: {t_s} after {self._t_solved}")
         self._t_solved = t_s
+        self.misfit = 0.0
         self._advance(math.ceil(t_s / self.step_s - 1e-9))
         n2, m, Np, bw = 2 * self.n, self.border, self.Np, self.bandwidth
         t0 = (self.k_last - self.K + 1) * self.step_s
+        self._hand_over(t0, t_s)
         keep = (self._t >= t0 - 1e-9) & (self._t <= t_s + 1e-9)
         t, a, b, z = self._t[keep], self._a[keep], self._b[keep], self._z[keep]
         u = np.clip((t - t0) / self.step_s, 0.0, self.K - 1.0)
@@ -288,6 +353,10 @@ class TrajectoryWindow:
             dist = np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-9)
             unit = diff / dist[:, None]
             error = dist + self.offsets_m[a] + self.offsets_m[b] + self.link_errors_m[link] - z
+            if _ == 0:
+                newest = t > t_s - self.config.misfit_s
+                if newest.any():
+                    self.misfit = float(np.median(np.abs(error[newest]))) / sigma
             huber = np.minimum(1.0, self.config.huber_k * sigma / np.maximum(np.abs(error), 1e-12))
             weight = huber / exchange_var_m2
             for col, scale in enumerate((1 - u, u, u - 1, -u)):
@@ -304,14 +373,17 @@ class TrajectoryWindow:
             x_b = np.concatenate([self.offsets_m, self.link_errors_m])
             g_p = np.bincount(P.ravel(), (jw * error[:, None]).ravel(), Np) + self._motion @ x_p
             g_p[:n2] += (self.X[0].ravel() - self._anchor.ravel()) * self._gauge_information
-            g_b = np.bincount(B.ravel(), np.repeat(weight * error, 3), m) + self._F0 @ x_b
+            g_b = np.bincount(B.ravel(), np.repeat(weight * error, 3), m) + self._F0 @ (
+                x_b - self._prior_mean
+            )
             # A = L L' (banded); Z = L^-1 [E, g_p]; the Schur complement S = F - Z_E' Z_E
             chol_A = cholesky_banded(ab, lower=True, check_finite=False)
             Z, info = dtbtrs(chol_A, np.column_stack([E, g_p]), uplo="L")
             if info != 0:
                 raise np.linalg.LinAlgError(f"banded triangular solve failed ({info})")
             Z_E, z_g = Z[:, :m], Z[:, m]
-            chol_S = cho_factor(F - Z_E.T @ Z_E, lower=True, check_finite=False)
+            S = F - Z_E.T @ Z_E
+            chol_S = cho_factor(S, lower=True, check_finite=False)
             step_b = -cho_solve(chol_S, g_b - Z_E.T @ z_g, check_finite=False)
             step_p, info = dtbtrs(chol_A, z_g + Z_E @ step_b, uplo="L", trans="T")
             if info != 0:
@@ -321,6 +393,7 @@ class TrajectoryWindow:
             x_p -= step_p
             if float(np.max(np.abs(step_p))) <= self.config.tolerance_m:
                 break
+        self._keep(t_s, S)
         # the newest two keyframes are the trailing 4n positions: with M = L22^-1 (the trailing
         # block of A's factor), A^-1 there is M' M, and the offsets and links add
         # Y S^-1 Y' with Y = M' Z_t (Z_t the trailing rows of Z_E)
@@ -334,6 +407,43 @@ class TrajectoryWindow:
         return positions, T @ C @ T.T
 
     # ------------------------------------------------------------------------------ internals
+    def _keep(self, t_s: float, S: NDArray[np.float64]) -> None:
+        """Keep the offsets' and links' posterior (information ``S``, the Schur complement)
+        every ``handover_every_s``."""
+        every = self.config.handover_every_s
+        if every is None:
+            return
+        last = self._kept[-1][0] if self._kept else self._prior_t
+        if t_s - last >= every - 1e-9:
+            x_b = np.concatenate([self.offsets_m, self.link_errors_m])
+            self._kept.append((t_s, x_b, S.copy()))
+
+    def _hand_over(self, t0: float, t_s: float) -> None:
+        """The newest kept posterior fitted only to exchanges before the window's start
+        ``t0`` [s] becomes the offsets' (and the links') prior, its covariance grown by their
+        random walks up to ``t_s`` [s]."""
+        ready = [e for e in self._kept if e[0] <= t0 + 1e-9]
+        if not ready:
+            return
+        t_k, x_b, S = ready[-1]
+        self._kept = [e for e in self._kept if e[0] > t_k]
+        self._prior_t = t_k
+        c, n = self.config, self.n
+        cov = np.linalg.inv(S)
+        dt = t_s - t_k
+        cov[np.arange(n), np.arange(n)] += c.offset_walk_m2_s * dt
+        mean = x_b.copy()
+        if c.link_walk_m2_s is None:
+            F = self._F_prior.copy()
+            F[:n, :n] = np.linalg.inv(cov[:n, :n])
+            mean[n:] = 0.0
+        else:
+            d = np.arange(n, self.border)
+            cov[d, d] += c.link_walk_m2_s * dt
+            F = np.linalg.inv(cov)
+        self._F0 = F
+        self._prior_mean = mean
+
     def _trailing_factor_inverse(self, chol: NDArray[np.float64]) -> NDArray[np.float64]:
         """``L22^-1``: the inverse of the trailing 4n block of ``A``'s lower banded factor."""
         rows, cols, band, band_cols = self._trailing_index

@@ -10,6 +10,8 @@ from rfloc_agent.wire.messages import Row
 from rfloc_agent.wire.tdma import AUTO_NEEDIEST_FROM, SLOT_S
 
 TIGHT = 1e-9
+FOLLOWED_M = 0.3
+"""A team whose shape changed 5 s ago: its distances followed to within this [m]."""
 
 
 # ---------------------------------------------------------------------------- the whole core
@@ -218,3 +220,34 @@ def test_uwb_fits_its_window_once_it_holds_a_links_worth_of_exchanges():
     assert window.initialised and window.count == 80
     assert est is not None
     np.testing.assert_allclose(distance_matrix(est.pos_m), D, atol=0.05)
+
+
+def test_uwb_starts_its_window_again_when_the_newest_exchanges_do_not_fit():
+    """A robot that jumps 3 m (a fold of the fit, a robot carried away) leaves the window's
+    newest exchanges metres from its trajectory: their misfit passes ``misfit_max`` and the
+    window starts again from the slot's shape (docs/design.md §4.11), which follows at once;
+    without the check, the motion prior and the robust kernel hold the old shape for seconds."""
+    team = (1, 2, 3, 4)
+    errors = {}
+    for misfit_max in (2.0, 1e9):
+        X = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
+        core = AgentCore(1, team, AgentConfig(profile="uwb", window={"misfit_max": misfit_max}))
+        bias = core.config.ranging.tof_bias_m
+        for slot in range(200):
+            if slot == 100:
+                X[3] = [0.0, 6.0]
+            D = distance_matrix(X)
+            owner = core.schedule.owner(slot)
+            target = core.schedule.ranging_target(slot)
+            z = D[owner - 1, target - 1] + bias
+            core.start_slot(slot, slot * SLOT_S)
+            if owner == 1:
+                core.on_range(target, z, None)
+                core.own_row()
+            else:
+                var = np.where(D[owner - 1] > 0, 0.01, 0.0)
+                core.on_row(Row(owner, slot, team, D[owner - 1], var, exchange=(target, z)), None)
+            est = core.finish_slot()
+        assert est is not None
+        errors[misfit_max] = float(np.abs(distance_matrix(est.pos_m) - D).max())
+    assert errors[2.0] < FOLLOWED_M < errors[1e9]

@@ -10,6 +10,7 @@ import pytest
 from rfloc_agent.estimator.window import TrajectoryWindow, WindowConfig
 
 SLOT_S = 0.05
+TIGHT = 1e-9
 POSITION_TOL_M = 0.02
 """Noise-free data: what is left once the window has converged."""
 MOVING_TOL_M = 0.04
@@ -161,7 +162,10 @@ def dense_normal_equations(window: TrajectoryWindow, t_s: float, var: float):
     H[window.border :, window.border :] += window._motion
     H[: window.border, : window.border] += window._F0
     g = J.T @ (w * r) + np.concatenate(
-        [window._F0 @ x[: window.border], window._motion @ x[window.border :]]
+        [
+            window._F0 @ (x[: window.border] - window._prior_mean),
+            window._motion @ x[window.border :],
+        ]
     )
     gauge = slice(window.border, window.border + 2 * n)
     H[gauge, gauge] += np.eye(2 * n) * window._gauge_information
@@ -171,13 +175,16 @@ def dense_normal_equations(window: TrajectoryWindow, t_s: float, var: float):
 
 def test_the_solve_is_the_dense_normal_equations_solved():
     """One Gauss-Newton step and the newest keyframes' covariance, against the normal equations
-    built and inverted densely (4 robots, a 2-s window, noise and offsets)."""
+    built and inverted densely (4 robots, a 2-s window, noise and offsets; a posterior handed
+    over as the offsets' prior)."""
     n, var = 4, 0.01
-    config = WindowConfig(window_s=2.0)
-    window, _ = run_team(n, np.array([0.1, 0.3, 0.0, 0.2]), 3.0, 0.05, config=config)
-    t = 3.0
+    config = WindowConfig(window_s=2.0, handover_every_s=1.0)
+    window, _ = run_team(n, np.array([0.1, 0.3, 0.0, 0.2]), 6.0, 0.05, config=config)
+    t = 6.0
     window.add(t, 0, 1, 7.0)
     window._advance(math.ceil(t / window.step_s - 1e-9))
+    window._hand_over((window.k_last - window.K + 1) * window.step_s, t)
+    assert np.abs(window._prior_mean).max() > 0.01  # a posterior is the prior
     H, g, x = dense_normal_equations(window, t, var)
     expected = x - np.linalg.solve(H, g)
     cov = np.linalg.inv(H)[-4 * n :, -4 * n :]
@@ -254,6 +261,11 @@ def test_memory_is_bounded_by_the_capacity():
         ({"max_iterations": 0}, "max_iterations must be >= 1"),
         ({"min_robots": 2}, "min_robots must be >= 3"),
         ({"tolerance_m": -1.0}, "tolerance_m must be >= 0"),
+        ({"misfit_s": 0.0}, "misfit_s must be > 0"),
+        ({"misfit_max": 0.0}, "misfit_max must be > 0"),
+        ({"handover_every_s": 0.0}, "handover_every_s must be > 0"),
+        ({"offset_walk_m2_s": -1e-4}, "offset_walk_m2_s must be >= 0"),
+        ({"link_walk_m2_s": -1e-4}, "link_walk_m2_s must be >= 0"),
     ],
 )
 def test_bad_config_is_refused(fields, message):
@@ -307,3 +319,48 @@ def test_solve_times_never_go_back():
     window.solve(1.0, 0.01)
     with pytest.raises(ValueError, match="must not go back"):
         window.solve(0.5, 0.01)
+
+
+def test_misfit_is_the_median_residual_of_the_newest_exchanges_in_sigmas():
+    """Known answer: a static team started at the truth, every exchange of the last
+    ``misfit_s`` read 3 sigma long and the older ones 20 sigma short: the misfit is 3 (the
+    residuals before the step, the older exchanges not counted)."""
+    n, sd = 5, 0.05
+    X = team_paths(n, 0.0, moving=False)
+    window = TrajectoryWindow(n, WindowConfig(), n * SLOT_S, np.eye(n) * 0.05, 0.02, 400)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    t_end = 99 * SLOT_S
+    for slot in range(100):
+        t = slot * SLOT_S
+        a, b = pairs[slot % len(pairs)]
+        error = 3 * sd if t > t_end - window.config.misfit_s else -20 * sd
+        window.add(t, a, b, float(np.linalg.norm(X[a] - X[b])) + error)
+    window.initialise(t_end, X, 4.0)
+    window.solve(t_end, sd * sd)
+    assert window.misfit == pytest.approx(3.0, abs=TIGHT)
+
+
+def test_a_posterior_is_handed_over_only_once_the_window_has_left_its_exchanges(monkeypatch):
+    """The prior of every solve comes from a posterior kept at or before the window's start:
+    no exchange counts twice. A moving team's offsets and positions come out closer to the
+    truth with the hand-over than with every window starting from the configured priors."""
+    n = 5
+    offsets = np.array([0.1, 0.3, 0.0, 0.2, 0.5])
+    handed = []
+    original = TrajectoryWindow._hand_over
+
+    def spy(self, t0, t_s):
+        original(self, t0, t_s)
+        handed.append((self._prior_t, t0))
+
+    monkeypatch.setattr(TrajectoryWindow, "_hand_over", spy)
+    results = {}
+    for every in (2.5, None):
+        window, out = run_team(n, offsets, 40.0, 0.05, config=WindowConfig(handover_every_s=every))
+        offset_error = float(np.abs(window.offsets_m - offsets).max())
+        position_error = float(np.mean([aligned_error(P, X) for X, P, _ in out[-200:]]))
+        results[every] = (offset_error, position_error)
+    assert all(prior_t <= t0 + 1e-9 for prior_t, t0 in handed)
+    assert any(math.isfinite(prior_t) for prior_t, _ in handed)  # it did hand over
+    (offset_on, position_on), (offset_off, position_off) = results[2.5], results[None]
+    assert offset_on < offset_off and position_on < position_off
