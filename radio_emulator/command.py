@@ -3,12 +3,14 @@
 ``rfloc <command> [options]`` runs one tool; ``rfloc <command> --help`` lists its options.
 Commands are loaded only when they run, so ``rfloc --help`` imports no tool, no numba and no
 Zenoh. ``rfloc-agent`` and ``radio-emulator`` stay the process names of a deployment (systemd
-units, logs); the other ``rfloc-*`` scripts of earlier releases still work (``CHANGELOG.md``).
+units, logs); the other ``rfloc-*`` scripts from before ``rfloc <command>`` still work, each
+after a deprecation notice (:data:`LEGACY_SCRIPTS`).
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -80,15 +82,72 @@ def _usage(prog: str, table: dict[str, Command | dict[str, Command]]) -> str:
             else f"work with recordings: {', '.join(entry)}"
         )
         lines.append(f"  {name.ljust(width)}{summary}")
-    lines += ["", f"'{prog} <command> --help' lists a command's options."]
+    lines += ["", f"'{prog} <command> --help' lists a command's options; '{prog} --version'."]
     return "\n".join(lines)
 
 
+LEGACY_SCRIPTS: dict[str, tuple[str, ...]] = {
+    "rfloc-sim": ("sim",),
+    "rfloc-launch": ("launch",),
+    "rfloc-certs": ("certs",),
+    "rfloc-record": ("recording", "record"),
+    "rfloc-report": ("recording", "report"),
+    "rfloc-replay": ("recording", "replay"),
+    "rfloc-bag": ("recording", "to-ros2"),
+    "rfloc-view": ("view",),
+    "rfloc-animate": ("animate",),
+    "rfloc-kernels": ("kernels",),
+}
+"""The scripts of the tools before ``rfloc <command>``: still installed, each runs its command
+after a one-line notice on stderr. ``rfloc-agent`` and ``radio-emulator`` are not among them:
+they are the process names of a deployment."""
+
+
+def legacy(argv: Sequence[str] | None = None, script: str | None = None) -> int:
+    """Run an old script (:data:`LEGACY_SCRIPTS`, named by ``script``, default the running
+    program's name) as its ``rfloc`` command, after saying so on stderr."""
+    name = script or os.path.basename(sys.argv[0])
+    words = LEGACY_SCRIPTS.get(name)
+    if words is None:
+        print(f"rfloc: {name!r} is not a script of rfloc's; run 'rfloc --help'", file=sys.stderr)
+        return 2
+    new = " ".join(("rfloc", *words))
+    print(f"{name}: deprecated, use '{new}' (the same options)", file=sys.stderr)
+    return main([*words, *(sys.argv[1:] if argv is None else argv)])
+
+
+def version() -> str:
+    """The installed rfloc's version (the package's metadata)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("rfloc")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "unknown (not installed)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``rfloc <command> ...``; exit status of the command, 2 for an unknown command."""
-    args = list(sys.argv[1:] if argv is None else argv)
+    """Run ``rfloc <command> ...``; exit status of the command, 2 for an unknown command.
+
+    A reader that closes the output early (``rfloc --help | head -1``) ends the command
+    quietly, as a closed pipe ends any Unix tool."""
+    try:
+        status = _dispatch(list(sys.argv[1:] if argv is None else argv))
+        sys.stdout.flush()  # here, where a closed pipe is caught, not at the interpreter's exit
+        return status
+    except BrokenPipeError:
+        # the rest of the output goes nowhere, and the interpreter's flush at exit with it
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+
+
+def _dispatch(args: list[str]) -> int:
     prog = "rfloc"
     table: dict[str, Command | dict[str, Command]] = COMMANDS
+    if args[:1] in (["--version"], ["-V"]):
+        print(f"rfloc {version()}")
+        return 0
     while True:
         if not args or args[0] in ("-h", "--help"):
             print(_usage(prog, table))

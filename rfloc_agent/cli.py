@@ -18,6 +18,7 @@ import sys
 import threading
 from pathlib import Path
 
+from rfloc_agent.argtypes import non_negative_float, output_file, positive_float
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -44,7 +45,7 @@ def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
     parser.add_argument("--config", type=Path, help="TOML file with [agent] and [ranging] tables")
     parser.add_argument(
         "--range-timeout-s",
-        type=float,
+        type=positive_float,
         default=2.0,
         help="how long a ranging exchange may take once its slot has started [s] (the query "
         f"goes out a slot early and may wait up to {EARLY_QUERY_WAIT_S:g} s more for its slot); "
@@ -57,7 +58,7 @@ def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--claim-wait-s",
-        type=float,
+        type=non_negative_float,
         default=CLAIM_WAIT_S,
         help="how long to wait for another live agent of this robot to go before refusing to "
         "start with status 2 [s] (a computer that lost power leaves its token at the router "
@@ -67,7 +68,7 @@ def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
         "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
     parser.add_argument(
-        "--stats-json", type=Path, help="write slot, ranging and drop counts here at exit"
+        "--stats-json", type=output_file(), help="write slot, ranging and drop counts here at exit"
     )
     add_team_arguments(parser)
     add_zenoh_arguments(parser, default_mode="client")
@@ -103,14 +104,14 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-agent") -> int:
             if problems:
                 raise ValueError("; ".join(problems))
     except ValueError as exc:
-        print(f"rfloc-agent: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
 
     from rfloc_agent.estimator.jit import compile_notice
 
     notice = compile_notice()
     if notice:
-        print(f"rfloc-agent: robot {args.robot_id}: {notice}", file=sys.stderr, flush=True)
+        print(f"{prog}: robot {args.robot_id}: {notice}", file=sys.stderr, flush=True)
 
     import zenoh
 
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-agent") -> int:
         args.stats_json.parent.mkdir(parents=True, exist_ok=True)
         args.stats_json.write_text(json.dumps(dataclasses.asdict(stats), indent=2) + "\n")
     if stats.status:
-        print(f"rfloc-agent: error: {stats.message}", file=sys.stderr)
+        print(f"{prog}: error: {stats.message}", file=sys.stderr)
     return stats.status
 
 

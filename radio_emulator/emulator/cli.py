@@ -25,6 +25,7 @@ from radio_emulator.evaluation.sim_cli import add_scenario_arguments, scenario_n
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.trajectory import TrajectoryError
+from rfloc_agent.argtypes import output_file, positive_float
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -81,19 +82,19 @@ def build_parser(prog: str = "radio-emulator") -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--deadline-s",
-        type=float,
+        type=positive_float,
         default=1.0,
         help="lockstep: wall-clock wait for a row or an estimate [s]",
     )
     parser.add_argument(
         "--join-timeout-s",
-        type=float,
+        type=positive_float,
         default=JOIN_TIMEOUT_S,
         help=f"wait this long for every robot's agent before slot 0 [s] (default "
         f"{JOIN_TIMEOUT_S:.0f}: long enough for agents that compile their kernels first)",
     )
-    parser.add_argument("--samples-out", type=Path, help="write the run's scores (.npz)")
-    parser.add_argument("--stats-json", type=Path, help="write timing and drop statistics")
+    parser.add_argument("--samples-out", type=output_file(), help="write the run's scores (.npz)")
+    parser.add_argument("--stats-json", type=output_file(), help="write timing and drop statistics")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--progress-label", default="emulating", help="what the progress bar says it counts"
@@ -139,14 +140,14 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
             acl = None if args.no_acl else security.access_control(keys, spec.trajectory.ids)
             security.apply_router_tls(zconf, args.tls_dir, acl)
     except (TrajectoryError, ArenaError, ValueError) as exc:
-        print(f"radio-emulator: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
 
     from rfloc_agent.estimator.jit import compile_notice
 
     notice = compile_notice()
     if notice:
-        print(f"radio-emulator: {notice}", file=sys.stderr, flush=True)
+        print(f"{prog}: {notice}", file=sys.stderr, flush=True)
 
     import zenoh
 
@@ -244,7 +245,7 @@ def main(argv: list[str] | None = None, prog: str = "radio-emulator") -> int:
     if not result.estimates:
         unwritten = "; no report written" if args.report_json or args.plots else ""
         print(
-            f"radio-emulator: error: the run ended with no estimate scored "
+            f"{prog}: error: the run ended with no estimate scored "
             f"({stats.slots} of {spec.slots} slots run){unwritten}",
             file=sys.stderr,
         )

@@ -26,6 +26,14 @@ from radio_emulator.world.ranges import DEFAULT_TOLERANCE_S
 from radio_emulator.world.scenarios import SCENARIOS, build_runs
 from radio_emulator.world.spec import RunSpec
 from radio_emulator.world.trajectory import TrajectoryError
+from rfloc_agent.argtypes import (
+    int_at_least,
+    non_negative_float,
+    output_dir,
+    output_file,
+    positive_float,
+    probability,
+)
 from rfloc_agent.estimator.profiles import AgentConfig
 from rfloc_agent.options import add_estimator_arguments, estimator_config
 
@@ -61,27 +69,6 @@ def scenario_name(args: argparse.Namespace) -> str:
     return args.scenario or ("trajectory" if args.trajectory else "paper")
 
 
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _probability(text: str) -> float:
-    value = float(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
 def add_scenario_arguments(parser: argparse.ArgumentParser, runs: bool = True) -> None:
     """Scenario options shared by ``rfloc-sim``, the emulator and the launcher."""
     g = parser.add_argument_group("scenario")
@@ -106,7 +93,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, runs: bool = True) -
     )
     g.add_argument(
         "--range-tolerance",
-        type=_positive_float,
+        type=positive_float,
         default=DEFAULT_TOLERANCE_S,
         metavar="S",
         help="farthest in time a recorded exchange may be from the query it answers "
@@ -115,41 +102,45 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, runs: bool = True) -
     if runs:
         g.add_argument(
             "--runs",
-            type=int,
+            type=int_at_least(1),
             default=None,
             help="number of runs (paper: 9 = 3 arenas x 3 seeds; others: 1)",
         )
     else:
         g.add_argument(
             "--run-index",
-            type=_non_negative_int,
+            type=int_at_least(0),
             default=0,
             help="which run of the scenario (paper: arena r mod 3, seed seed+r)",
         )
     g.add_argument(
         "--duration",
-        type=_positive_float,
+        type=positive_float,
         default=None,
         metavar="S",
         help="simulated seconds per run (paper: 300; others: the whole trajectory)",
     )
-    g.add_argument("--seed", type=_non_negative_int, default=0, help="base seed; run r uses seed+r")
-    g.add_argument("--robots", type=int, default=5, help="team size of generated trajectories")
+    g.add_argument("--seed", type=int_at_least(0), default=0, help="base seed; run r uses seed+r")
+    g.add_argument(
+        "--robots", type=int_at_least(3), default=5, help="team size of generated trajectories"
+    )
     g.add_argument(
         "--delivery",
-        type=_probability,
+        type=probability,
         default=0.94,
         help="probability that a frame or ranging exchange gets through",
     )
     g.add_argument(
         "--warmup",
-        type=float,
+        type=non_negative_float,
         default=10.0,
         metavar="S",
         help="seconds at the start of each run excluded from the scores",
     )
-    g.add_argument("--report-json", type=Path, metavar="PATH", help="write the report here")
-    g.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures here")
+    g.add_argument(
+        "--report-json", type=output_file(), metavar="PATH", help="write the report here"
+    )
+    g.add_argument("--plots", type=output_dir, metavar="DIR", help="write PNG figures here")
 
 
 def _run_one(args: tuple[RunSpec, AgentConfig, ChannelConfig]) -> RunResult:
@@ -168,7 +159,10 @@ def build_parser(prog: str = "rfloc-sim", parser_class=argparse.ArgumentParser):
     add_scenario_arguments(parser)
     add_estimator_arguments(parser)
     parser.add_argument(
-        "--jobs", type=int, default=1, help="runs simulated in parallel processes (default 1)"
+        "--jobs",
+        type=int_at_least(1),
+        default=1,
+        help="runs simulated in parallel processes (default 1)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -186,8 +180,6 @@ def plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan:
     """What the options ``args`` (parsed by :func:`build_parser`) name. ``parser.error`` for a
     bad combination of options; ValueError (with TrajectoryError and ArenaError) for a bad
     value or file."""
-    if args.jobs < 1:
-        parser.error("--jobs must be >= 1")
     specs = scenario_runs(args, parser)
     agent = estimator_config(args, measured_ranges=specs[0].ranges is not None)
     return Plan(specs, agent, ChannelConfig(delivery=args.delivery))
@@ -238,7 +230,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-sim") -> int:
     try:
         planned = plan(args, parser)
     except (TrajectoryError, ArenaError, ValueError) as exc:
-        print(f"rfloc-sim: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     report, results = simulate(args, planned, progress=not args.no_progress)
     present(report, results, args.report_json, args.plots)

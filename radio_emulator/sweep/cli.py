@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from radio_emulator.sweep.study import StudyError, changed, load_study
+from rfloc_agent.argtypes import int_at_least, output_dir
 
 log = logging.getLogger("rfloc.sweep")
 
@@ -50,13 +51,13 @@ def build_parser(prog: str = "rfloc sweep") -> argparse.ArgumentParser:
     parser.add_argument("study", type=Path, help="the study file (TOML)")
     parser.add_argument(
         "--out",
-        type=Path,
+        type=output_dir,
         help="output folder (default: sweeps/<study name>, or sweeps/<name>-quick)",
     )
     parser.add_argument("--quick", action="store_true", help="the study's [quick] size")
     parser.add_argument(
         "--jobs",
-        type=int,
+        type=int_at_least(1),
         default=os.cpu_count() or 1,
         help="worker processes of the local pool (default: the cores)",
     )

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rfloc_agent.argtypes import int_at_least, output_file, positive_float
 from rfloc_agent.estimator.alignment import rotation_matrix
 from rfloc_agent.estimator.ellipse import confidence_ellipse
 
@@ -29,13 +30,17 @@ def build_parser(prog: str = "rfloc-animate") -> argparse.ArgumentParser:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--recording", type=Path, help="an MCAP recording (rfloc recording record)")
     source.add_argument("--simulate", metavar="SCENARIO", help="simulate a scenario's first run")
-    parser.add_argument("out", type=Path, help="the animation (.gif, or .mp4 with ffmpeg)")
-    parser.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")
+    parser.add_argument(
+        "out", type=output_file((".gif", ".mp4")), help="the animation (.gif, or .mp4 with ffmpeg)"
+    )
+    parser.add_argument("--duration", type=positive_float, default=60.0, help="simulated time [s]")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulation")
     parser.add_argument("--robot", type=int, default=None, help="one robot's view (default all)")
-    parser.add_argument("--every", type=int, default=10, help="one frame every N slots")
-    parser.add_argument("--fps", type=int, default=10)
-    parser.add_argument("--frame-png", type=Path, help="also write the middle frame as a PNG")
+    parser.add_argument("--every", type=int_at_least(1), default=10, help="one frame every N slots")
+    parser.add_argument("--fps", type=int_at_least(1), default=10, help="frames per second")
+    parser.add_argument(
+        "--frame-png", type=output_file((".png",)), help="also write the middle frame as a PNG"
+    )
     return parser
 
 
@@ -77,9 +82,6 @@ def frames_of(estimates, truth, robot: int | None, every: int):
 
 def main(argv: list[str] | None = None, prog: str = "rfloc-animate") -> int:
     args = build_parser(prog).parse_args(argv)
-    if args.every < 1 or args.fps < 1:
-        print("rfloc-animate: error: --every and --fps must be >= 1", file=sys.stderr)
-        return 2
     if args.recording is not None:
         try:
             from radio_emulator.tools.recording import RecordingError, read_recording
@@ -87,23 +89,23 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-animate") -> int:
             rec = read_recording(args.recording)
         except ImportError as exc:
             print(
-                f"rfloc-animate: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+                f"{prog}: error: {exc.name} is not installed: pip install 'rfloc[view]'",
                 file=sys.stderr,
             )
             return 2
         except RecordingError as exc:
-            print(f"rfloc-animate: error: {exc}", file=sys.stderr)
+            print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
         estimates, truth, label = rec.estimates, rec.truth, rec.info.label
     else:
         try:
             estimates, truth, label = simulated(args.simulate, args.duration, args.seed)
         except ValueError as exc:
-            print(f"rfloc-animate: error: {exc}", file=sys.stderr)
+            print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
     shown, by_slot, slots, mean_err = frames_of(estimates, truth, args.robot, args.every)
     if not shown:
-        print("rfloc-animate: error: no estimate to show (a run inside its first slots?)")
+        print(f"{prog}: error: no estimate to show (a run inside its first slots?)")
         return 1
     write_animation(args, shown, by_slot, truth, slots, mean_err, label)
     return 0

@@ -109,6 +109,7 @@ def calibrate(truth: Trajectory, ranges: MeasuredRanges) -> Calibration:
 def main(argv: list[str] | None = None, prog: str = "rfloc calibrate") -> int:
     from radio_emulator.world.scenarios import TIERS_TESTS, load_ranges, tiers4
     from radio_emulator.world.trajectory import load_csv
+    from rfloc_agent.argtypes import output_file
     from rfloc_agent.calibration import write_range_offsets
 
     parser = argparse.ArgumentParser(
@@ -122,7 +123,9 @@ def main(argv: list[str] | None = None, prog: str = "rfloc calibrate") -> int:
     )
     source.add_argument("--trajectory", type=Path, metavar="CSV", help="the session's truth")
     parser.add_argument("--ranges", type=Path, metavar="CSV", help="its ranges (with --trajectory)")
-    parser.add_argument("--out", type=Path, required=True, metavar="FILE", help="offsets file")
+    parser.add_argument(
+        "--out", type=output_file(), required=True, metavar="FILE", help="offsets file"
+    )
     args = parser.parse_args(argv)
     if (args.trajectory is None) != (args.ranges is None):
         parser.error("--trajectory and --ranges go together")

@@ -313,7 +313,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-kernels") -> int:
     try:
         build(verbose=args.verbose, progress=_say)
     except (RuntimeError, OSError, subprocess.TimeoutExpired) as error:
-        print(f"rfloc-kernels: {error}", file=sys.stderr)
+        print(f"{prog}: {error}", file=sys.stderr)
         return 1
     if built_before:
         if not args.quiet:

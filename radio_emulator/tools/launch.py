@@ -34,6 +34,7 @@ from radio_emulator.tools.harness import (
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.trajectory import TrajectoryError
+from rfloc_agent.argtypes import output_dir, port_number, positive_float
 from rfloc_agent.options import add_estimator_arguments, estimator_config
 
 VIEW_PORT = 8765
@@ -46,11 +47,13 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
     add_scenario_arguments(parser)
     add_estimator_arguments(parser, who="every agent")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
-    parser.add_argument("--deadline-s", type=float, default=1.0)
+    parser.add_argument(
+        "--port", type=port_number, default=None, help="router port (default: a free one)"
+    )
+    parser.add_argument("--deadline-s", type=positive_float, default=1.0)
     parser.add_argument(
         "--out",
-        type=Path,
+        type=output_dir,
         default=Path("out/launch"),
         help="folder with one sub-folder per run (run0, run1, ...) holding each process's log, "
         "statistics and the run's scores",
@@ -61,7 +64,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--view",
-        type=int,
+        type=port_number,
         nargs="?",
         const=VIEW_PORT,
         default=None,
@@ -71,7 +74,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
     )
     parser.add_argument(
         "--record",
-        type=Path,
+        type=output_dir,
         metavar="DIR",
         help="record each run to DIR/run<k>.mcap (rfloc recording record; needs the 'view' extra); "
         "rfloc recording report DIR/*.mcap gives the same report from the recordings",
@@ -84,7 +87,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
         agent_config = estimator_config(args, measured_ranges=measured)
         channel = ChannelConfig(delivery=args.delivery)
     except (TrajectoryError, ArenaError, ValueError) as exc:
-        print(f"rfloc-launch: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     if args.record is not None:
@@ -92,7 +95,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
             import foxglove  # noqa: F401  (rfloc-record's writer)
         except ImportError:
             print(
-                "rfloc-launch: error: --record needs foxglove-sdk: pip install 'rfloc[view]'",
+                f"{prog}: error: --record needs foxglove-sdk: pip install 'rfloc[view]'",
                 file=sys.stderr,
             )
             return 2
@@ -164,23 +167,23 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
                 print("\nrfloc-launch: interrupted; stopping the processes", file=sys.stderr)
                 return 130
             except (TimeoutError, RuntimeError) as exc:  # RuntimeError: the recorder did not start
-                print(f"rfloc-launch: {exc}; stopping; see {workdir}", file=sys.stderr)
+                print(f"{prog}: {exc}; stopping; see {workdir}", file=sys.stderr)
                 return 1
             if done.failed:
                 codes = ", ".join(
                     f"{name} exited with status {done.exit_codes[name]}" for name in done.failed
                 )
-                print(f"rfloc-launch: {codes}; see {workdir}", file=sys.stderr)
+                print(f"{prog}: {codes}; see {workdir}", file=sys.stderr)
                 return 1
             late = [name for name, code in done.exit_codes.items() if code is None]
             if late:
                 print(
-                    f"rfloc-launch: {', '.join(late)} did not exit in time; see {workdir}",
+                    f"{prog}: {', '.join(late)} did not exit in time; see {workdir}",
                     file=sys.stderr,
                 )
                 return 1
             if done.samples is None:
-                print(f"rfloc-launch: the emulator wrote no scores; see {workdir}", file=sys.stderr)
+                print(f"{prog}: the emulator wrote no scores; see {workdir}", file=sys.stderr)
                 return 1
             results.append(load_run(done.samples, spec))
             if recording is not None:

@@ -25,10 +25,10 @@ import signal
 import sys
 import threading
 import time
-from pathlib import Path
 
 from tqdm import tqdm
 
+from rfloc_agent.argtypes import non_negative_float, output_file, positive_float
 from rfloc_agent.net.security import RECORDER, VIEWER
 from rfloc_agent.net.transport import (
     add_read_only_client_arguments,
@@ -51,22 +51,22 @@ def build_parser(prog: str = "rfloc-record") -> argparse.ArgumentParser:
         prog=prog,
         description="Record one run of a team (every message on its keys) to an MCAP file.",
     )
-    parser.add_argument("out", type=Path, help="the MCAP file to write (overwritten)")
+    parser.add_argument("out", type=output_file(), help="the MCAP file to write (overwritten)")
     parser.add_argument(
         "--wait-s",
-        type=float,
+        type=positive_float,
         default=600.0,
         help="longest wait for the run's first clock [s] (exit 1 after it)",
     )
     parser.add_argument(
         "--idle-s",
-        type=float,
+        type=positive_float,
         default=30.0,
         help="a run whose clock stops this long before its end is given up [s] (exit 1)",
     )
     parser.add_argument(
         "--linger-s",
-        type=float,
+        type=non_negative_float,
         default=1.0,
         help="how long to keep recording after the final clock, for the last estimates [s]",
     )
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-record") -> int:
         keys = protocol.Keys.for_team(args.team, args.prefix)
         make_config = read_only_config_factory(args, identity)
     except ValueError as exc:
-        print(f"rfloc-record: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     try:
         import foxglove  # noqa: F401  (the MCAP writer)
@@ -252,7 +252,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-record") -> int:
         from radio_emulator.tools.recording import RecordingWriter
     except ImportError as exc:
         print(
-            f"rfloc-record: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+            f"{prog}: error: {exc.name} is not installed: pip install 'rfloc[view]'",
             file=sys.stderr,
         )
         return 2

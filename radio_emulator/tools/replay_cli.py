@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-replay") -> int:
     args = build_parser(prog).parse_args(argv)
     configure_logging(args.log_level)
     if args.speed < 0:
-        print("rfloc-replay: error: --speed must be >= 0", file=sys.stderr)
+        print(f"{prog}: error: --speed must be >= 0", file=sys.stderr)
         return 2
     try:
         import mcap  # noqa: F401  (the reader)
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-replay") -> int:
         from radio_emulator.tools.recording import LIVELINESS, RecordingError, read_recording
     except ImportError as exc:
         print(
-            f"rfloc-replay: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+            f"{prog}: error: {exc.name} is not installed: pip install 'rfloc[view]'",
             file=sys.stderr,
         )
         return 2
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-replay") -> int:
             args, default_mode="router", default_listen=[DEFAULT_ENDPOINT], default_connect=[]
         )
     except (RecordingError, ValueError) as exc:
-        print(f"rfloc-replay: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     old = rec.prefix
     new = args.prefix or old

@@ -15,6 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from rfloc_agent.argtypes import output_dir, output_file
+
 
 def build_parser(prog: str = "rfloc-report") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -23,8 +25,8 @@ def build_parser(prog: str = "rfloc-report") -> argparse.ArgumentParser:
         "and figures.",
     )
     parser.add_argument("recordings", type=Path, nargs="+", help="MCAP files, one per run")
-    parser.add_argument("--report-json", type=Path, help="write the report (JSON) here")
-    parser.add_argument("--plots", type=Path, help="write the figures into this folder")
+    parser.add_argument("--report-json", type=output_file(), help="write the report (JSON) here")
+    parser.add_argument("--plots", type=output_dir, help="write the figures into this folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -37,7 +39,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-report") -> int:
         from radio_emulator.tools.recording import RecordingError, read_recording, score_recording
     except ImportError as exc:
         print(
-            f"rfloc-report: error: {exc.name} is not installed: pip install 'rfloc[view]'",
+            f"{prog}: error: {exc.name} is not installed: pip install 'rfloc[view]'",
             file=sys.stderr,
         )
         return 2
@@ -51,12 +53,12 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-report") -> int:
         for path in tqdm(args.recordings, unit="recording", desc="scoring", disable=not show):
             result, p = score_recording(read_recording(path))
             if result.estimates == 0:
-                print(f"rfloc-report: error: {path}: no estimate to score", file=sys.stderr)
+                print(f"{prog}: error: {path}: no estimate to score", file=sys.stderr)
                 return 1
             results.append(result)
             params.append(p)
     except RecordingError as exc:
-        print(f"rfloc-report: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     first = params[0]
     report = build_report(

@@ -38,6 +38,7 @@ from radio_emulator.tools.ros2_messages import (
     mate_topic,
     robot_frame,
 )
+from rfloc_agent.argtypes import output_dir
 
 
 def export(recording: Path, out: Path, progress=None) -> dict[str, int]:
@@ -99,7 +100,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-bag") -> int:
         description="Export a recording (rfloc-record) as a ROS 2 bag (MCAP storage, CDR).",
     )
     parser.add_argument("recording", type=Path, help="the MCAP recording")
-    parser.add_argument("out", type=Path, help="the bag's folder (replaced)")
+    parser.add_argument("out", type=output_dir, help="the bag's folder (replaced)")
     args = parser.parse_args(argv)
     try:
         import mcap  # noqa: F401
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-bag") -> int:
         from radio_emulator.tools.recording import RecordingError
     except ImportError as exc:
         print(
-            f"rfloc-bag: error: {exc.name} is not installed: pip install 'rfloc[ros2]'",
+            f"{prog}: error: {exc.name} is not installed: pip install 'rfloc[ros2]'",
             file=sys.stderr,
         )
         return 2
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-bag") -> int:
         with tqdm(unit="estimate", disable=not sys.stderr.isatty(), desc="exporting") as bar:
             counts = export(args.recording, args.out, bar.update)
     except RecordingError as exc:
-        print(f"rfloc-bag: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     print(f"bag: {args.out} ({sum(counts.values())} messages on {len(counts)} topics)")
     return 0

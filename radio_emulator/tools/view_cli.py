@@ -273,13 +273,13 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-view") -> int:
         keys = protocol.Keys.for_team(args.team, args.prefix)
         make_config = read_only_config_factory(args)
     except ValueError as exc:
-        print(f"rfloc-view: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     try:
         import foxglove
     except ImportError:
         print(
-            "rfloc-view: error: foxglove-sdk is not installed: pip install 'rfloc[view]'",
+            f"{prog}: error: foxglove-sdk is not installed: pip install 'rfloc[view]'",
             file=sys.stderr,
         )
         return 2
@@ -305,7 +305,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-view") -> int:
             context=context,
         )
     except Exception as exc:  # foxglove raises its own error type for a port in use
-        print(f"rfloc-view: error: cannot serve on {args.host}:{args.port}: {exc}")
+        print(f"{prog}: error: cannot serve on {args.host}:{args.port}: {exc}")
         return 2
     view = LiveView(context)
     # served from now on; the team's router may come later (it is retried)

@@ -76,7 +76,7 @@ def build_parser(prog: str = "rfloc-certs") -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, prog: str = "rfloc-certs") -> int:
     args = build_parser(prog).parse_args(argv)
     if args.days < 1:
-        print("rfloc-certs: error: --days must be >= 1", file=sys.stderr)
+        print(f"{prog}: error: --days must be >= 1", file=sys.stderr)
         return 2
     try:
         keys = protocol.Keys.for_team(args.team, args.prefix)
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-certs") -> int:
             recorders=tuple(args.recorder or (RECORDER,)),
         )
     except (ValueError, OSError) as exc:
-        print(f"rfloc-certs: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     print(f"{len(written)} files in {args.folder.resolve()} (team {keys.prefix}):")
     for path in written:

@@ -59,7 +59,13 @@ def test_the_harness_lines_are_the_tools_own_flags():
     args = emulator_parser().parse_args(to_argv(emulator_parser(), clock_mode="realtime"))
     assert args.clock_mode == "realtime"  # the emulator spells it --mode
     assert to_argv(emulator_parser(), stats_json=Path("s.json")) == ["--stats-json=s.json"]
-    assert emulator_parser().parse_args(to_argv(emulator_parser(), warmup=-1.5)).warmup == -1.5
+    # a value that begins with "-" is one word, not read as an option
+    assert (
+        agent_parser()
+        .parse_args(["--robot-id=1", *to_argv(agent_parser(), tof_bias=-0.1)])
+        .tof_bias
+        == -0.1
+    )
 
 
 def test_the_estimator_options_are_one_definition_with_the_tools_defaults():

@@ -3,6 +3,7 @@ PNG; bad options and a run with nothing to show say so."""
 
 from __future__ import annotations
 
+import pytest
 from PIL import Image
 
 from radio_emulator.tools import animate
@@ -27,6 +28,8 @@ def test_an_animation_of_a_simulated_run(tmp_path, capsys):
 
 def test_bad_options_and_nothing_to_show(tmp_path, capsys):
     out = str(tmp_path / "x.gif")
-    assert animate.main(["--simulate", "paper", out, "--every", "0"]) == 2
+    with pytest.raises(SystemExit) as bad:  # refused by the parser (tests/architecture)
+        animate.main(["--simulate", "paper", out, "--every", "0"])
+    assert bad.value.code == 2
     assert animate.main(["--simulate", "paper", "--duration", "0.1", out]) == 1
     assert "no estimate to show" in capsys.readouterr().out

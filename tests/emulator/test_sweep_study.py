@@ -153,7 +153,7 @@ def test_rfloc_sweep_exits_2_on_a_bad_study_naming_the_key(tmp_path, capsys):
 @pytest.mark.parametrize("runs, checked", [(None, 3), (9, 3), (2, 2), (0, 0)])
 def test_a_setting_is_checked_on_one_run_per_arena_at_most(tmp_path, monkeypatch, runs, checked):
     """rfloc sim's plan checks each setting on at most 3 runs (one per arena of the paper
-    scenario), and a count it would refuse is passed on unchanged."""
+    scenario); a count its parser refuses never reaches the plan."""
     from radio_emulator.evaluation import sim_cli
 
     seen = []
@@ -169,8 +169,8 @@ def test_a_setting_is_checked_on_one_run_per_arena_at_most(tmp_path, monkeypatch
     )
     path = _write(tmp_path, text)
     if runs == 0:
-        with pytest.raises(StudyError, match="runs must be >= 1"):
+        with pytest.raises(StudyError, match="--runs: must be >= 1"):
             load_study(path)
     else:
         assert len(load_study(path).cells) == 1
-    assert seen == [checked]
+    assert seen == ([] if runs == 0 else [checked])
