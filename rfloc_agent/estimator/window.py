@@ -46,23 +46,31 @@ between them, with their covariance.
 Between windows, the offsets' posterior is handed over. Every ``handover_every_s`` the
 offsets' and links' posterior is kept: their mean and the Schur complement ``S`` (the
 information the window's exchanges and priors give them, the positions marginalised out). Once
-the window has moved past the time it was kept at, and so holds none of the exchanges it was
-fitted to, the newest such posterior becomes the offsets' prior, its covariance grown by a
-random walk of ``offset_walk_m2_s`` per second since; the links' errors start again from their
-configured prior unless ``link_walk_m2_s`` is set. No exchange counts twice (a window's prior
-comes only from exchanges before its start): the chain of priors is a filter over the offsets
-with a lag of ``window_s`` to ``window_s + handover_every_s``, and what the offsets trade with
-the shape within one window (a direction the ranges barely see while the team barely moves) is
-held by what the earlier windows saw. The positions carry nothing from one window to the next
+the window's start has passed the time it was kept at, so that the window holds none of the
+exchanges it was fitted to, the newest such posterior becomes the offsets' prior. Its
+covariance is grown by a random walk of ``offset_walk_m2_s`` per second up to the hand-over.
+The links' errors start again from their configured prior unless ``link_walk_m2_s`` is set.
+The exchanges never count twice: a window's prior comes only from exchanges before its start.
+The links' prior does count once per window, and that is a model, not a bookkeeping detail. The
+ranges see only ``o_a + o_b + c_ab``, so whatever tells the offsets from the links comes from
+the links' prior. Starting the links afresh says that a link's persistent error renews from
+one window to the next. On a moving team that is about right: the TIERS links' errors, as 5-s
+medians against the truth, vary by 0.1-0.18 m, about their prior's 0.14 m. On a team that
+stands still it is not (those errors hold to 0.01 m): there the chain grows more confident of
+the offsets than its data allow, down to where the offsets' walk holds it. Handing the links
+over as well (``link_walk_m2_s``) is the model without that assumption. It was less accurate
+on the tuning half (``docs/design.md`` §10).
+The positions carry nothing from one window to the next
 but the warm start and the gauge prior's anchor (the oldest keyframe's estimate, held with a
 standard deviation of metres: a frame, not data): dropped keyframes are not marginalised into a
 prior as a fixed-lag smoother would, so no position is frozen at an old linearisation.
 
 :attr:`TrajectoryWindow.misfit` is the median absolute residual of the exchanges of the last
-``misfit_s``, before the slot's step, in standard deviations of one exchange: near 1 for a fit
-that follows the team, far above it for one that folded (a robot mirrored across the line of two
-others, a minimum the ranges of the next slots do not pull it out of) or a robot carried away;
-above ``misfit_max`` the profile starts the window again from the slot's shape.
+``misfit_s``, before the slot's step, in standard deviations of one exchange. It is below 1
+for a fit that follows the team (0.67 for Gaussian residuals of the assumed variance). It is far
+above 1 for a fit that folded (a robot mirrored across the line of two others, a minimum the
+ranges of the next slots do not pull it out of) or for a robot carried away. Above
+``misfit_max`` the profile starts the window again from the slot's shape.
 """
 
 from __future__ import annotations
@@ -420,9 +428,10 @@ class TrajectoryWindow:
 
     def _hand_over(self, t0: float, t_s: float) -> None:
         """The newest kept posterior fitted only to exchanges before the window's start
-        ``t0`` [s] becomes the offsets' (and the links') prior, its covariance grown by their
-        random walks up to ``t_s`` [s]."""
-        ready = [e for e in self._kept if e[0] <= t0 + 1e-9]
+        ``t0`` [s] (kept strictly before it: the window holds the exchanges at ``t0``)
+        becomes the offsets' (and the links') prior, its covariance grown by their random
+        walks up to ``t_s`` [s]."""
+        ready = [e for e in self._kept if e[0] < t0 - 1e-9]  # the window holds t >= t0
         if not ready:
             return
         t_k, x_b, S = ready[-1]

@@ -192,6 +192,24 @@ def test_exchanges_reach_the_profile_with_their_time_and_bias_removed():
     ]
 
 
+def exact_slot(core: AgentCore, slot: int, D: np.ndarray, bias: float):
+    """One slot of robot 1's agent in a team whose distances are ``D`` (n, n) [m], every
+    exchange exact (plus the radio's ``bias``): its own range and row when it owns the slot,
+    else the owner's row with its exchange; the slot's estimate."""
+    team = core.team
+    owner = core.schedule.owner(slot)
+    target = core.schedule.ranging_target(slot)
+    z = D[owner - 1, target - 1] + bias
+    core.start_slot(slot, slot * SLOT_S)
+    if owner == 1:
+        core.on_range(target, z, None)
+        core.own_row()
+    else:
+        var = np.where(D[owner - 1] > 0, 0.01, 0.0)
+        core.on_row(Row(owner, slot, team, D[owner - 1], var, exchange=(target, z)), None)
+    return core.finish_slot()
+
+
 def test_uwb_fits_its_window_once_it_holds_a_links_worth_of_exchanges():
     """The windowed positions (docs/design.md §4.11) start from the slot's shape once the window
     holds one exchange per link, and from then on give the estimate: a static square whose
@@ -204,19 +222,9 @@ def test_uwb_fits_its_window_once_it_holds_a_links_worth_of_exchanges():
     bias = core.config.ranging.tof_bias_m
     window = core.profile.window
     assert window is not None and not window.initialised
+    est = None
     for slot in range(80):
-        owner = core.schedule.owner(slot)
-        target = core.schedule.ranging_target(slot)
-        z = D[owner - 1, target - 1] + bias
-        core.start_slot(slot, slot * SLOT_S)
-        if owner == 1:
-            core.on_range(target, z, None)
-            core.own_row()
-        else:
-            var = np.where(D[owner - 1] > 0, 0.01, 0.0)
-            row = Row(owner, slot, team, D[owner - 1], var, exchange=(target, z))
-            core.on_row(row, None)
-        est = core.finish_slot()
+        est = exact_slot(core, slot, D, bias)
     assert window.initialised and window.count == 80
     assert est is not None
     np.testing.assert_allclose(distance_matrix(est.pos_m), D, atol=0.05)
@@ -233,21 +241,12 @@ def test_uwb_starts_its_window_again_when_the_newest_exchanges_do_not_fit():
         X = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
         core = AgentCore(1, team, AgentConfig(profile="uwb", window={"misfit_max": misfit_max}))
         bias = core.config.ranging.tof_bias_m
+        est = None
         for slot in range(200):
             if slot == 100:
                 X[3] = [0.0, 6.0]
             D = distance_matrix(X)
-            owner = core.schedule.owner(slot)
-            target = core.schedule.ranging_target(slot)
-            z = D[owner - 1, target - 1] + bias
-            core.start_slot(slot, slot * SLOT_S)
-            if owner == 1:
-                core.on_range(target, z, None)
-                core.own_row()
-            else:
-                var = np.where(D[owner - 1] > 0, 0.01, 0.0)
-                core.on_row(Row(owner, slot, team, D[owner - 1], var, exchange=(target, z)), None)
-            est = core.finish_slot()
+            est = exact_slot(core, slot, D, bias)
         assert est is not None
         errors[misfit_max] = float(np.abs(distance_matrix(est.pos_m) - D).max())
     assert errors[2.0] < FOLLOWED_M < errors[1e9]

@@ -360,7 +360,7 @@ def test_a_posterior_is_handed_over_only_once_the_window_has_left_its_exchanges(
         offset_error = float(np.abs(window.offsets_m - offsets).max())
         position_error = float(np.mean([aligned_error(P, X) for X, P, _ in out[-200:]]))
         results[every] = (offset_error, position_error)
-    assert all(prior_t <= t0 + 1e-9 for prior_t, t0 in handed)
+    assert all(prior_t < t0 for prior_t, t0 in handed)  # the window holds t >= t0
     assert any(math.isfinite(prior_t) for prior_t, _ in handed)  # it did hand over
     (offset_on, position_on), (offset_off, position_off) = results[2.5], results[None]
     assert offset_on < offset_off and position_on < position_off
