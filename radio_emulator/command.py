@@ -130,16 +130,30 @@ def version() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``rfloc <command> ...``; exit status of the command, 2 for an unknown command.
 
-    A reader that closes the output early (``rfloc --help | head -1``) ends the command
-    quietly, as a closed pipe ends any Unix tool."""
+    A reader that closes the output early (``rfloc sim --help | head -1``) ends the command
+    with status 1 and nothing on stderr, as a closed pipe ends any Unix tool."""
     try:
         status = _dispatch(list(sys.argv[1:] if argv is None else argv))
-        sys.stdout.flush()  # here, where a closed pipe is caught, not at the interpreter's exit
-        return status
+    except SystemExit:  # argparse's --help and usage errors
+        if not _flushed():
+            raise SystemExit(1) from None
+        raise
     except BrokenPipeError:
-        # the rest of the output goes nowhere, and the interpreter's flush at exit with it
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        if _flushed():
+            raise  # not the output's reader: a socket's or a child's pipe
         return 1
+    return status if _flushed() else 1
+
+
+def _flushed() -> bool:
+    """Flush the output here, not at the interpreter's exit; False, and the rest of the output
+    sent nowhere, when its reader has gone."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return False
+    return True
 
 
 def _dispatch(args: list[str]) -> int:

@@ -2,11 +2,11 @@
 in one line naming the option, with exit status 2, before any work starts (the shipped systemd
 units, ``deploy/systemd``, restart an agent on every exit status but 2).
 
-* numbers: :func:`positive_float`, :func:`non_negative_float`, :func:`probability`,
-  :func:`int_at_least`, :func:`port_number`;
-* where a tool will write: :func:`output_file` and :func:`output_dir`, checked before a run
-  (a folder where a file goes, a file where a folder goes, a place that cannot be written),
-  not after it.
+* numbers: :func:`finite_float`, :func:`positive_float`, :func:`non_negative_float`,
+  :func:`probability`, :func:`int_at_least`, :func:`port_number`;
+* where a tool will write: :func:`output_file`, :func:`output_dir` and :func:`replaced_dir`
+  (a folder the tool removes first), checked before a run (a folder where a file goes, a file
+  where a folder goes, a place that cannot be written), not after it.
 
 Light on purpose (the standard library only): every tool's parser imports it, ``--help``
 included. A wing of its own at the bottom of the import rule (``docs/design.md`` §9), beneath
@@ -31,49 +31,30 @@ def _number(text: str, kind: type) -> Any:
         raise argparse.ArgumentTypeError(f"must be {name}, got {text!r}") from None
 
 
-def positive_float(text: str) -> float:
-    """An argparse type: a finite number > 0."""
-    value = _number(text, float)
-    if not 0 < value < math.inf:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
+def _ranged(kind: type, ok: Callable[[Any], bool], says: str, doc: str) -> Callable[[str], Any]:
+    """An argparse type: ``kind`` of the text, refused with "must be ``says``" unless ``ok``."""
+
+    def parse(text: str) -> Any:
+        value = _number(text, kind)
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"must be {says}, got {text}")
+        return value
+
+    parse.__name__ = says  # argparse names the type in its messages
+    parse.__doc__ = doc
+    return parse
 
 
-def non_negative_float(text: str) -> float:
-    """An argparse type: a finite number >= 0."""
-    value = _number(text, float)
-    if not 0 <= value < math.inf:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def probability(text: str) -> float:
-    """An argparse type: a number in [0, 1]."""
-    value = _number(text, float)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
-    return value
+finite_float = _ranged(float, math.isfinite, "a finite number", "A number, not nan or inf.")
+positive_float = _ranged(float, lambda v: 0 < v < math.inf, "> 0", "A finite number > 0.")
+non_negative_float = _ranged(float, lambda v: 0 <= v < math.inf, ">= 0", "A finite number >= 0.")
+probability = _ranged(float, lambda v: 0.0 <= v <= 1.0, "in [0, 1]", "A number in [0, 1].")
+port_number = _ranged(int, lambda v: 1 <= v <= 65535, "a port, 1 to 65535", "A TCP or UDP port.")
 
 
 def int_at_least(low: int) -> Callable[[str], int]:
     """An argparse type: an integer >= ``low``."""
-
-    def parse(text: str) -> int:
-        value = _number(text, int)
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {text}")
-        return value
-
-    parse.__name__ = f"integer >= {low}"  # argparse names the type in its messages
-    return parse
-
-
-def port_number(text: str) -> int:
-    """An argparse type: a TCP or UDP port, 1 to 65535."""
-    value = _number(text, int)
-    if not 1 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a port, 1 to 65535, got {text}")
-    return value
+    return _ranged(int, lambda v: v >= low, f">= {low}", f"An integer >= {low}.")
 
 
 def _writable_parent(path: Path) -> None:
@@ -90,17 +71,20 @@ def _writable_parent(path: Path) -> None:
 
 def output_file(suffixes: tuple[str, ...] = ()) -> Callable[[str], Path]:
     """An argparse type: a file a tool will write (replacing it), checked before any work --
-    not a folder, in a folder that can be written, with one of ``suffixes`` if any are given."""
+    not a folder (nor a name ending in ``/``), in a folder that can be written, with one of
+    ``suffixes`` if any are given; ``~`` is expanded."""
 
     def parse(text: str) -> Path:
-        path = Path(text)
+        path = Path(text).expanduser()
+        if text.endswith(("/", os.sep)) or path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
         if suffixes and path.suffix.lower() not in suffixes:
             raise argparse.ArgumentTypeError(f"{text}: must end in {' or '.join(suffixes)}")
-        if path.is_dir():
-            raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
-        if path.exists() and not os.access(path, os.W_OK):
-            raise argparse.ArgumentTypeError(f"{text}: cannot be written")
-        _writable_parent(path)
+        if path.exists():
+            if not os.access(path, os.W_OK):
+                raise argparse.ArgumentTypeError(f"{text}: cannot be written")
+        else:
+            _writable_parent(path)
         return path
 
     parse.__name__ = "output file"
@@ -109,8 +93,8 @@ def output_file(suffixes: tuple[str, ...] = ()) -> Callable[[str], Path]:
 
 def output_dir(text: str) -> Path:
     """An argparse type: a folder a tool will write into (made if missing), checked before
-    any work -- not a file, and one that can be written."""
-    path = Path(text)
+    any work -- not a file, and one that can be written; ``~`` is expanded."""
+    path = Path(text).expanduser()
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
     if path.is_dir():
@@ -119,3 +103,27 @@ def output_dir(text: str) -> Path:
     else:
         _writable_parent(path)
     return path
+
+
+def replaced_dir(marker: str) -> Callable[[str], Path]:
+    """An argparse type: a folder a tool removes and writes again (a ROS 2 bag), checked
+    before any work -- missing, empty, or holding ``marker`` (what the tool wrote there
+    before); never the working folder or one above it, and it can be written (its parent)."""
+
+    def parse(text: str) -> Path:
+        path = Path(text).expanduser()
+        if path.exists() and not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+        if path.is_dir():
+            here = Path.cwd().resolve()
+            if path.resolve() in (here, *here.parents):
+                raise argparse.ArgumentTypeError(f"{text} is this folder or one above it")
+            if any(path.iterdir()) and not (path / marker).exists():
+                raise argparse.ArgumentTypeError(
+                    f"{text} holds files but no {marker}: it would be replaced"
+                )
+        _writable_parent(path)
+        return path
+
+    parse.__name__ = "replaced folder"
+    return parse

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rfloc_agent.argtypes import finite_float, int_at_least
 from rfloc_agent.estimator.profiles import (
     DEFAULT_PROFILE,
     MEASURED_RANGES_PROFILE,
@@ -55,7 +56,7 @@ def add_estimator_arguments(
     )
     group.add_argument(
         "--mc-draws",
-        type=int,
+        type=int_at_least(2),
         default=None if config_file else MC_DRAWS,
         metavar="Q",
         help=f"Monte-Carlo MDS runs per estimate, Eq. 16-17 (default {MC_DRAWS})",
@@ -68,7 +69,7 @@ def add_estimator_arguments(
     )
     group.add_argument(
         "--tof-bias",
-        type=float,
+        type=finite_float,
         default=None,
         metavar="M",
         help="the radio's calibrated ToF bias b [m], z = d + b + v (default: the emulated "

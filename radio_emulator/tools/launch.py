@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
                     )
                     done = team.wait(120.0 + 20.0 * spec.duration_s, AGENT_EXIT_S, fail_fast=True)
             except KeyboardInterrupt:
-                print("\nrfloc-launch: interrupted; stopping the processes", file=sys.stderr)
+                print(f"\n{prog}: interrupted; stopping the processes", file=sys.stderr)
                 return 130
             except (TimeoutError, RuntimeError) as exc:  # RuntimeError: the recorder did not start
                 print(f"{prog}: {exc}; stopping; see {workdir}", file=sys.stderr)

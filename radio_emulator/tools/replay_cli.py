@@ -26,6 +26,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from rfloc_agent.argtypes import non_negative_float
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_zenoh_arguments,
@@ -47,7 +48,7 @@ def build_parser(prog: str = "rfloc-replay") -> argparse.ArgumentParser:
     parser.add_argument("recording", type=Path, help="the MCAP file")
     parser.add_argument(
         "--speed",
-        type=float,
+        type=non_negative_float,
         default=1.0,
         help="times real time (by the run's virtual time); 0: as fast as the subscribers take "
         "it, losing nothing",
@@ -57,7 +58,7 @@ def build_parser(prog: str = "rfloc-replay") -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--wait-s",
-        type=float,
+        type=non_negative_float,
         default=0.0,
         help="first wait up to this long for a subscriber of the recorded keys [s] (exit 1 if "
         "none comes); 0: start at once",
@@ -73,9 +74,6 @@ def build_parser(prog: str = "rfloc-replay") -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, prog: str = "rfloc-replay") -> int:
     args = build_parser(prog).parse_args(argv)
     configure_logging(args.log_level)
-    if args.speed < 0:
-        print(f"{prog}: error: --speed must be >= 0", file=sys.stderr)
-        return 2
     try:
         import mcap  # noqa: F401  (the reader)
         from mcap.reader import make_reader

@@ -38,7 +38,7 @@ from radio_emulator.tools.ros2_messages import (
     mate_topic,
     robot_frame,
 )
-from rfloc_agent.argtypes import output_dir
+from rfloc_agent.argtypes import replaced_dir
 
 
 def export(recording: Path, out: Path, progress=None) -> dict[str, int]:
@@ -100,7 +100,11 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-bag") -> int:
         description="Export a recording (rfloc-record) as a ROS 2 bag (MCAP storage, CDR).",
     )
     parser.add_argument("recording", type=Path, help="the MCAP recording")
-    parser.add_argument("out", type=output_dir, help="the bag's folder (replaced)")
+    parser.add_argument(
+        "out",
+        type=replaced_dir("metadata.yaml"),
+        help="the bag's folder (replaced: missing, empty or an earlier bag)",
+    )
     args = parser.parse_args(argv)
     try:
         import mcap  # noqa: F401

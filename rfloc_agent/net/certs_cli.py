@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
+from rfloc_agent.argtypes import int_at_least, output_dir
 from rfloc_agent.net.security import (
     DEFAULT_DAYS,
     READ_ONLY,
@@ -41,7 +41,7 @@ def robot_ids(text: str) -> list[int]:
 
 def build_parser(prog: str = "rfloc-certs") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    parser.add_argument("folder", type=Path, help="folder of the team's certificates")
+    parser.add_argument("folder", type=output_dir, help="folder of the team's certificates")
     parser.add_argument("--robots", type=robot_ids, required=True, help="robot ids: 1,2,5 or 1-5")
     parser.add_argument(
         "--address",
@@ -66,7 +66,10 @@ def build_parser(prog: str = "rfloc-certs") -> argparse.ArgumentParser:
         "every message of the team, put none",
     )
     parser.add_argument(
-        "--days", type=int, default=DEFAULT_DAYS, help="lifetime of the certificates [days]"
+        "--days",
+        type=int_at_least(1),
+        default=DEFAULT_DAYS,
+        help="lifetime of the certificates [days]",
     )
     parser.add_argument("--new-ca", action="store_true", help="make a new CA even if one exists")
     add_team_arguments(parser)
@@ -75,9 +78,6 @@ def build_parser(prog: str = "rfloc-certs") -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, prog: str = "rfloc-certs") -> int:
     args = build_parser(prog).parse_args(argv)
-    if args.days < 1:
-        print(f"{prog}: error: --days must be >= 1", file=sys.stderr)
-        return 2
     try:
         keys = protocol.Keys.for_team(args.team, args.prefix)
         written = create_team_certificates(

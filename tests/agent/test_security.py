@@ -147,9 +147,10 @@ def test_rfloc_certs_writes_the_folder_and_rejects_bad_options(tmp_path, capsys)
     acl = json.loads((out / "acl.json5").read_text())
     assert acl == security.access_control(KEYS, (1, 2, 3, 7))
     assert "keep ca.key off the robots" in capsys.readouterr().out
-    assert certs_cli.main([str(out), "--robots", "1", "--address", "x", "--days", "0"]) == 2
-    with pytest.raises(SystemExit):
-        certs_cli.main([str(out), "--robots", "a-b", "--address", "127.0.0.1"])
+    for bad in (["--robots", "1", "--days", "0"], ["--robots", "a-b"]):
+        with pytest.raises(SystemExit) as refused:
+            certs_cli.main([str(out), *bad, "--address", "127.0.0.1"])
+        assert refused.value.code == 2
     assert certs_cli.robot_ids("1-3,7") == [1, 2, 3, 7]
 
 

@@ -1,5 +1,5 @@
 """Bad options on every verb: one line naming what is wrong and exit 2, when the options are
-parsed -- before any run, any Zenoh session, any file written (``rfloc_agent/net/argtypes.py``) --
+parsed -- before any run, any Zenoh session, any file written (``rfloc_agent/argtypes.py``) --
 never a traceback. Also ``rfloc --version``, a closed output pipe and the old scripts."""
 
 from __future__ import annotations
@@ -64,6 +64,15 @@ def _cases(tmp: Path) -> list[tuple[list[str], str, str]]:
         (["recording", "record", f], "out", "is a folder, not a file"),
         (["recording", "record", mcap, "--wait-s", "0"], "--wait-s", "must be > 0"),
         (["recording", "to-ros2", mcap, d], "out", "is a file, not a folder"),
+        (["recording", "to-ros2", mcap, str(tmp)], "out", "holds files but no metadata.yaml"),
+        (["recording", "to-ros2", mcap, "."], "out", "is this folder or one above it"),
+        (["sim", "--report-json", str(tmp / "new") + "/"], "--report-json", "is a folder"),
+        (["sim", "--mc-draws", "1"], "--mc-draws", "must be >= 2"),
+        (["sim", "--tof-bias", "nan"], "--tof-bias", "must be a finite number"),
+        (["recording", "replay", mcap, "--speed", "-1"], "--speed", "must be >= 0"),
+        (["certs", d, "--robots", "1", "--address", "x"], "folder", "is a file, not a folder"),
+        (["certs", f, "--robots", "1", "--address", "x", "--days", "0"], "--days",
+         "must be >= 1"),
         (["sweep", "study.toml", "--out", d], "--out", "is a file, not a folder"),
         (["sweep", "study.toml", "--jobs", "0"], "--jobs", "must be >= 1"),
     ]  # fmt: skip
@@ -75,6 +84,8 @@ VERBS = {" ".join(argv[:2] if argv[0] == "recording" else argv[:1]) for argv, *_
 def test_every_verb_that_writes_or_takes_a_number_is_in_the_table():
     writers = {"sim", "launch", "emulator", "agent", "calibrate", "animate", "sweep"}
     writers |= {f"recording {v}" for v in ("report", "record", "to-ros2")}
+    assert writers <= VERBS
+    writers |= {"certs", "recording replay"}
     assert writers <= VERBS
     named = set(COMMANDS) | {f"recording {v}" for v in RECORDING}
     assert VERBS <= named
@@ -99,12 +110,21 @@ def test_a_bad_option_is_one_line_and_exit_2_before_any_work(index, tmp_path, ca
 
 
 def test_a_good_output_path_is_taken_even_where_its_folders_do_not_exist_yet(tmp_path):
-    from rfloc_agent.argtypes import output_dir, output_file
+    from rfloc_agent.argtypes import output_dir, output_file, replaced_dir
 
     assert output_file()(str(tmp_path / "a" / "b" / "report.json")) == tmp_path / "a/b/report.json"
     assert output_dir(str(tmp_path / "plots" / "run1")) == tmp_path / "plots/run1"
     assert output_dir(str(tmp_path)) == tmp_path
     assert not (tmp_path / "a").exists()  # checking makes nothing
+    existing = tmp_path / "old.json"
+    existing.write_text("{}")
+    assert output_file()(str(existing)) == existing  # replaced
+    assert output_file()("~/r.json") == Path.home() / "r.json"
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("")
+    (bag / "bag_0.mcap").write_text("")
+    assert replaced_dir("metadata.yaml")(str(bag)) == bag  # an earlier bag is replaced
 
 
 def test_version_is_the_installed_packages(capsys):
@@ -114,19 +134,22 @@ def test_version_is_the_installed_packages(capsys):
     assert out == f"rfloc {project['version']}"
 
 
-def test_a_closed_output_pipe_ends_the_command_quietly():
-    """``rfloc --help | head -1``: the reader is gone before the help is written."""
+@pytest.mark.parametrize("argv", [["--help"], ["kernels", "--help"], ["sim", "--help"]])
+def test_a_closed_output_pipe_ends_the_command_quietly(argv):
+    """``rfloc … --help | head -1``: the reader is gone before the help is written (stdout
+    buffered, as on a user's shell)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     read, write = os.pipe()
     os.close(read)
     try:
         done = subprocess.run(
             [sys.executable, "-c", "import sys; from radio_emulator.command import main; "
-             "sys.exit(main(['--help']))"],
-            stdout=write, stderr=subprocess.PIPE, text=True, timeout=TIMEOUT_S,
+             f"sys.exit(main({argv!r}))"],
+            stdout=write, stderr=subprocess.PIPE, text=True, timeout=TIMEOUT_S, env=env,
         )  # fmt: skip
     finally:
         os.close(write)
-    assert done.returncode == 1 and "Traceback" not in done.stderr and done.stderr == ""
+    assert done.returncode == 1 and done.stderr == "", done.stderr
 
 
 def test_the_old_scripts_run_their_command_after_a_notice(capsys):

@@ -34,7 +34,7 @@ ARGTYPES = "rfloc_agent.argtypes"
 MAY_IMPORT: dict[str, set[str]] = {
     WIRE: set(),
     ARGTYPES: set(),
-    NET: {WIRE},
+    NET: {WIRE, ARGTYPES},
     ESTIMATOR: {WIRE},
     AGENT: {WIRE, NET, ESTIMATOR, ARGTYPES},
     WORLD: {WIRE, ESTIMATOR},
