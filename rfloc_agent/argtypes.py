@@ -8,6 +8,10 @@ units, ``deploy/systemd``, restart an agent on every exit status but 2).
   (a folder the tool removes first), checked before a run (a folder where a file goes, a file
   where a folder goes, a place that cannot be written), not after it.
 
+Beside them, what every command line shares in the same way: :func:`add_log_level` (the one
+``--log-level``) and :func:`description` (a module docstring's first paragraph as plain text
+for ``--help``).
+
 Light on purpose (the standard library only): every tool's parser imports it, ``--help``
 included. A wing of its own at the bottom of the import rule (``docs/design.md`` §9), beneath
 the agent, the evaluation, the sweep, the emulator and the tools alike.
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -127,3 +132,25 @@ def replaced_dir(marker: str) -> Callable[[str], Path]:
 
     parse.__name__ = "replaced folder"
     return parse
+
+
+LOG_LEVELS = ("debug", "info", "warning", "error")
+"""The ``--log-level`` choices (Python's logging levels)."""
+
+
+def add_log_level(parser: argparse.ArgumentParser, default: str = "info") -> None:
+    """The one ``--log-level`` option of every process."""
+    parser.add_argument(
+        "--log-level",
+        default=default,
+        choices=LOG_LEVELS,
+        help=f"what the process logs to stderr (default {default})",
+    )
+
+
+def description(doc: str | None) -> str:
+    """The first paragraph of a module docstring as ``--help`` shows it: without its reST
+    markup (````x````, ``:mod:`x```) and on one line for argparse to wrap."""
+    first = (doc or "").strip().split("\n\n")[0]
+    plain = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", first).replace("``", "")
+    return " ".join(plain.split())

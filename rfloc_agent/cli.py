@@ -18,7 +18,13 @@ import sys
 import threading
 from pathlib import Path
 
-from rfloc_agent.argtypes import non_negative_float, output_file, positive_float
+from rfloc_agent.argtypes import (
+    add_log_level,
+    description,
+    non_negative_float,
+    output_file,
+    positive_float,
+)
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -38,7 +44,7 @@ log = logging.getLogger("rfloc.agent")
 
 def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
     """The command line of ``rfloc-agent``."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--robot-id", type=int, required=True, help="this robot's id")
     add_estimator_arguments(parser, config_file=True, who="this robot")
     parser.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
@@ -64,9 +70,7 @@ def build_parser(prog: str = "rfloc-agent") -> argparse.ArgumentParser:
         "start with status 2 [s] (a computer that lost power leaves its token at the router "
         "until the transport lease ends)",
     )
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     parser.add_argument(
         "--stats-json", type=output_file(), help="write slot, ranging and drop counts here at exit"
     )

@@ -25,7 +25,7 @@ from radio_emulator.evaluation.sim_cli import add_scenario_arguments, scenario_n
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.trajectory import TrajectoryError
-from rfloc_agent.argtypes import output_file, positive_float
+from rfloc_agent.argtypes import add_log_level, description, output_file, positive_float
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_team_arguments,
@@ -71,7 +71,7 @@ install compile their kernels first (about 30 s on 2 cores, more on a robot comp
 
 def build_parser(prog: str = "radio-emulator") -> argparse.ArgumentParser:
     """The command line of ``radio-emulator``."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     add_scenario_arguments(parser, runs=False)
     parser.add_argument(
         "--mode",
@@ -110,9 +110,7 @@ def build_parser(prog: str = "radio-emulator") -> argparse.ArgumentParser:
         help="under access control: do not read Zenoh's decisions to log and count what it "
         "denies (they cost the router some CPU per message; docs/design.md §8)",
     )
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     add_team_arguments(parser)
     add_zenoh_arguments(parser, default_mode="router", mode_flag="--zenoh-mode")
     return parser

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from radio_emulator.sweep.study import StudyError, changed, load_study
-from rfloc_agent.argtypes import int_at_least, output_dir
+from rfloc_agent.argtypes import add_log_level, int_at_least, output_dir
 
 log = logging.getLogger("rfloc.sweep")
 
@@ -46,7 +46,7 @@ def build_parser(prog: str = "rfloc sweep") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Run a study (a grid of rfloc sim settings and seeds) locally or on a Dask "
-        "cluster: a results table, a summary with 95 %% intervals, and figures.",
+        "cluster: a results table, a summary with 95 % intervals, and figures.",
     )
     parser.add_argument("study", type=Path, help="the study file (TOML)")
     parser.add_argument(
@@ -72,9 +72,7 @@ def build_parser(prog: str = "rfloc sweep") -> argparse.ArgumentParser:
         help="run again the cells whose rows say failed (their new rows are added after)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     return parser
 
 

@@ -42,6 +42,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from rfloc_agent.argtypes import description
 from rfloc_agent.estimator import jit
 
 CHILD_MODULE = "radio_emulator.tools.kernels_cli"
@@ -279,8 +280,14 @@ def clean() -> list[Path]:
 
 
 def build_parser(prog: str = "rfloc-kernels") -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    parser.add_argument("action", nargs="?", choices=("build", "status", "clean"))
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
+    parser.add_argument(
+        "action",
+        nargs="?",
+        choices=("build", "status", "clean"),
+        help="build the module for this checkout, say which backend a process would use, or "
+        "remove modules and caches of other sources",
+    )
     parser.add_argument("--verbose", action="store_true", help="list the compiled signatures")
     parser.add_argument(
         "--quiet", action="store_true", help="build: say nothing when the module is up to date"

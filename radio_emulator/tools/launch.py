@@ -34,7 +34,7 @@ from radio_emulator.tools.harness import (
 from radio_emulator.world.arena import ArenaError
 from radio_emulator.world.channel import ChannelConfig
 from radio_emulator.world.trajectory import TrajectoryError
-from rfloc_agent.argtypes import output_dir, port_number, positive_float
+from rfloc_agent.argtypes import add_log_level, description, output_dir, port_number, positive_float
 from rfloc_agent.options import add_estimator_arguments, estimator_config
 
 VIEW_PORT = 8765
@@ -43,14 +43,25 @@ AGENT_EXIT_S = 15.0
 
 
 def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     add_scenario_arguments(parser)
     add_estimator_arguments(parser, who="every agent")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="TDMA pacing: lockstep (each slot waits for its rows and estimates; reproduces "
+        "rfloc sim) or realtime (50-ms slots by the wall clock) (default lockstep)",
+    )
     parser.add_argument(
         "--port", type=port_number, default=None, help="router port (default: a free one)"
     )
-    parser.add_argument("--deadline-s", type=positive_float, default=1.0)
+    parser.add_argument(
+        "--deadline-s",
+        type=positive_float,
+        default=1.0,
+        help="lockstep: wall-clock wait for a row or an estimate [s] (default 1)",
+    )
     parser.add_argument(
         "--out",
         type=output_dir,
@@ -58,9 +69,7 @@ def main(argv: list[str] | None = None, prog: str = "rfloc-launch") -> int:
         help="folder with one sub-folder per run (run0, run1, ...) holding each process's log, "
         "statistics and the run's scores",
     )
-    parser.add_argument(
-        "--log-level", default="warning", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser, "warning")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--view",

@@ -28,7 +28,7 @@ import time
 
 from tqdm import tqdm
 
-from rfloc_agent.argtypes import non_negative_float, output_file, positive_float
+from rfloc_agent.argtypes import add_log_level, non_negative_float, output_file, positive_float
 from rfloc_agent.net.security import RECORDER, VIEWER
 from rfloc_agent.net.transport import (
     add_read_only_client_arguments,
@@ -78,9 +78,7 @@ def build_parser(prog: str = "rfloc-record") -> argparse.ArgumentParser:
         "about 0.25 ms of CPU per estimate, built off the receiving path): raw messages only",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     add_read_only_client_arguments(parser)
     return parser
 

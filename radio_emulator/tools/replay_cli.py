@@ -26,7 +26,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from rfloc_agent.argtypes import non_negative_float
+from rfloc_agent.argtypes import add_log_level, non_negative_float
 from rfloc_agent.net.transport import (
     DEFAULT_ENDPOINT,
     add_zenoh_arguments,
@@ -64,9 +64,7 @@ def build_parser(prog: str = "rfloc-replay") -> argparse.ArgumentParser:
         "none comes); 0: start at once",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     add_zenoh_arguments(parser, default_mode="router")
     return parser
 

@@ -32,6 +32,7 @@ import sys
 import threading
 import time
 
+from rfloc_agent.argtypes import add_log_level
 from rfloc_agent.net.transport import (
     add_read_only_client_arguments,
     configure_logging,
@@ -123,9 +124,7 @@ def build_parser(prog: str = "rfloc ros2") -> argparse.ArgumentParser:
     parser.add_argument(
         "--exit-at-end", action="store_true", help="exit after the run's last estimates"
     )
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     add_read_only_client_arguments(parser)
     return parser
 

@@ -33,6 +33,7 @@ import threading
 import time
 from collections import deque
 
+from rfloc_agent.argtypes import add_log_level
 from rfloc_agent.estimator.ellipse import ellipse_axes
 from rfloc_agent.net.transport import (
     add_read_only_client_arguments,
@@ -67,9 +68,7 @@ def build_parser(prog: str = "rfloc-view") -> argparse.ArgumentParser:
     parser.add_argument(
         "--exit-at-end", action="store_true", help="exit after the final clock's estimates"
     )
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
-    )
+    add_log_level(parser)
     add_read_only_client_arguments(parser)
     return parser
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rfloc_agent.argtypes import int_at_least, output_dir
+from rfloc_agent.argtypes import description, int_at_least, output_dir
 from rfloc_agent.net.security import (
     DEFAULT_DAYS,
     READ_ONLY,
@@ -40,7 +40,7 @@ def robot_ids(text: str) -> list[int]:
 
 
 def build_parser(prog: str = "rfloc-certs") -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("folder", type=output_dir, help="folder of the team's certificates")
     parser.add_argument("--robots", type=robot_ids, required=True, help="robot ids: 1,2,5 or 1-5")
     parser.add_argument(
