@@ -1,7 +1,7 @@
 """rfloc radio emulator: the world, the emulator process, evaluation and the team's tools.
 
 Four wings (the import rule between them is ``docs/design.md`` §9, enforced by
-``tests/test_architecture.py``):
+``tests/architecture/test_imports.py``):
 
 * :mod:`radio_emulator.world` — ground truth and the radio: trajectories, arenas, scenarios, the
   channel model, the emulated medium, the run's specification and the shipped data. Pure.

@@ -1,7 +1,7 @@
 """rfloc agent: one robot's estimator and its part of the team protocol.
 
 The package has three wings and the agent's process around them (the import rule between them
-is ``docs/design.md`` §9, enforced by ``tests/test_architecture.py``):
+is ``docs/design.md`` §9, enforced by ``tests/architecture/test_imports.py``):
 
 * :mod:`rfloc_agent.wire` — what travels: the message types, their codec and key expressions,
   the TDMA schedule. Pure, no numba.
