@@ -354,14 +354,14 @@ class TrajectoryWindow:
         flat_F = (B[:, :, None] * m + B[:, None, :]).ravel()
         jac = np.empty((t.size, 8))
         x_p = self.X.reshape(-1)
-        for _ in range(self.config.max_iterations):
+        for iteration in range(self.config.max_iterations):
             pa = (1 - u)[:, None] * self.X[k, a] + u[:, None] * self.X[k + 1, a]
             pb = (1 - u)[:, None] * self.X[k, b] + u[:, None] * self.X[k + 1, b]
             diff = pa - pb
             dist = np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-9)
             unit = diff / dist[:, None]
             error = dist + self.offsets_m[a] + self.offsets_m[b] + self.link_errors_m[link] - z
-            if _ == 0:
+            if iteration == 0:  # the misfit of the warm start, before its step
                 newest = t > t_s - self.config.misfit_s
                 if newest.any():
                     self.misfit = float(np.median(np.abs(error[newest]))) / sigma
